@@ -1,0 +1,502 @@
+"""The per-boat guidance daemon: one asyncio loop, every task in one TaskGroup.
+
+Tasks (DESIGN sec. 4, 7):
+
+- ``heartbeat``: our HEARTBEAT at 1 Hz on both links, as a companion computer
+  (MAV_TYPE_ONBOARD_CONTROLLER, the boat's system id, component 191).
+- ``control``: the ONE task that streams setpoints. Every period it runs the
+  pure decision step on the latest inputs, advances the engagement state
+  machine, sends the arm / mode commands that machine asks for, and, while
+  engaged, sends the setpoint whether or not it changed. STATUSTEXT on every
+  state change, NAMED_VALUE_FLOAT (margin, s_m, rank, target) at 1 Hz.
+- ``publish``: own GLOBAL_POSITION_INT (own system id) on the team link at 5 Hz.
+- ``streams``: asks the autopilot for GLOBAL_POSITION_INT when none arrives.
+- ``stop``: waits for SIGINT/SIGTERM (or :meth:`Daemon.stop`), then the loop
+  holds the boat (position target on ArduPilot, zero velocity on PX4), switches
+  to HOLD if it engaged by itself, closes the links and returns 0.
+
+Inputs are timestamped on arrival with the daemon's clock (``time.monotonic()``
+times ``clock_scale``: with ``--clock-scale X`` every rate and timeout runs X
+times faster, to match a mock running at ``--speedup X``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import signal
+import statistics
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from .decision import Command, DecisionConfig, DecisionState, Fix, Inputs, Track, decide, law_functions
+from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
+                     Engagement, Heartbeat, mode_name)
+from .links import MavLink, mavlink2, parse_connection
+
+__all__ = ["Daemon", "DaemonSettings", "settings_from_team", "decision_config", "Clock",
+           "VELOCITY_MASK", "POSITION_MASK", "EventFormatter"]
+
+log = logging.getLogger("mav_bridge.daemon")
+
+#: ignore position (1|2|4), acceleration (64|128|256), yaw (1024), yaw rate (2048): velocity only
+VELOCITY_MASK = 0x0DC7
+#: ignore velocity (8|16|32), acceleration, yaw, yaw rate: position only (Rover: set_desired_location)
+POSITION_MASK = 0x0DF8
+COMP_AUTOPILOT = 1
+COMP_ONBOARD = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER      # 191
+MSG_GLOBAL_POSITION_INT = 33
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+
+
+class EventFormatter(logging.Formatter):
+    """One structured line per record: ``t=... level=... boat=... event=... key=value ... msg="..."``."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        fields = getattr(record, "fields", {}) or {}
+        parts = [f"t={time.strftime('%Y-%m-%dT%H:%M:%S', time.gmtime(record.created))}."
+                 f"{int(record.msecs):03d}Z", f"level={record.levelname}"]
+        for k, v in fields.items():
+            parts.append(f"{k}={_fmt(v)}")
+        parts.append(f"msg={_fmt(record.getMessage())}")
+        if record.exc_info:
+            parts.append(f"exc={_fmt(self.formatException(record.exc_info))}")
+        return " ".join(parts)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    s = str(v)
+    if not s or any(c in s for c in ' "=\n'):
+        return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    return s
+
+
+class Clock:
+    """The daemon's clock: monotonic seconds times ``scale`` (simulation speed-up)."""
+
+    def __init__(self, scale: float = 1.0):
+        if not scale > 0:
+            raise ValueError(f"clock scale must be > 0, got {scale}")
+        self.scale = float(scale)
+
+    def now(self) -> float:
+        return time.monotonic() * self.scale
+
+    async def sleep(self, dt_s: float) -> None:
+        await asyncio.sleep(max(dt_s, 0.0) / self.scale)
+
+
+@dataclass(frozen=True)
+class DaemonSettings:
+    """Everything the loop needs that is not the decision step's (from the team file)."""
+
+    boat_id: str
+    sysid: int
+    flavour: str                       # ardupilot | px4
+    autopilot: str                     # connection strings
+    team_link: str
+    team_sysids: frozenset
+    engage_auto: bool
+    setpoint_rate_hz: float = 10.0
+    publish_rate_hz: float = 5.0
+    telemetry_rate_hz: float = 1.0
+    heartbeat_rate_hz: float = 1.0
+    heartbeat_timeout_s: float = 3.0
+    signing_key: bytes | None = None
+
+
+def decision_config(team, boat) -> DecisionConfig:
+    """The decision step's configuration from a loaded team file (``mav_bridge.config``)."""
+    t, th, site = team.team, team.threat, team.site
+    rate = float(t.setpoint_rate_hz)
+    speeds, patrol, margin = law_functions(t.law, site.region, float(t.v_r_m_s), float(th.v_i_m_s),
+                                           delta_m=float(getattr(t, "delta_m", 0.0)),
+                                           min_spacing_m=float(getattr(t, "min_spacing_m", 0.0)),
+                                           dt_s=1.0 / rate)
+    assign = _assign_hook()
+    kw = {} if assign is None else {"assign_fn": assign}
+    return DecisionConfig(
+        region=site.region, frame=site.frame, own_sysid=int(boat.sysid),
+        v_r_m_s=float(t.v_r_m_s), v_i_m_s=float(th.v_i_m_s),
+        speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, law=t.law,
+        period_s=1.0 / rate, own_timeout_s=float(t.own_timeout_s), mate_timeout_s=float(t.mate_timeout_s),
+        track_timeout_s=float(th.track_timeout_s),
+        cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),
+        hold_with_position=(boat.flavour != "px4"), **kw)
+
+
+def _assign_hook():
+    """guidance.assign's rule when it exists (the paper's eq. 22 is the fallback in decision)."""
+    try:
+        from guidance import assign as _a
+    except ImportError:
+        return None
+    return getattr(_a, "assign", None)
+
+
+def settings_from_team(team, boat) -> DaemonSettings:
+    t = team.team
+    key = boat.signing_key() if hasattr(boat, "signing_key") else None
+    return DaemonSettings(
+        boat_id=str(boat.id), sysid=int(boat.sysid), flavour=str(boat.flavour),
+        autopilot=str(boat.autopilot), team_link=str(boat.team_link),
+        team_sysids=frozenset(int(b.sysid) for b in team.boats),
+        engage_auto=(str(t.engage) == "auto"),
+        setpoint_rate_hz=float(t.setpoint_rate_hz), publish_rate_hz=float(t.publish_rate_hz),
+        signing_key=key)
+
+
+@dataclass
+class Stats:
+    """Counters a benchmark or a test can read (and the daemon logs at exit)."""
+
+    periods: int = 0
+    missed_periods: int = 0
+    setpoints_sent: int = 0
+    positions_sent: int = 0
+    suppressed_stale: int = 0
+    fixes_in: int = 0
+    mates_in: int = 0
+    tracks_in: int = 0
+    #: own fix arrival -> first setpoint using it (wall seconds; last 10 000)
+    latency_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
+    #: wall seconds between control ticks (last 10 000)
+    tick_intervals_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
+
+    def summary(self) -> dict:
+        out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoints_sent", "positions_sent",
+                                             "suppressed_stale", "fixes_in", "mates_in", "tracks_in")}
+        if self.latency_s:
+            lat = sorted(self.latency_s)
+            out["latency_median_ms"] = 1e3 * statistics.median(lat)
+            out["latency_p99_ms"] = 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+        return out
+
+
+class _Stop(Exception):
+    """Raised inside the TaskGroup to end it on a signal."""
+
+
+class Daemon:
+    """The guidance daemon for one boat.
+
+    Parameters
+    ----------
+    settings : DaemonSettings
+    dcfg : DecisionConfig
+    clock_scale : float
+        Simulation only: every rate and timeout runs this many times faster.
+    dry_run : bool
+        Connect, read, compute and log; never send setpoints or mode / arm commands.
+    """
+
+    def __init__(self, settings: DaemonSettings, dcfg: DecisionConfig, *, clock_scale: float = 1.0,
+                 dry_run: bool = False):
+        self.s = settings
+        self.dcfg = dcfg
+        self.clock = Clock(clock_scale)
+        self.dry_run = dry_run
+        self.stats = Stats()
+        self.engagement = Engagement(settings.flavour, settings.engage_auto,
+                                     heartbeat_timeout_s=settings.heartbeat_timeout_s)
+        self.state = DecisionState()
+        self.own: Fix | None = None
+        self._own_raw = None
+        self._own_rx_wall: float | None = None
+        self._own_used = True
+        self.heartbeat: Heartbeat | None = None
+        self.mates: dict[int, Fix] = {}
+        self.tracks: dict[int, Track] = {}
+        self.last_command: Command = Command("none")
+        self.streaming_now = False
+        self._stop_event: asyncio.Event | None = None
+        self._t0 = self.clock.now()
+        self.ap: MavLink | None = None
+        self.team: MavLink | None = None
+        self._unknown_mates: set[int] = set()
+        self._last_fix_rx_s: float | None = None
+        self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
+
+    # -- logging --------------------------------------------------------------------
+    def event(self, kind: str, text: str, level: int = logging.INFO, **fields) -> None:
+        log.log(level, text, extra={"fields": {**self._log_fields, "event": kind, **fields}})
+
+    def _boot_ms(self) -> int:
+        return int((self.clock.now() - self._t0) * 1000) & 0xFFFFFFFF
+
+    # -- receive --------------------------------------------------------------------
+    def _on_autopilot(self, msg, link: MavLink) -> None:
+        t = msg.get_type()
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if t == "AIS_VESSEL":
+            self._on_ais(msg)
+            return
+        if src != self.s.sysid or comp != COMP_AUTOPILOT:
+            return
+        now = self.clock.now()
+        if t == "GLOBAL_POSITION_INT":
+            self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now)
+            self._own_raw = msg
+            self._own_rx_wall = time.perf_counter()
+            self._own_used = False
+            self._last_fix_rx_s = now
+            self.stats.fixes_in += 1
+        elif t == "HEARTBEAT":
+            if msg.type in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER):
+                return
+            armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.heartbeat = Heartbeat(armed, int(msg.custom_mode), now)
+        elif t == "COMMAND_ACK":
+            self.event("ack", f"command {msg.command} result {msg.result}", logging.DEBUG,
+                       command=msg.command, result=msg.result)
+        elif t == "STATUSTEXT":
+            self.event("autopilot", msg.text, logging.INFO, severity=msg.severity)
+
+    def _on_team(self, msg, link: MavLink) -> None:
+        t = msg.get_type()
+        if t == "AIS_VESSEL":
+            self._on_ais(msg)
+        elif t == "GLOBAL_POSITION_INT":
+            src = msg.get_srcSystem()
+            if src == self.s.sysid:
+                return
+            if src not in self.s.team_sysids:
+                if src not in self._unknown_mates:
+                    self._unknown_mates.add(src)
+                    self.event("team", f"ignoring position from system {src}: not in the team file",
+                               logging.WARNING, src=src)
+                return
+            self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, self.clock.now())
+            self.stats.mates_in += 1
+
+    def _on_ais(self, msg) -> None:
+        flags = int(msg.flags)
+        speed = msg.velocity * 0.01 if (flags & mavlink2.AIS_FLAGS_VALID_VELOCITY) else 0.0
+        if not flags & mavlink2.AIS_FLAGS_VALID_COG:
+            speed = 0.0
+        cog = math.radians(msg.COG * 0.01)
+        self.tracks[int(msg.MMSI)] = Track(int(msg.MMSI), msg.lon * 1e-7, msg.lat * 1e-7,
+                                           speed * math.cos(cog), speed * math.sin(cog), self.clock.now())
+        self.stats.tracks_in += 1
+
+    # -- send -----------------------------------------------------------------------
+    def _statustext(self, text: str, severity: int) -> None:
+        body = f"{self.s.boat_id}: {text}"[:50].encode("ascii", "replace")
+        for link in (self.ap, self.team):
+            if link is not None:
+                link.send(link.mav.statustext_encode(severity, body))
+
+    def _setpoint(self, cmd: Command) -> None:
+        ap = self.ap
+        if cmd.kind == "velocity":
+            m = ap.mav.set_position_target_global_int_encode(
+                self._boot_ms(), self.s.sysid, COMP_AUTOPILOT, mavlink2.MAV_FRAME_GLOBAL_INT, VELOCITY_MASK,
+                0, 0, 0.0, cmd.vn_m_s, cmd.ve_m_s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            self.stats.setpoints_sent += 1
+        else:
+            m = ap.mav.set_position_target_global_int_encode(
+                self._boot_ms(), self.s.sysid, COMP_AUTOPILOT, mavlink2.MAV_FRAME_GLOBAL_INT, POSITION_MASK,
+                int(round(cmd.lat_deg * 1e7)), int(round(cmd.lon_deg * 1e7)), 0.0,
+                0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            self.stats.positions_sent += 1
+        ap.send(m)
+
+    def _command(self, command: int, p1=0.0, p2=0.0, p3=0.0) -> None:
+        self.ap.send(self.ap.mav.command_long_encode(self.s.sysid, COMP_AUTOPILOT, command, 0,
+                                                     p1, p2, p3, 0.0, 0.0, 0.0, 0.0))
+
+    def _do_action(self, kind: str) -> None:
+        px4 = self.s.flavour == "px4"
+        if kind == "arm":
+            self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        elif kind == "guided":
+            if px4:
+                self._command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, float(PX4_OFFBOARD_MAIN), 0.0)
+            else:
+                self._command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, float(ARDUPILOT_GUIDED))
+        elif kind == "hold":
+            if px4:
+                self._command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, float(PX4_AUTO_MAIN), float(PX4_LOITER_SUB))
+            else:
+                self._command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, float(ARDUPILOT_HOLD))
+        self.event("command", f"sent {kind}", logging.INFO, action=kind)
+
+    def _hold_command(self) -> Command:
+        """Stop where the boat is: a position target on ArduPilot, zero velocity on PX4."""
+        if self.s.flavour == "px4" or self.own is None:
+            return Command("velocity", 0.0, 0.0)
+        return Command("position", lat_deg=self.own.lat_deg, lon_deg=self.own.lon_deg)
+
+    # -- tasks ----------------------------------------------------------------------
+    async def _heartbeat_task(self) -> None:
+        while True:
+            for link in (self.ap, self.team):
+                link.send(link.mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                    mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                    mavlink2.MAV_STATE_ACTIVE))
+            await self.clock.sleep(1.0 / self.s.heartbeat_rate_hz)
+
+    async def _publish_task(self) -> None:
+        period = 1.0 / self.s.publish_rate_hz
+        while True:
+            own, raw = self.own, self._own_raw
+            if own is not None and raw is not None and self.clock.now() - own.t_s <= self.dcfg.own_timeout_s:
+                self.team.send(self.team.mav.global_position_int_encode(
+                    self._boot_ms(), raw.lat, raw.lon, raw.alt, raw.relative_alt, raw.vx, raw.vy, raw.vz, raw.hdg))
+            await self.clock.sleep(period)
+
+    async def _streams_task(self) -> None:
+        while True:
+            await self.clock.sleep(2.0)
+            now = self.clock.now()
+            hb = self.heartbeat
+            if hb is None or now - hb.t_s > self.s.heartbeat_timeout_s:
+                continue
+            if self._last_fix_rx_s is None or now - self._last_fix_rx_s > 2.0:
+                self._command(MAV_CMD_SET_MESSAGE_INTERVAL, float(MSG_GLOBAL_POSITION_INT), 100_000.0)
+                self.event("streams", "asked the autopilot for GLOBAL_POSITION_INT at 10 Hz", logging.INFO)
+
+    async def _control_task(self) -> None:
+        period = 1.0 / self.s.setpoint_rate_hz
+        tele_every = max(1, int(round(self.s.setpoint_rate_hz / self.s.telemetry_rate_hz)))
+        next_t = self.clock.now()
+        last_tick_wall = None
+        k = 0
+        while True:
+            now = self.clock.now()
+            wall = time.perf_counter()
+            if last_tick_wall is not None:
+                self.stats.tick_intervals_s.append(wall - last_tick_wall)
+            last_tick_wall = wall
+            self._tick(now, telemetry=(k % tele_every == 0))
+            k += 1
+            self.stats.periods += 1
+            next_t += period
+            now = self.clock.now()
+            if now > next_t + period:          # fell behind: skip the missed ticks, keep the phase
+                missed = int((now - next_t) // period)
+                self.stats.missed_periods += missed
+                next_t += missed * period
+            await self.clock.sleep(next_t - now)
+
+    def _tick(self, now: float, *, telemetry: bool) -> None:
+        """One control period: decide, engage, stream, report. Never raises."""
+        try:
+            d = decide(self.dcfg, Inputs(now, self.own, dict(self.mates), dict(self.tracks)), self.state)
+        except Exception:   # noqa: BLE001 - a fault in the law must not kill the stream
+            self.event("error", "decision step failed: not commanding", logging.ERROR, exc_info=True)
+            d = None
+        cmd = d.command if d is not None else Command("none")
+        if d is not None:
+            self.state = d.state
+            for e in d.events:
+                self._report(e)
+        actions, events = self.engagement.step(now, self.heartbeat, was_streaming=self.streaming_now)
+        for e in events:
+            self._report(e)
+        if not self.dry_run:
+            for a in actions:
+                self._do_action(a.kind)
+        self.last_command = cmd
+        stream = self.engagement.streaming and cmd.kind != "none"
+        if self.engagement.streaming and cmd.kind == "none":
+            self.stats.suppressed_stale += 1
+        if stream and not self.dry_run:
+            self._setpoint(cmd)
+            if not self._own_used and self._own_rx_wall is not None:
+                self.stats.latency_s.append(time.perf_counter() - self._own_rx_wall)
+            self._own_used = True
+        self.streaming_now = stream and not self.dry_run
+        if telemetry:
+            self._telemetry(cmd)
+            if self.dry_run and cmd.kind != "none":
+                self.event("setpoint", "would send", logging.INFO, kind=cmd.kind, vn_m_s=cmd.vn_m_s,
+                           ve_m_s=cmd.ve_m_s, lat_deg=cmd.lat_deg, lon_deg=cmd.lon_deg, posture=cmd.posture,
+                           s_m=cmd.s_m, rank=cmd.rank, n=cmd.n_boats, engagement=self.engagement.state)
+        if self.dry_run and cmd.kind != "none":
+            self.event("setpoint", "would send", logging.DEBUG, kind=cmd.kind, vn_m_s=cmd.vn_m_s,
+                       ve_m_s=cmd.ve_m_s, posture=cmd.posture)
+
+    def _report(self, e) -> None:
+        level = logging.WARNING if e.severity <= 4 else logging.INFO
+        self.event(e.kind, e.text, level, engagement=self.engagement.state, posture=self.state.posture)
+        self._statustext(e.text, e.severity)
+
+    def _telemetry(self, cmd: Command) -> None:
+        ms = self._boot_ms()
+        values = ((b"margin", cmd.margin_m), (b"s_m", cmd.s_m), (b"rank", float(cmd.rank)),
+                  (b"target", float(cmd.target_mmsi) if cmd.target_mmsi is not None else -1.0))
+        for link in (self.ap, self.team):
+            for name, v in values:
+                link.send(link.mav.named_value_float_encode(ms, name, float(v)))
+            link.send(link.mav.named_value_int_encode(ms, b"target_id", int(cmd.target_mmsi or 0) & 0x7FFFFFFF))
+
+    async def _stop_task(self) -> None:
+        await self._stop_event.wait()
+        raise _Stop()
+
+    # -- lifecycle ------------------------------------------------------------------
+    def stop(self) -> None:
+        """Ask the daemon to shut down (what SIGINT/SIGTERM do)."""
+        if self._stop_event is not None:
+            self._stop_event.set()
+
+    async def run(self, *, install_signals: bool = True) -> int:
+        """Open the links, run until stopped, hold the boat, close. Returns the exit code (0)."""
+        self._stop_event = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        if install_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, self._stop_event.set)
+        self.ap = MavLink(parse_connection(self.s.autopilot, key="boat.autopilot"), self.s.sysid, COMP_ONBOARD,
+                          name="autopilot", on_message=self._on_autopilot)
+        self.team = MavLink(parse_connection(self.s.team_link, key="boat.team_link"), self.s.sysid, COMP_ONBOARD,
+                            name="team", on_message=self._on_team)
+        if self.s.signing_key is not None:
+            self.ap.setup_signing(self.s.signing_key, link_id=0)
+            self.team.setup_signing(self.s.signing_key, link_id=1)
+        try:
+            await self.ap.open()
+            await self.team.open()
+            self.event("start", f"daemon up ({self.s.flavour}, engage {'auto' if self.s.engage_auto else 'manual'}"
+                       f"{', dry run' if self.dry_run else ''})", logging.INFO,
+                       autopilot=self.s.autopilot, team_link=self.s.team_link,
+                       signing=self.s.signing_key is not None, clock_scale=self.clock.scale)
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._heartbeat_task(), name="heartbeat")
+                    tg.create_task(self._control_task(), name="control")
+                    tg.create_task(self._publish_task(), name="publish")
+                    tg.create_task(self._streams_task(), name="streams")
+                    tg.create_task(self._stop_task(), name="stop")
+            except* _Stop:
+                pass
+            self._shutdown()
+        finally:
+            if install_signals:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
+            for link in (self.ap, self.team):
+                if link is not None:
+                    link.close()
+        self.event("exit", "daemon stopped", logging.INFO, **self.stats.summary(),
+                   parse_errors_ap=self.ap.parse_errors, parse_errors_team=self.team.parse_errors)
+        return 0
+
+    def _shutdown(self) -> None:
+        """On a signal: hold the boat if we were commanding it, HOLD if we engaged by ourselves."""
+        if self.dry_run:
+            return
+        if self.streaming_now or self.engagement.state in ("engaged", "engaging"):
+            hold = self._hold_command()
+            for _ in range(3):
+                self._setpoint(hold)
+            self.event("shutdown", f"holding ({hold.kind})", logging.WARNING)
+            self._statustext("daemon stopping: boat held", 4)
+        if self.engagement.engaged_by_self:
+            self._do_action("hold")
+            self._do_action("hold")

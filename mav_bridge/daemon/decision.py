@@ -1,0 +1,436 @@
+"""The daemon's decision step: a pure function of (own fix, team-mates, tracks, config, now).
+
+``decide(cfg, inputs, prev)`` is what the event loop calls once per setpoint
+period. It never touches a socket or a clock: ``inputs.now_s`` is given, and
+every input carries the time it arrived. It returns the command to stream,
+the new decision state and the events (state changes) an operator should see.
+
+What it does (DESIGN sec. 2-4):
+
+1. Freshness. Own fix older than ``own_timeout_s``: command ``none`` (send
+   nothing; the autopilot's own guided timeout stops the boat). Team-mates
+   silent for more than ``mate_timeout_s`` leave the ranking; tracks older than
+   ``track_timeout_s`` are dropped.
+2. Ranking. Own and fresh team-mate positions are projected onto S with the
+   site's local frame; rank = position in arc-length order (ties by system id),
+   neighbours = the adjacent fresh boats.
+3. Guidance. With a fresh intruder track, the assignment hook picks the
+   intruder this boat answers (default: the paper's eq. 22) and the law gives
+   the along-track speed u_i of every ranked boat. Without one, the law's patrol
+   posture: the static barrier c_i = (2i - 1) L / (2n) for the paper law, the
+   formation about L/2 for the certified law (sec. 3).
+4. Setpoint. u_i along S's tangent plus a cross-track term pulling the boat
+   onto S, the whole vector capped at v_r, never past S's ends and never
+   pointing out of R, converted from the local grid to TRUE north/east (meridian
+   convergence). A boat that should hold still gets a position target at its
+   point of S: ArduPilot turns a zero velocity into "stop and face north".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+__all__ = [
+    "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
+    "Decision", "decide", "rank_boats", "assign_eq22", "make_setpoint",
+]
+
+#: c (n,), x (2,) -> u (n,): along-track speeds of all ranked boats against intruder x
+SpeedsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: n -> targets (n,): patrol arc lengths when there is no intruder
+PatrolFn = Callable[[int], np.ndarray]
+#: c (n,), x (2,) -> (margin_m, worst_s_m)
+MarginFn = Callable[[np.ndarray, np.ndarray], tuple]
+#: (boundary, c (n,), intruders (m, 2)) -> index of the intruder each boat answers (n,)
+AssignFn = Callable[[Any, np.ndarray, np.ndarray], np.ndarray]
+
+
+def assign_eq22(boundary, c_m, intruders_xy) -> np.ndarray:
+    """Which intruder each boat answers: the paper's rule (eq. 21-22).
+
+    Boat 1 answers the intruder nearest P1, boat n the one farthest from P1, any
+    other boat the intruder whose distance to P1 is nearest its own distance to
+    P1. The paper leaves the distances open; we use straight-line distances to
+    P1 for the intruders and |F(c_i) - P1| for the boats. Ties go to the lowest
+    intruder index (the caller orders intruders by MMSI), so the rule is
+    deterministic.
+
+    Parameters
+    ----------
+    boundary : guidance.Boundary
+    c_m : array_like, shape (n,)
+        Arc lengths of the ranked boats, ascending.
+    intruders_xy : array_like, shape (m, 2)
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (n,)
+
+    Examples
+    --------
+    >>> from guidance import Boundary
+    >>> b = Boundary([[0, 0], [100, 0]])
+    >>> assign_eq22(b, [10, 50, 90], [[80, 30], [20, 30]]).tolist()
+    [1, 1, 0]
+    """
+    c = np.atleast_1d(np.asarray(c_m, dtype=float))
+    x = np.asarray(intruders_xy, dtype=float).reshape(-1, 2)
+    p1 = boundary.p1
+    d_int = np.hypot(x[:, 0] - p1[0], x[:, 1] - p1[1])
+    pts = boundary.point_at(c)
+    d_boat = np.hypot(pts[:, 0] - p1[0], pts[:, 1] - p1[1])
+    out = np.argmin(np.abs(d_boat[:, None] - d_int[None, :]), axis=1)
+    out[0] = int(np.argmin(d_int))
+    if c.size > 1:
+        out[-1] = int(np.argmax(d_int))
+    return out
+
+
+@dataclass(frozen=True)
+class DecisionConfig:
+    """The values of the team file the decision step needs, plus the law as callables.
+
+    Build it from a loaded team file with :func:`mav_bridge.daemon.app.decision_config`.
+    ``frame`` is a ``mav_bridge.geo.LocalFrame`` (anything with ``to_local``,
+    ``to_lonlat`` and ``grid_to_true``).
+    """
+
+    region: Any                         # guidance.Region (R with its Boundary S)
+    frame: Any                          # LocalFrame
+    own_sysid: int
+    v_r_m_s: float
+    v_i_m_s: float
+    speeds_fn: SpeedsFn
+    patrol_fn: PatrolFn
+    margin_fn: MarginFn | None = None
+    assign_fn: AssignFn = assign_eq22
+    law: str = "certified"
+    period_s: float = 0.1               # setpoint period
+    own_timeout_s: float = 1.0
+    mate_timeout_s: float = 3.0
+    track_timeout_s: float = 5.0
+    cross_track_gain_per_s: float = 0.5
+    patrol_gain_per_s: float = 1.0      # along-track speed toward a patrol point per metre of error
+    hold_speed_m_s: float = 0.1         # below this total speed the boat holds with a position target
+    max_extrapolation_s: float = 1.0    # fixes and tracks are dead-reckoned at most this far
+    hold_with_position: bool = True     # ArduPilot: True (zero velocity = "face north"); PX4: False
+
+
+@dataclass(frozen=True)
+class Fix:
+    """A position report (own boat or a team-mate), TRUE north/east velocity, arrival time."""
+
+    lon_deg: float
+    lat_deg: float
+    vn_m_s: float
+    ve_m_s: float
+    t_s: float
+
+
+@dataclass(frozen=True)
+class Track:
+    """An AIS intruder track, keyed by MMSI; arrival time ``t_s``."""
+
+    mmsi: int
+    lon_deg: float
+    lat_deg: float
+    vn_m_s: float
+    ve_m_s: float
+    t_s: float
+
+
+@dataclass(frozen=True)
+class Inputs:
+    now_s: float
+    own: Fix | None
+    mates: Mapping[int, Fix] = field(default_factory=dict)
+    tracks: Mapping[int, Track] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the streamer sends this period.
+
+    ``kind`` is ``"velocity"`` (vn/ve TRUE NED, m/s), ``"position"`` (hold at
+    lat/lon) or ``"none"`` (send nothing: own position stale).
+    """
+
+    kind: str
+    vn_m_s: float = 0.0
+    ve_m_s: float = 0.0
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    posture: str = "stale"              # intercept | patrol | stale
+    s_m: float = math.nan               # own arc length on S
+    u_m_s: float = 0.0                  # along-track speed asked by the law (after end limits)
+    rank: int = 0                       # 1-based, 0 = unranked
+    n_boats: int = 0
+    neighbours: tuple = ()              # (lower sysid or None, upper sysid or None)
+    target_mmsi: int | None = None
+    margin_m: float = math.nan
+    worst_s_m: float = math.nan
+
+
+@dataclass(frozen=True)
+class DecisionState:
+    own_fresh: bool = False
+    posture: str = "stale"
+    target_mmsi: int | None = None
+    ranked: tuple = ()                  # sysids in arc-length order
+    rank: int = 0
+
+
+@dataclass(frozen=True)
+class Event:
+    """A state change worth a STATUSTEXT and a log line. ``kind`` is a short tag."""
+
+    kind: str
+    text: str
+    severity: int = 6                   # MAV_SEVERITY_INFO; 4 = WARNING, 2 = CRITICAL
+
+
+@dataclass(frozen=True)
+class Decision:
+    command: Command
+    state: DecisionState
+    events: tuple
+
+
+def true_to_grid(frame, lon_deg, lat_deg, vn_m_s, ve_m_s):
+    """(east, north) grid components of a TRUE north/east vector at (lon, lat)."""
+    ve_g, vn_g = frame.true_to_grid(lon_deg, lat_deg, vn_m_s, ve_m_s)
+    return float(np.asarray(ve_g)), float(np.asarray(vn_g))
+
+
+def grid_to_true(frame, lon_deg, lat_deg, ve_grid, vn_grid):
+    """(north, east) TRUE components of a grid (east, north) vector at (lon, lat)."""
+    vn, ve = frame.grid_to_true(lon_deg, lat_deg, ve_grid, vn_grid)
+    return float(np.asarray(vn)), float(np.asarray(ve))
+
+
+def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig) -> np.ndarray:
+    """Local (x, y) of a report moved on by its own velocity for min(age, max_extrapolation)."""
+    xy = np.asarray(cfg.frame.to_local(lon_deg, lat_deg), dtype=float).reshape(2)
+    dt = min(max(age_s, 0.0), cfg.max_extrapolation_s)
+    if dt > 0 and (vn or ve):
+        ve_g, vn_g = true_to_grid(cfg.frame, lon_deg, lat_deg, vn, ve)
+        xy = xy + dt * np.array([ve_g, vn_g])
+    return xy
+
+
+def rank_boats(boundary, own_sysid: int, positions_xy: Mapping[int, np.ndarray]):
+    """Rank the fresh boats along S.
+
+    Parameters
+    ----------
+    boundary : guidance.Boundary
+    own_sysid : int
+    positions_xy : mapping sysid -> (x, y)
+        Own and fresh team-mates only (the caller drops the stale ones).
+
+    Returns
+    -------
+    order : tuple of int
+        System ids in ascending arc length (ties by system id).
+    c_m : numpy.ndarray, shape (n,)
+        Their arc lengths, ascending.
+    rank : int
+        Own 0-based index in ``order``.
+
+    Examples
+    --------
+    >>> from guidance import Boundary
+    >>> b = Boundary([[0, 0], [100, 0]])
+    >>> order, c, r = rank_boats(b, 2, {1: (60, 5), 2: (20, 3), 3: (20, 1)})
+    >>> order, c.tolist(), r
+    ((2, 3, 1), [20.0, 20.0, 60.0], 0)
+    """
+    ids = sorted(positions_xy)
+    pts = np.array([positions_xy[i] for i in ids], dtype=float).reshape(-1, 2)
+    s = boundary.arclength_of(pts)
+    idx = sorted(range(len(ids)), key=lambda k: (float(s[k]), ids[k]))
+    order = tuple(ids[k] for k in idx)
+    return order, np.asarray([float(s[k]) for k in idx]), order.index(own_sysid)
+
+
+def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s_m: float | None = None):
+    """The velocity vector in the local grid for along-track speed ``u_m_s`` at ``s_m``.
+
+    v = u T(s) + k_x (F(s) - p), with T the unit tangent of S, F(s) the foot of
+    the boat on S and k_x the cross-track gain. Then, in this order:
+    u is limited so the boat does not pass S's ends within one period; the sum
+    is scaled down to at most v_r; if the boat is in R and the segment it would
+    travel in one period leaves R, the command is replaced by a straight run to
+    the point of S it should reach, F(s + u dt) (a chord of S, inside R near S); if
+    that also leaves R, hold. Below ``hold_speed_m_s`` the boat holds at
+    F(hold_s_m) (default F(s)).
+
+    Returns
+    -------
+    (kind, v_grid (2,), hold_xy (2,) or None, u_m_s)
+        ``kind`` is ``"velocity"`` or ``"position"``; ``v_grid`` is (east, north)
+        in the local grid, m/s.
+    """
+    b = cfg.region.boundary
+    dt = cfg.period_s
+    p = np.asarray(p_xy, dtype=float).reshape(2)
+    L = b.length_m
+    s = float(np.clip(s_m, 0.0, L))
+    u = float(np.clip(u_m_s, -cfg.v_r_m_s, cfg.v_r_m_s))
+    u = float(np.clip(u, -s / dt, (L - s) / dt))          # never past S's ends
+    foot = b.point_at(s)
+    tangent = b.tangent_at(s)
+    v = u * tangent + cfg.cross_track_gain_per_s * (foot - p)
+    speed = float(np.hypot(*v))
+    if speed > cfg.v_r_m_s:
+        v = v * (cfg.v_r_m_s / speed)
+        speed = cfg.v_r_m_s
+    in_r = bool(cfg.region.contains(p))
+
+    def _ok(vec) -> bool:
+        q = p + vec * dt
+        if in_r:
+            return bool(cfg.region.segments_inside(p, q)[0])
+        return bool(cfg.region.contains(q)) or np.hypot(*(q - foot)) < np.hypot(*(p - foot))
+
+    if not _ok(v):
+        chord = (b.point_at(s + u * dt) - p) / dt
+        cs = float(np.hypot(*chord))
+        if cs > cfg.v_r_m_s:
+            chord = chord * (cfg.v_r_m_s / cs)
+        v = chord if _ok(chord) else np.zeros(2)
+        speed = float(np.hypot(*v))
+    hold_xy = b.point_at(s if hold_s_m is None else float(np.clip(hold_s_m, 0.0, L)))
+    if speed < cfg.hold_speed_m_s:
+        if cfg.hold_with_position:
+            return "position", np.zeros(2), hold_xy, 0.0
+        # PX4 holds on a zero velocity: keep only the pull toward the hold point
+        pull = cfg.cross_track_gain_per_s * (hold_xy - p)
+        ps = float(np.hypot(*pull))
+        if ps > cfg.v_r_m_s:
+            pull = pull * (cfg.v_r_m_s / ps)
+        return "velocity", pull, None, 0.0
+    return "velocity", v, None, u
+
+
+def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = None) -> Decision:
+    """One decision step (see the module docstring). Pure: same inputs, same output."""
+    prev = prev or DecisionState()
+    now = inputs.now_s
+    events: list[Event] = []
+    own = inputs.own
+    own_fresh = own is not None and now - own.t_s <= cfg.own_timeout_s
+    if not own_fresh:
+        if prev.own_fresh:
+            age = "never" if own is None else f"{now - own.t_s:.1f} s old"
+            events.append(Event("failsafe", f"own position stale ({age}): not commanding", 4))
+        state = replace(prev, own_fresh=False, posture="stale")
+        return Decision(Command("none"), state, tuple(events))
+    if not prev.own_fresh:
+        events.append(Event("position", "own position OK"))
+
+    b = cfg.region.boundary
+    p = _dead_reckon(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s, now - own.t_s, cfg)
+    positions = {cfg.own_sysid: p}
+    for sysid, m in inputs.mates.items():
+        if sysid != cfg.own_sysid and now - m.t_s <= cfg.mate_timeout_s:
+            positions[sysid] = _dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s, cfg)
+    order, c, rank = rank_boats(b, cfg.own_sysid, positions)
+    n = len(order)
+    if order != prev.ranked:
+        joined = sorted(set(order) - set(prev.ranked))
+        left = sorted(set(prev.ranked) - set(order))
+        parts = [f"rank {rank + 1}/{n}"]
+        if joined and prev.ranked:
+            parts.append("joined " + ",".join(map(str, joined)))
+        if left:
+            parts.append("lost " + ",".join(map(str, left)))
+        events.append(Event("rank", " ".join(parts)))
+    neighbours = (order[rank - 1] if rank > 0 else None, order[rank + 1] if rank + 1 < n else None)
+
+    fresh = sorted((mmsi, t) for mmsi, t in inputs.tracks.items() if now - t.t_s <= cfg.track_timeout_s)
+    margin_m = worst_s = math.nan
+    target = None
+    if fresh:
+        xs = np.array([_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg)
+                       for _, t in fresh])
+        which = np.asarray(cfg.assign_fn(b, c, xs), dtype=int).reshape(-1)
+        k = int(which[rank])
+        target = fresh[k][0]
+        x = xs[k]
+        u_all = np.asarray(cfg.speeds_fn(c, x), dtype=float).reshape(-1)
+        u = float(u_all[rank])
+        kind, v, hold_xy, u = make_setpoint(cfg, p, float(c[rank]), u, hold_s_m=float(c[rank]) + u * cfg.period_s)
+        posture = "intercept"
+        if cfg.margin_fn is not None:
+            margin_m, worst_s = (float(v_) for v_ in cfg.margin_fn(c, x))
+    else:
+        targets = np.asarray(cfg.patrol_fn(n), dtype=float).reshape(-1)
+        goal = float(targets[rank])
+        err = goal - float(c[rank])
+        u = float(np.clip(cfg.patrol_gain_per_s * err, -cfg.v_r_m_s, cfg.v_r_m_s))
+        kind, v, hold_xy, u = make_setpoint(cfg, p, float(c[rank]), u, hold_s_m=goal)
+        posture = "patrol"
+
+    if target != prev.target_mmsi:
+        if target is not None:
+            events.append(Event("assigned", f"intruder {target} assigned", 4))
+        else:
+            events.append(Event("track_lost", f"track {prev.target_mmsi} lost: patrol", 4))
+
+    lon, lat = cfg.frame.to_lonlat(p[0], p[1])
+    if kind == "position":
+        hlon, hlat = cfg.frame.to_lonlat(hold_xy[0], hold_xy[1])
+        cmd = Command("position", 0.0, 0.0, float(hlat), float(hlon))
+    else:
+        vn, ve = grid_to_true(cfg.frame, lon, lat, v[0], v[1])
+        true_speed = math.hypot(vn, ve)
+        if true_speed > cfg.v_r_m_s:          # the cap is on TRUE speed (grid scale factor k != 1)
+            vn, ve = vn * cfg.v_r_m_s / true_speed, ve * cfg.v_r_m_s / true_speed
+        cmd = Command("velocity", vn, ve)
+    cmd = replace(cmd, posture=posture, s_m=float(c[rank]), u_m_s=u, rank=rank + 1, n_boats=n,
+                  neighbours=neighbours, target_mmsi=target, margin_m=margin_m, worst_s_m=worst_s)
+    state = DecisionState(own_fresh=True, posture=posture, target_mmsi=target, ranked=order, rank=rank + 1)
+    return Decision(cmd, state, tuple(events))
+
+
+def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m: float = 0.0,
+                  min_spacing_m: float = 0.0, dt_s: float = 0.1):
+    """(speeds_fn, patrol_fn, margin_fn) for the law named in the team file.
+
+    ``paper``: eq. 7/17 with the boundary layer ``delta_m``; patrol at the static
+    barrier c_i = (2i - 1) L / (2n) (sec. 4.3). ``certified``: DESIGN sec. 3,
+    ``dt_s`` its control step; patrol in the formation about L/2,
+    c_i* = k L/2 + (1 - k) b_i, k = min(v_r / v_i, 1). The margin is the escape
+    margin W (eq. 10) and its worst point.
+    """
+    from guidance.margin import escape_margin
+
+    def margin_fn(c, x):
+        return escape_margin(region, c, x, v_r_m_s, v_i_m_s)
+
+    if kind == "paper":
+        from guidance.paper_law import paper_law, static_barrier
+
+        L = region.boundary.length_m
+
+        def speeds_fn(c, x):
+            return paper_law(region, c, x, v_r_m_s, v_i_m_s, delta_m=delta_m, min_spacing_m=min_spacing_m)
+
+        def patrol_fn(n):
+            return static_barrier(L, n)
+    elif kind == "certified":
+        from guidance.certified import certified_law, certified_patrol_targets
+
+        def speeds_fn(c, x):
+            return certified_law(region, c, x, v_r_m_s, v_i_m_s, dt=dt_s)
+
+        def patrol_fn(n):
+            return certified_patrol_targets(region, n, v_r_m_s, v_i_m_s)
+    else:
+        raise ValueError(f"team.law: unknown law {kind!r} (certified | paper)")
+    return speeds_fn, patrol_fn, margin_fn

@@ -1,0 +1,357 @@
+"""MAVLink links for asyncio: pymavlink connection strings over UDP, TCP and serial.
+
+We use pymavlink's generated MAVLink 2 codec (``pymavlink.dialects.v20.common``)
+and own the transport (STYLE: "use the codec, own the transport"); ``mavutil``
+is never imported, so nothing blocks the event loop.
+
+Connection strings (the forms pymavlink users know):
+
+==========================  =====================================================
+``udpout:HOST:PORT``        send to HOST:PORT from an ephemeral port; read replies
+``udpin:HOST:PORT``         bind HOST:PORT; send to whoever was last heard
+``udp:HOST:PORT``           same as ``udpin`` (pymavlink's meaning)
+``tcp:HOST:PORT``           connect; reconnect every ``retry_s`` while down
+``/dev/ttyUSB0,57600``      serial through pyserial (baud defaults to 57600);
+``serial:/dev/ttyS0:115200``  the same, explicit form; ``COM3,57600`` on Windows
+==========================  =====================================================
+
+A :class:`MavLink` feeds every received byte to the parser with
+``robust_parsing`` on and counts what it could not decode: a bad byte stream
+never raises into the caller (the setpoint stream must not stop).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import socket
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..errors import ConfigError
+
+__all__ = ["Endpoint", "parse_connection", "MavLink", "open_link", "mavlink2", "signing_timestamp"]
+
+log = logging.getLogger("mav_bridge.daemon.links")
+
+#: MAVLink signing epoch: 2015-01-01 00:00:00 UTC; the timestamp unit is 10 us
+_SIGNING_EPOCH_S = 1420070400
+
+
+def signing_timestamp(unix_s: float | None = None) -> int:
+    """The MAVLink 2 signing timestamp (10 us units since 2015-01-01) of a Unix time."""
+    t = time.time() if unix_s is None else unix_s
+    return int((t - _SIGNING_EPOCH_S) * 100_000)
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed connection string."""
+
+    kind: str            # udpout | udpin | tcp | serial
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 57600
+    text: str = ""
+
+
+def parse_connection(text: str, *, key: str = "connection") -> Endpoint:
+    """Parse a pymavlink-style connection string.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``key`` and the value when the string is not understood.
+
+    Examples
+    --------
+    >>> parse_connection("udpout:127.0.0.1:14550")
+    Endpoint(kind='udpout', host='127.0.0.1', port=14550, device='', baud=57600, text='udpout:127.0.0.1:14550')
+    >>> parse_connection("/dev/ttyUSB0,921600").baud
+    921600
+    >>> parse_connection("udp:0.0.0.0:14550").kind
+    'udpin'
+    """
+    s = str(text).strip()
+    low = s.lower()
+    for prefix, kind in (("udpout:", "udpout"), ("udpin:", "udpin"), ("udp:", "udpin"), ("tcp:", "tcp")):
+        if low.startswith(prefix):
+            rest = s[len(prefix):]
+            host, sep, port = rest.rpartition(":")
+            if not sep or not host:
+                raise ConfigError("expected HOST:PORT after the link type", key=key, value=text)
+            try:
+                p = int(port)
+            except ValueError:
+                raise ConfigError("port is not an integer", key=key, value=text) from None
+            if not 0 < p < 65536:
+                raise ConfigError("port out of range 1..65535", key=key, value=text)
+            return Endpoint(kind, host=host, port=p, text=s)
+    if low.startswith(("tcpin:", "udpbcast:", "mcast:", "ws", "file:")):
+        raise ConfigError("link type not supported by the daemon (udpout, udpin, udp, tcp, serial)",
+                          key=key, value=text)
+    if low.startswith("serial:"):
+        dev, sep, baud = s[len("serial:"):].rpartition(":")
+        if not sep:
+            dev, baud = baud, ""
+    else:
+        dev, sep, baud = s.partition(",")
+    baud_i = 57600
+    if sep:
+        try:
+            baud_i = int(baud)
+        except ValueError:
+            raise ConfigError("serial baud rate is not an integer", key=key, value=text) from None
+        if baud_i <= 0:
+            raise ConfigError("serial baud rate must be > 0", key=key, value=text)
+    if not dev or not (dev.startswith("/") or dev.upper().startswith("COM")):
+        raise ConfigError("not a connection string (udpout:H:P, udpin:H:P, tcp:H:P, /dev/ttyX[,baud])",
+                          key=key, value=text)
+    return Endpoint("serial", device=dev, baud=baud_i, text=s)
+
+
+class _Writer:
+    """The ``file`` the codec writes to: forwards to the link."""
+
+    def __init__(self, link: "MavLink"):
+        self._link = link
+
+    def write(self, buf: bytes) -> None:
+        self._link.send_bytes(bytes(buf))
+
+
+class MavLink:
+    """One MAVLink 2 link: a transport, the codec, counters, optional signing.
+
+    ``on_message(msg, link)`` is called for every decoded message (never with
+    bad data). Send with :meth:`send` (a message built with ``link.mav.*_encode``).
+
+    Parameters
+    ----------
+    endpoint : Endpoint
+    src_system, src_component : int
+        Our identity in outgoing packets.
+    name : str
+        For logs ("autopilot", "team").
+    """
+
+    def __init__(self, endpoint: Endpoint, src_system: int, src_component: int, *, name: str = "link",
+                 on_message: Callable | None = None, retry_s: float = 1.0):
+        self.endpoint = endpoint
+        self.name = name
+        self.on_message = on_message
+        self.retry_s = retry_s
+        self.mav = mavlink2.MAVLink(_Writer(self), srcSystem=src_system, srcComponent=src_component)
+        self.mav.robust_parsing = True
+        self.bytes_in = self.bytes_out = 0
+        self.messages_in = self.messages_out = 0
+        self.parse_errors = 0          # bad data, bad CRC, bad signature, callback exceptions
+        self.write_errors = 0          # dropped writes (link down, no peer yet, socket error)
+        self.last_rx_s: float | None = None   # time.monotonic() of the last decoded message
+        self._transport = None
+        self._peer = None
+        self._serial = None
+        self._closed = False
+        self._reconnect_task: asyncio.Task | None = None
+        self.connected = False
+
+    # -- signing -----------------------------------------------------------------
+    def setup_signing(self, key: bytes, *, link_id: int = 0, accept_unsigned=None) -> None:
+        """Sign every outgoing packet with ``key`` (32 bytes) and refuse unsigned or
+        wrongly signed incoming packets (except message ids for which
+        ``accept_unsigned(msg_id)`` is true)."""
+        if len(key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(key)}")
+        s = self.mav.signing
+        s.secret_key = bytes(key)
+        s.sign_outgoing = True
+        s.link_id = int(link_id) & 0xFF
+        s.timestamp = signing_timestamp()
+        if accept_unsigned is not None:
+            s.allow_unsigned_callback = lambda _mav, msg_id: bool(accept_unsigned(msg_id))
+
+    # -- receive ------------------------------------------------------------------
+    def feed(self, data: bytes) -> list:
+        """Parse ``data``; deliver and return the decoded messages. Never raises."""
+        self.bytes_in += len(data)
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:        # noqa: BLE001 - a parser fault must not stop the daemon
+            self.parse_errors += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            return []
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.parse_errors += 1
+                continue
+            out.append(m)
+        if out:
+            self.messages_in += len(out)
+            self.last_rx_s = time.monotonic()
+            if self.on_message is not None:
+                for m in out:
+                    try:
+                        self.on_message(m, self)
+                    except Exception:    # noqa: BLE001
+                        self.parse_errors += 1
+                        log.exception("%s: handler failed on %s", self.name, m.get_type())
+        return out
+
+    # -- send ---------------------------------------------------------------------
+    def send(self, msg) -> bool:
+        """Encode and send one message. Returns False when it was dropped."""
+        try:
+            buf = msg.pack(self.mav)
+        except Exception:        # noqa: BLE001
+            self.write_errors += 1
+            log.exception("%s: cannot encode %s", self.name, msg.get_type())
+            return False
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return self.send_bytes(buf)
+
+    def send_bytes(self, buf: bytes) -> bool:
+        if self._closed:
+            self.write_errors += 1
+            return False
+        try:
+            if self._serial is not None:
+                self._serial.write(buf)
+            elif self._transport is None:
+                self.write_errors += 1
+                return False
+            elif self.endpoint.kind == "udpin":
+                if self._peer is None:        # udpin cannot send before it has heard someone
+                    self.write_errors += 1
+                    return False
+                self._transport.sendto(buf, self._peer)
+            elif self.endpoint.kind == "udpout":
+                self._transport.sendto(buf)
+            else:
+                self._transport.write(buf)
+        except Exception:        # noqa: BLE001 - a write error is counted, never raised
+            self.write_errors += 1
+            return False
+        self.bytes_out += len(buf)
+        self.messages_out += 1
+        return True
+
+    # -- lifecycle ----------------------------------------------------------------
+    async def open(self) -> None:
+        """Open the transport. UDP and serial fail at once on error; TCP keeps retrying."""
+        loop = asyncio.get_running_loop()
+        ep = self.endpoint
+        if ep.kind == "udpout":
+            self._transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagram(self), remote_addr=(ep.host, ep.port))
+            self.connected = True
+        elif ep.kind == "udpin":
+            self._transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagram(self), local_addr=(ep.host, ep.port))
+            self.connected = True
+        elif ep.kind == "tcp":
+            self._reconnect_task = asyncio.ensure_future(self._tcp_keepalive())
+        else:
+            self._open_serial(loop)
+
+    def _open_serial(self, loop) -> None:
+        import serial  # pyserial
+
+        ser = serial.Serial(self.endpoint.device, self.endpoint.baud, timeout=0, write_timeout=0)
+        self._serial = ser
+        fd = ser.fileno()
+        os.set_blocking(fd, False)
+
+        def _readable():
+            try:
+                data = os.read(fd, 4096)
+            except BlockingIOError:
+                return
+            except OSError:
+                self.parse_errors += 1
+                return
+            if data:
+                self.feed(data)
+
+        loop.add_reader(fd, _readable)
+        self.connected = True
+
+    async def _tcp_keepalive(self) -> None:
+        loop = asyncio.get_running_loop()
+        ep = self.endpoint
+        while not self._closed:
+            if self._transport is None:
+                try:
+                    self._transport, _ = await loop.create_connection(lambda: _Stream(self), ep.host, ep.port)
+                    self.connected = True
+                    log.info("%s: tcp connected to %s:%d", self.name, ep.host, ep.port)
+                except OSError as exc:
+                    log.debug("%s: tcp connect failed: %s", self.name, exc)
+            await asyncio.sleep(self.retry_s)
+
+    def _lost(self) -> None:
+        self._transport = None
+        self.connected = False
+
+    def close(self) -> None:
+        self._closed = True
+        if self._reconnect_task is not None:
+            self._reconnect_task.cancel()
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+        if self._serial is not None:
+            try:
+                asyncio.get_running_loop().remove_reader(self._serial.fileno())
+            except (RuntimeError, ValueError, OSError):
+                pass
+            self._serial.close()
+            self._serial = None
+        self.connected = False
+
+
+class _Datagram(asyncio.DatagramProtocol):
+    def __init__(self, link: MavLink):
+        self.link = link
+
+    def datagram_received(self, data, addr):
+        if self.link.endpoint.kind == "udpin":
+            self.link._peer = addr
+        self.link.feed(data)
+
+    def error_received(self, exc):          # e.g. ICMP port unreachable: peer not up yet
+        self.link.write_errors += 1
+
+
+class _Stream(asyncio.Protocol):
+    def __init__(self, link: MavLink):
+        self.link = link
+
+    def data_received(self, data):
+        self.link.feed(data)
+
+    def connection_lost(self, exc):
+        self.link._lost()
+
+
+async def open_link(text: str, src_system: int, src_component: int, *, name: str, key: str,
+                    on_message: Callable | None = None) -> MavLink:
+    """Parse ``text`` and open the link."""
+    link = MavLink(parse_connection(text, key=key), src_system, src_component, name=name,
+                   on_message=on_message)
+    await link.open()
+    return link
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free now (for tests and benchmarks)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

@@ -1,0 +1,318 @@
+"""The daemon's pure decision step (mav_bridge/daemon/decision.py), no sockets.
+
+Sites are built in real projected frames (mav_bridge.geo.LocalFrame) so the
+grid -> TRUE north conversion is exercised where it matters: a UTM zone far
+from its central meridian at high latitude (meridian convergence ~4.7 deg).
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance import Region
+from mav_bridge.daemon.decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track,
+                                        assign_eq22, decide, law_functions, make_setpoint, rank_boats)
+from mav_bridge.geo import GEOD, LocalFrame
+
+V_R = 10.0
+V_I = 15.0
+
+
+def _site(frame: LocalFrame, lon0, lat0, length_m=1000.0, depth_m=800.0, bearing_deg=60.0):
+    """S: a geodesic-ish straight line from (lon0, lat0) on bearing ``bearing_deg``; R: the
+    rectangle on its left (water side), built in the frame's metres."""
+    x0, y0 = (float(v) for v in frame.to_local(lon0, lat0))
+    lon1, lat1, _ = GEOD.fwd(lon0, lat0, bearing_deg, length_m)
+    x1, y1 = (float(v) for v in frame.to_local(lon1, lat1))
+    p1, p2 = np.array([x0, y0]), np.array([x1, y1])
+    t = (p2 - p1) / np.hypot(*(p2 - p1))
+    nrm = np.array([-t[1], t[0]])
+    ring = [p1, p2, p2 + depth_m * nrm, p1 + depth_m * nrm]
+    return Region(ring, [p1, p2]), (lon1, lat1)
+
+
+@pytest.fixture(scope="module")
+def polar():
+    """UTM 33N (central meridian 15 E) at 70 N, 20 E: convergence about 4.7 degrees."""
+    frame = LocalFrame("EPSG:32633")
+    region, end = _site(frame, 20.0, 70.0)
+    return frame, region, end
+
+
+def _cfg(frame, region, *, u=0.0, sysid=1, law=None, **kw):
+    speeds = (lambda c, x: np.full(len(c), u)) if law is None else law[0]
+    patrol = (lambda n: (2 * np.arange(1, n + 1) - 1) * region.boundary.length_m / (2 * n)) if law is None else law[1]
+    margin = None if law is None else law[2]
+    return DecisionConfig(region=region, frame=frame, own_sysid=sysid, v_r_m_s=V_R, v_i_m_s=V_I,
+                          speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, **kw)
+
+
+def _fix(frame, xy, t, vn=0.0, ve=0.0):
+    lon, lat = frame.to_lonlat(xy[0], xy[1])
+    return Fix(float(lon), float(lat), vn, ve, t)
+
+
+def _water_point(region, s_m, off_m):
+    b = region.boundary
+    t = b.tangent_at(s_m)
+    return b.point_at(s_m) + off_m * np.array([-t[1], t[0]])
+
+
+def _true_bearing_deg(vn, ve):
+    return math.degrees(math.atan2(ve, vn)) % 360.0
+
+
+# -- setpoint conversion ---------------------------------------------------------------
+
+def test_along_track_command_points_along_S_in_true_north(polar):
+    """DESIGN sec. 4: grid directions are converted to TRUE north. A boat on S asked for +v_r
+    must head along S's true (geodesic) bearing, not its grid bearing (they differ ~4.7 deg)."""
+    frame, region, (lon1, lat1) = polar
+    cfg = _cfg(frame, region, u=V_R)
+    p = region.boundary.point_at(200.0)
+    d = decide(cfg, Inputs(10.0, _fix(frame, p, 10.0), {}, {1: _track(frame, region, 500.0, 300.0, 10.0)}))
+    cmd = d.command
+    assert cmd.kind == "velocity" and cmd.posture == "intercept"
+    assert 0.999 * V_R <= math.hypot(cmd.vn_m_s, cmd.ve_m_s) <= V_R    # UTM scale factor ~0.9996
+    lon, lat = frame.to_lonlat(p[0], p[1])
+    fwd, _, _ = GEOD.inv(float(lon), float(lat), lon1, lat1)
+    got = _true_bearing_deg(cmd.vn_m_s, cmd.ve_m_s)
+    assert abs((got - fwd % 360.0 + 180) % 360 - 180) < 0.05
+    grid_bearing = math.degrees(math.atan2(*region.boundary.tangent_at(200.0))) % 360
+    assert abs(grid_bearing - got) > 3.0       # the conversion matters here
+
+
+def _track(frame, region, s_m, off_m, t, mmsi=503000001):
+    xy = _water_point(region, s_m, off_m)
+    lon, lat = frame.to_lonlat(xy[0], xy[1])
+    return Track(mmsi, float(lon), float(lat), 0.0, 0.0, t)
+
+
+def test_cross_track_pulls_boat_back_onto_S(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, cross_track_gain_per_s=0.5)
+    p = _water_point(region, 400.0, 6.0)              # 6 m off S, no along-track demand
+    kind, v, hold, u = make_setpoint(cfg, p, 400.0, 0.0)
+    foot = region.boundary.point_at(400.0)
+    assert kind == "velocity" and u == 0.0
+    np.testing.assert_allclose(v, 0.5 * (foot - p), atol=1e-9)
+
+
+def test_speed_capped_at_v_r(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, cross_track_gain_per_s=2.0)
+    p = _water_point(region, 500.0, 50.0)             # far off S and full along-track demand
+    kind, v, _, _ = make_setpoint(cfg, p, 500.0, V_R)
+    assert kind == "velocity"
+    assert np.hypot(*v) == pytest.approx(V_R)
+
+
+def test_never_past_the_ends_of_S(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, period_s=0.1)
+    L = region.boundary.length_m
+    _, v, _, u = make_setpoint(cfg, region.boundary.point_at(L - 0.3), L - 0.3, V_R)
+    assert u == pytest.approx(3.0)                    # 0.3 m left in one 0.1 s period
+    kind, v, hold, u = make_setpoint(cfg, region.boundary.point_at(0.0), 0.0, -V_R)
+    assert kind == "position" and u == 0.0            # at P1 asked to go further: hold at P1
+    np.testing.assert_allclose(hold, region.boundary.point_at(0.0))
+
+
+@settings(max_examples=150, deadline=None)
+@given(s=st.floats(0.0, 1000.0), off=st.floats(-3.0, 60.0), u=st.floats(-V_R, V_R),
+       gain=st.floats(0.0, 3.0))
+def test_command_never_leaves_R_within_a_period(s, off, u, gain):
+    """DESIGN sec. 4: the command never points out of the water polygon. From a boat in R the
+    segment it would travel in one period stays in R; from a boat just outside R (GPS noise on
+    the land side of S) the command brings it closer to S. Speed never exceeds v_r."""
+    frame, region = _TENT
+    cfg = _cfg(frame, region, cross_track_gain_per_s=gain, period_s=0.5)
+    s = min(s, region.boundary.length_m)
+    p = _water_point(region, s, off)
+    kind, v, hold, _ = make_setpoint(cfg, p, s, u)
+    assert np.hypot(*v) <= V_R + 1e-9
+    if kind == "position":
+        assert region.contains(hold)
+        return
+    q = p + v * cfg.period_s
+    if region.contains(p):
+        assert region.segments_inside(p, q)[0]
+    else:
+        foot = region.boundary.point_at(region.boundary.arclength_of(p))
+        assert region.contains(q) or np.hypot(*(q - foot)) < np.hypot(*(p - foot))
+
+
+def _tent_site():
+    """A V-shaped S (its corner a convex corner of R) in a local aeqd frame: past the corner
+    the tangent of the first edge points out of R, so the chord fallback is exercised."""
+    frame = LocalFrame.centred(10.0, 60.0)
+    s_xy = np.array([[0.0, 0.0], [500.0, -150.0], [1000.0, 0.0]])
+    ring = np.array([[0.0, 0.0], [500.0, -150.0], [1000.0, 0.0], [1000.0, 800.0], [0.0, 800.0]])
+    return frame, Region(ring, s_xy)
+
+
+_TENT = _tent_site()
+
+
+def test_corner_of_tent_uses_the_chord():
+    frame, region = _TENT
+    cfg = _cfg(frame, region, period_s=1.0, cross_track_gain_per_s=0.0)
+    s = region.boundary.vertex_s_m[1] - 2.0           # 2 m before the corner, heading past it
+    p = region.boundary.point_at(s) + np.array([0.0, 0.01])
+    kind, v, _, _ = make_setpoint(cfg, p, s, V_R)
+    t_in = region.boundary.tangent_at(s)
+    assert kind == "velocity"
+    assert region.segments_inside(p, p + v * cfg.period_s)[0]
+    assert not region.segments_inside(p, p + V_R * t_in * cfg.period_s)[0]   # the plain tangent would leave R
+
+
+def test_hold_still_is_a_position_target_on_ardupilot_and_zero_on_px4(polar):
+    """ArduPilot turns (0, 0) into "stop and face north" (DESIGN sec. 7): hold with a position."""
+    frame, region, _ = polar
+    p = region.boundary.point_at(300.0)
+    ap = _cfg(frame, region, u=0.0)
+    d = decide(ap, Inputs(5.0, _fix(frame, p, 5.0), {}, {7: _track(frame, region, 500, 300, 5.0, 7)}))
+    assert d.command.kind == "position"
+    lon, lat = frame.to_lonlat(p[0], p[1])
+    assert d.command.lat_deg == pytest.approx(float(lat), abs=1e-7)
+    assert d.command.lon_deg == pytest.approx(float(lon), abs=1e-7)
+    px4 = _cfg(frame, region, u=0.0, hold_with_position=False)
+    d = decide(px4, Inputs(5.0, _fix(frame, p, 5.0), {}, {7: _track(frame, region, 500, 300, 5.0, 7)}))
+    assert d.command.kind == "velocity"
+    assert math.hypot(d.command.vn_m_s, d.command.ve_m_s) < 1e-6
+
+
+# -- ranking, team-mates, stale inputs -----------------------------------------------------
+
+def test_rank_boats_orders_by_arc_length_then_sysid():
+    frame, region = _TENT
+    b = region.boundary
+    pos = {5: b.point_at(800.0), 1: b.point_at(100.0), 3: b.point_at(100.0), 2: b.point_at(450.0)}
+    order, c, rank = rank_boats(b, 3, pos)
+    assert order == (1, 3, 2, 5)
+    assert rank == 1
+    np.testing.assert_allclose(c, [100, 100, 450, 800], atol=1e-6)
+
+
+def test_lost_and_new_team_mates_change_the_rank(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, sysid=2, mate_timeout_s=3.0)
+    b = region.boundary
+    own = _fix(frame, b.point_at(500.0), 10.0)
+    mates = {1: _fix(frame, b.point_at(100.0), 9.0), 3: _fix(frame, b.point_at(900.0), 9.5)}
+    d1 = decide(cfg, Inputs(10.0, own, mates, {}))
+    assert (d1.command.rank, d1.command.n_boats, d1.command.neighbours) == (2, 3, (1, 3))
+    assert [e.kind for e in d1.events] == ["position", "rank"]
+    # boat 1 falls silent for more than mate_timeout: out of the ranking, we become rank 1
+    own2 = _fix(frame, b.point_at(500.0), 12.4)
+    mates2 = {1: mates[1], 3: _fix(frame, b.point_at(900.0), 12.3)}
+    d2 = decide(cfg, Inputs(12.5, own2, mates2, {}), d1.state)
+    assert (d2.command.rank, d2.command.n_boats, d2.command.neighbours) == (1, 2, (None, 3))
+    assert any(e.kind == "rank" and "lost 1" in e.text for e in d2.events)
+    # a new boat 4 appears below us
+    mates3 = {**mates2, 4: _fix(frame, b.point_at(50.0), 12.5)}
+    d3 = decide(cfg, Inputs(12.6, own2, mates3, {}), d2.state)
+    assert (d3.command.rank, d3.command.n_boats) == (2, 3)
+    assert any("joined 4" in e.text for e in d3.events)
+    # no change: no event
+    d4 = decide(cfg, Inputs(12.7, own2, mates3, {}), d3.state)
+    assert d4.events == ()
+
+
+def test_patrol_holds_the_barrier_point_of_its_rank(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, sysid=2)
+    b = region.boundary
+    L = b.length_m
+    mates = {1: _fix(frame, b.point_at(10.0), 0.0), 3: _fix(frame, b.point_at(990.0), 0.0)}
+    d = decide(cfg, Inputs(0.0, _fix(frame, b.point_at(L / 2), 0.0), mates, {}))
+    assert d.command.posture == "patrol" and d.command.kind == "position"
+    # away from its point the boat is sent toward it along S at up to v_r
+    d = decide(cfg, Inputs(0.0, _fix(frame, b.point_at(L / 2 - 100.0), 0.0), mates, {}))
+    assert d.command.kind == "velocity" and d.command.u_m_s == pytest.approx(V_R)
+
+
+def test_own_position_stale_sends_nothing_and_reports_failsafe(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, own_timeout_s=1.0)
+    own = _fix(frame, region.boundary.point_at(100.0), 0.0)
+    d1 = decide(cfg, Inputs(0.9, own, {}, {}))
+    assert d1.command.kind != "none"
+    d2 = decide(cfg, Inputs(1.2, own, {}, {}), d1.state)
+    assert d2.command == Command("none")
+    assert [e.kind for e in d2.events] == ["failsafe"]
+    d3 = decide(cfg, Inputs(1.3, own, {}, {}), d2.state)
+    assert d3.command.kind == "none" and d3.events == ()
+    d4 = decide(cfg, Inputs(None or 0.0, None, {}, {}))
+    assert d4.command.kind == "none"
+
+
+def test_stale_track_returns_to_patrol_with_an_event(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, u=V_R, track_timeout_s=5.0)
+    own = lambda t: _fix(frame, region.boundary.point_at(100.0), t)  # noqa: E731
+    tr = {42: _track(frame, region, 600.0, 200.0, 0.0, 42)}
+    d1 = decide(cfg, Inputs(4.9, own(4.9), {}, tr))
+    assert d1.command.posture == "intercept" and d1.command.target_mmsi == 42
+    assert any(e.kind == "assigned" for e in d1.events)
+    d2 = decide(cfg, Inputs(5.1, own(5.1), {}, tr), d1.state)
+    assert d2.command.posture == "patrol" and d2.command.target_mmsi is None
+    assert [e.kind for e in d2.events] == ["track_lost"]
+
+
+def test_several_intruders_deterministic_assignment_by_mmsi(polar):
+    """Eq. 22 with ties broken by MMSI order: the same inputs in any dict order give the same target."""
+    frame, region, _ = polar
+    b = region.boundary
+    cfg1 = _cfg(frame, region, u=1.0, sysid=1)
+    mates = {2: _fix(frame, b.point_at(500.0), 0.0), 3: _fix(frame, b.point_at(900.0), 0.0)}
+    own = _fix(frame, b.point_at(100.0), 0.0)
+    near = _track(frame, region, 50.0, 300.0, 0.0, 900)
+    far = _track(frame, region, 950.0, 300.0, 0.0, 100)
+    for tracks in ({900: near, 100: far}, {100: far, 900: near}):
+        assert decide(cfg1, Inputs(0.1, own, mates, tracks)).command.target_mmsi == 900
+    cfg3 = _cfg(frame, region, u=1.0, sysid=3)
+    own3 = _fix(frame, b.point_at(900.0), 0.0)
+    mates3 = {1: own, 2: mates[2]}
+    assert decide(cfg3, Inputs(0.1, own3, mates3, {900: near, 100: far})).command.target_mmsi == 100
+
+
+def test_assign_eq22_single_boat_takes_nearest_to_P1():
+    _, region = _TENT
+    assert assign_eq22(region.boundary, [500.0], [[900, 100], [100, 100]]).tolist() == [1]
+
+
+def test_dead_reckoning_moves_a_track_by_its_velocity(polar):
+    """A 0.5 s old track moving north-east at 10 m/s is used 5 m further on (bounded by
+    max_extrapolation_s)."""
+    frame, region, _ = polar
+    got = {}
+
+    def law(c, x):
+        got["x"] = np.array(x)
+        return np.zeros(len(c))
+
+    cfg = _cfg(frame, region, law=(law, lambda n: np.zeros(n), None))
+    xy = _water_point(region, 500.0, 300.0)
+    lon, lat = (float(v) for v in frame.to_lonlat(*xy))
+    tr = Track(1, lon, lat, 10.0 / math.sqrt(2), 10.0 / math.sqrt(2), 0.0)
+    decide(cfg, Inputs(0.5, _fix(frame, region.boundary.point_at(100.0), 0.5), {}, {1: tr}))
+    moved = got["x"] - xy
+    assert np.hypot(*moved) == pytest.approx(5.0, rel=1e-3)
+
+
+def test_certified_law_through_decide_moves_toward_its_formation_target(polar):
+    """With the real certified law: a lone boat at P1 and an intruder over the middle of S is
+    sent along S toward k a + (1 - k) L/2 at full speed."""
+    frame, region, _ = polar
+    law = law_functions("certified", region, V_R, V_I, dt_s=0.1)
+    cfg = _cfg(frame, region, law=law)
+    d = decide(cfg, Inputs(1.0, _fix(frame, region.boundary.point_at(0.0), 1.0), {},
+                           {5: _track(frame, region, 500.0, 400.0, 1.0, 5)}))
+    assert d.command.posture == "intercept"
+    assert d.command.u_m_s == pytest.approx(V_R)
+    assert math.isfinite(d.command.margin_m)
+    assert d.state == DecisionState(own_fresh=True, posture="intercept", target_mmsi=5, ranked=(1,), rank=1)
