@@ -2,5 +2,30 @@
 
 from .errors import GuidanceError
 from .geometry import Boundary, Region
+from .margin import (
+    DEFAULT_DENSE_SAMPLES,
+    escape_margin,
+    escape_margin_batch,
+    margin_error_bound_m,
+    side_maxima,
+    side_maxima_batch,
+)
+from .paper_law import TIE_TOL_M, paper_law, paper_law_batch, static_barrier
 
-__all__ = ["GuidanceError", "Boundary", "Region"]
+__all__ = [
+    "GuidanceError",
+    "Boundary",
+    "Region",
+    # margin (eq. 6, 10)
+    "side_maxima",
+    "escape_margin",
+    "side_maxima_batch",
+    "escape_margin_batch",
+    "margin_error_bound_m",
+    "DEFAULT_DENSE_SAMPLES",
+    # paper law (eq. 7 / 17)
+    "paper_law",
+    "paper_law_batch",
+    "static_barrier",
+    "TIE_TOL_M",
+]
