@@ -222,8 +222,9 @@ class Daemon:
         self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
 
     # -- logging --------------------------------------------------------------------
-    def event(self, kind: str, text: str, level: int = logging.INFO, **fields) -> None:
-        log.log(level, text, extra={"fields": {**self._log_fields, "event": kind, **fields}})
+    def event(self, tag: str, text: str, level: int = logging.INFO, /, exc_info=False, **fields) -> None:
+        """One structured log line: ``event=tag`` plus the boat's identity and ``fields``."""
+        log.log(level, text, exc_info=exc_info, extra={"fields": {**self._log_fields, "event": tag, **fields}})
 
     def _boot_ms(self) -> int:
         return int((self.clock.now() - self._t0) * 1000) & 0xFFFFFFFF
@@ -372,7 +373,10 @@ class Daemon:
             if last_tick_wall is not None:
                 self.stats.tick_intervals_s.append(wall - last_tick_wall)
             last_tick_wall = wall
-            self._tick(now, telemetry=(k % tele_every == 0))
+            try:
+                self._tick(now, telemetry=(k % tele_every == 0))
+            except Exception:   # noqa: BLE001 - nothing in a tick may stop the stream
+                self.event("error", "control tick failed", logging.ERROR, exc_info=True)
             k += 1
             self.stats.periods += 1
             next_t += period

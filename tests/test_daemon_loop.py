@@ -1,0 +1,258 @@
+"""The daemon's event loop against an in-process fake autopilot over loopback UDP.
+
+Each test runs one daemon (mav_bridge.daemon.app.Daemon) in this process's
+event loop with a fake autopilot (tests/daemon_fake.py) and a UDP sink as the
+team radio, on free ports, at a clock scale of 4 (every rate and timeout 4x
+faster). Assertions are on outcomes (what was sent, in which state), never on
+wall-clock durations.
+"""
+
+import asyncio
+import dataclasses
+import os
+import pathlib
+import pty
+import socket
+
+import pytest
+
+from daemon_fake import GUIDED, HOLD, Capture, FakeAutopilot
+from mav_bridge.config import load_team
+from mav_bridge.daemon.app import POSITION_MASK, VELOCITY_MASK, Daemon, decision_config, settings_from_team
+from mav_bridge.daemon.links import MavLink, mavlink2, parse_connection
+
+SITE = pathlib.Path(__file__).resolve().parent.parent / "configs" / "sydney-heads" / "team.toml"
+SCALE = 4.0
+
+
+@pytest.fixture(scope="module")
+def team():
+    return load_team(SITE)
+
+
+def _run(coro):
+    return asyncio.run(asyncio.wait_for(coro, timeout=60))
+
+
+async def _sleep_sim(dt):
+    await asyncio.sleep(dt / SCALE)
+
+
+async def _until(cond, sim_timeout_s=10.0):
+    """Wait (bounded) until cond() is true; return whether it became true."""
+    for _ in range(int(sim_timeout_s / 0.05)):
+        if cond():
+            return True
+        await _sleep_sim(0.05)
+    return cond()
+
+
+async def _start(team, *, auto=True, flavour="ardupilot", key=None, ap_kw=None, **fake_kw):
+    b1 = team.boats[0]
+    lon, lat = team.site.static_barrier_lonlat(1)[0]
+    ap = FakeAutopilot(b1.sysid, float(lon), float(lat), flavour=flavour, key=key, scale=SCALE, **(ap_kw or {}))
+    ap_port = await ap.start()
+    hub = Capture(key=key)
+    hub_port = await hub.start()
+    s = settings_from_team(team, b1)
+    s = dataclasses.replace(s, autopilot=f"udpout:127.0.0.1:{ap_port}", team_link=f"udpout:127.0.0.1:{hub_port}",
+                            engage_auto=auto, flavour=flavour, signing_key=key)
+    d = Daemon(s, decision_config(team, dataclasses.replace(b1, flavour=flavour)), clock_scale=SCALE, **fake_kw)
+    task = asyncio.ensure_future(d.run(install_signals=False))
+    return d, ap, hub, task
+
+
+async def _stop(d, ap, hub, task):
+    d.stop()
+    rc = await asyncio.wait_for(task, 10)
+    await asyncio.sleep(0.1)          # let the fake read the last datagrams
+    ap.close()
+    hub.close()
+    return rc
+
+
+def _types(msgs):
+    return [m.get_type() for m in msgs]
+
+
+def test_auto_engage_ardupilot_streams_velocity_setpoints(team):
+    """engage = auto: the daemon switches to GUIDED and arms by itself, then streams velocity-only
+    SET_POSITION_TARGET_GLOBAL_INT (frame 5, mask 0x0DC7) or position holds; it publishes its
+    position on the team link and heartbeats as a companion computer."""
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True)
+        assert await _until(lambda: len(ap.setpoints) >= 20)
+        assert ap.guided and ap.armed
+        assert [c.command for _, c in ap.commands[:2]] == [176, 400]
+        hbs = [m for _, m in ap.received if m.get_type() == "HEARTBEAT"]
+        assert hbs and all(m.get_srcComponent() == 191 and m.type == 18 for m in hbs)
+        for _, m in ap.setpoints:
+            assert m.coordinate_frame == 5 and m.type_mask in (VELOCITY_MASK, POSITION_MASK)
+            assert m.target_system == ap.sysid and m.target_component == 1
+        pos = [m for m in hub.messages if m.get_type() == "GLOBAL_POSITION_INT"]
+        assert pos and all(m.get_srcSystem() == ap.sysid for m in pos)
+        st = [m.text for m in hub.messages if m.get_type() == "STATUSTEXT"]
+        assert any("engaged" in t for t in st)
+        nvf = {m.name for m in hub.messages if m.get_type() == "NAMED_VALUE_FLOAT"}
+        assert {"margin", "s_m", "rank", "target"} <= nvf
+        rc = await _stop(d, ap, hub, task)
+        assert rc == 0
+        # shutdown: the boat is held (position target) and, engaged by itself, switched to HOLD
+        assert ap.setpoints[-1][1].type_mask == POSITION_MASK
+        assert ap.custom_mode == HOLD
+    _run(body())
+
+
+def test_manual_waits_for_operator_then_override_stops_within_a_period(team):
+    """engage = manual: no arm or mode command ever; the operator engages; a mode switch by the
+    operator stops the stream at once (no setpoint accepted after the next period), STATUSTEXT
+    says so, and the daemon does not switch back by itself."""
+    async def body():
+        d, ap, hub, task = await _start(team, auto=False)
+        await _sleep_sim(3.0)
+        assert ap.commands == [] or all(c.command == 511 for _, c in ap.commands)
+        assert not [m for _, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"]
+        ap.armed = True
+        ap.operator_mode(GUIDED)
+        assert await _until(lambda: len(ap.setpoints) >= 10)
+        ap.operator_mode(HOLD)
+        t_switch = ap.now()
+        await _sleep_sim(3.0)
+        late = [t for t, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"
+                and t > t_switch + 0.1 + 0.05]
+        assert late == []
+        assert d.engagement.state == "override"
+        assert any("override" in m.text for m in hub.messages if m.get_type() == "STATUSTEXT")
+        assert ap.custom_mode == HOLD and all(c.command == 511 for _, c in ap.commands)
+        # the operator puts it back in GUIDED: the daemon engages again
+        ap.operator_mode(GUIDED)
+        n = len(ap.setpoints)
+        assert await _until(lambda: len(ap.setpoints) > n + 5)
+        assert await _stop(d, ap, hub, task) == 0
+        assert ap.custom_mode == GUIDED         # it did not engage by itself: no HOLD on exit
+    _run(body())
+
+
+def test_own_position_stale_sends_nothing_then_recovers(team):
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True)
+        assert await _until(lambda: len(ap.setpoints) >= 10)
+        ap.send_position = False
+        t_cut = ap.now()
+        await _sleep_sim(3.0)
+        sent = [t for t, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" and t > t_cut + 1.3]
+        assert sent == []
+        assert d.stats.suppressed_stale > 0
+        assert any("stale" in m.text for m in hub.messages if m.get_type() == "STATUSTEXT")
+        ap.send_position = True
+        n = len(ap.setpoints)
+        assert await _until(lambda: len(ap.setpoints) > n + 5)
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())
+
+
+def test_garbage_bytes_do_not_stop_the_setpoint_stream(team):
+    """A bad byte stream on the autopilot link is counted and ignored; setpoints keep flowing."""
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True)
+        assert await _until(lambda: len(ap.setpoints) >= 5)
+        rng = __import__("random").Random(7)
+        good = ap.mav.heartbeat_encode(11, 3, 129, 15, 4).pack(ap.mav)
+        for i in range(200):
+            junk = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+            if i % 3 == 0:
+                junk = b"\xfd" + junk                        # looks like a v2 header
+            if i % 5 == 0:
+                junk = good[: rng.randrange(1, len(good))] + junk   # a truncated real packet
+            ap.transport.sendto(junk, ap.peer)
+            if i % 20 == 0:
+                await asyncio.sleep(0)
+        n = len(ap.setpoints)
+        assert await _until(lambda: len(ap.setpoints) > n + 10)
+        assert d.ap.parse_errors > 0
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())
+
+
+def test_px4_streams_first_then_switches_to_offboard(team):
+    """PX4 refuses OFFBOARD without a setpoint stream: the daemon streams, then asks."""
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True, flavour="px4", ap_kw={"custom_mode": 0x3040000})
+        assert await _until(lambda: ap.guided and len(ap.setpoints) >= 10)
+        t_mode = [t for t, c in ap.commands if c.command == 176][0]
+        first_sp = [t for t, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"][0]
+        assert first_sp < t_mode
+        assert all(m.type_mask == VELOCITY_MASK for _, m in ap.setpoints)    # PX4 holds on zero velocity
+        assert await _stop(d, ap, hub, task) == 0
+        assert ap.custom_mode == 0x3040000      # AUTO.LOITER (Hold) after engaging by itself
+    _run(body())
+
+
+def test_dry_run_sends_no_setpoint_and_no_command(team):
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True, dry_run=True)
+        ap.armed = True
+        ap.operator_mode(GUIDED)
+        await _sleep_sim(3.0)
+        assert not [m for _, m in ap.received if m.get_type() in ("SET_POSITION_TARGET_GLOBAL_INT", "COMMAND_LONG")]
+        assert d.last_command.kind in ("velocity", "position")
+        assert d.engagement.state == "engaged"
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())
+
+
+def test_signed_links_accept_the_daemon_and_refuse_forgeries(team):
+    """MAVLink 2 signing: the fake autopilot (keyed) accepts the daemon's signed setpoints and refuses
+    an unsigned one forged with the same content and ids; the daemon refuses unsigned input."""
+    key = bytes(range(32))
+
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True, key=key)
+        assert await _until(lambda: len(ap.setpoints) >= 10)
+        forger = mavlink2.MAVLink(None, srcSystem=ap.sysid, srcComponent=191)
+        n_before, rej = len(ap.setpoints), ap.rejected
+        forged = forger.set_position_target_global_int_encode(0, ap.sysid, 1, 5, VELOCITY_MASK, 0, 0, 0,
+                                                              -9.0, 0.0, 0, 0, 0, 0, 0, 0).pack(forger)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            for _ in range(20):
+                sock.sendto(forged, ap.transport.get_extra_info("sockname"))
+        await _sleep_sim(0.5)
+        assert ap.rejected >= rej + 20
+        assert all(m.vx != -9.0 for _, m in ap.setpoints[n_before:])
+        assert len(ap.setpoints) > n_before                   # the signed stream goes on
+        # unsigned packets to the daemon are refused too
+        unsigned = mavlink2.MAVLink(None, srcSystem=ap.sysid, srcComponent=1)
+        errs = d.ap.parse_errors
+        ap.transport.sendto(unsigned.heartbeat_encode(11, 3, 0, 4, 4).pack(unsigned), ap.peer)
+        await _sleep_sim(0.5)
+        assert d.ap.parse_errors > errs and d.engagement.state == "engaged"
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())
+
+
+def test_serial_link_over_a_pty():
+    """The serial transport (pyserial) reads and writes MAVLink through a pseudo-terminal."""
+    async def body():
+        master, slave = os.openpty()
+        got = []
+        link = MavLink(parse_connection(f"{os.ttyname(slave)},115200"), 7, 191, name="serial",
+                       on_message=lambda m, _l: got.append(m))
+        await link.open()
+        peer = mavlink2.MAVLink(None, 7, 1)
+        os.write(master, peer.heartbeat_encode(11, 3, 0, 15, 4).pack(peer) + b"\x00\x01garbage")
+        for _ in range(100):
+            if got:
+                break
+            await asyncio.sleep(0.01)
+        assert got and got[0].get_type() == "HEARTBEAT" and got[0].custom_mode == 15
+        link.send(link.mav.statustext_encode(6, b"hello"))
+        await asyncio.sleep(0.05)
+        data = os.read(master, 1024)
+        msgs = peer.parse_buffer(data)
+        assert msgs and msgs[0].get_type() == "STATUSTEXT" and msgs[0].text == "hello"
+        link.close()
+        os.close(master)
+        os.close(slave)
+    tty_ok = hasattr(pty, "openpty")
+    assert tty_ok
+    asyncio.run(asyncio.wait_for(body(), 20))
