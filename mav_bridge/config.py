@@ -595,7 +595,7 @@ def _projected_polygon(rings_ll: list[np.ndarray], frame: LocalFrame, *, file: P
     poly = Polygon(rings_m[0], rings_m[1:])
     if not poly.is_valid:
         reason = shapely.is_valid_reason(poly)
-        m = re.match(r"([A-Za-z ]+)\[([-0-9.eE+]+) ([-0-9.eE+]+)\]", reason)
+        m = re.match(r"([A-Za-z -]+)\[([-0-9.eE+]+) ([-0-9.eE+]+)\]", reason)
         if m:
             lon, lat = frame.to_lonlat(float(m.group(2)), float(m.group(3)))
             kind = m.group(1).strip()
@@ -688,12 +688,11 @@ def _snap_guarded(s_m: np.ndarray, region: Polygon, frame: LocalFrame, *, file: 
                 "across): are longitude and latitude swapped? GeoJSON positions are [longitude, latitude]",
                 file=file, key=feat.label)
         lon, lat = frame.to_lonlat(where[0], where[1])
-        vs = shapely.distance(shapely.points(s_m), LineString(ring))
-        iv = int(np.argmax(vs))
-        vertex = (f"; its farthest vertex is {iv} at {vs[iv]:.2f} m" if vs[iv] > tol_m else "")
+        ends = shapely.distance(region.boundary, shapely.points(s_m[[0, -1]]))
         raise ConfigError(
             f"the guarded line is not on the water polygon's boundary: {d_max:.2f} m off at "
-            f"{_fmt_ll(float(lon), float(lat))}{vertex} (snapping tolerance {tol_m} m)",
+            f"{_fmt_ll(float(lon), float(lat))} (P1 is {ends[0]:.2f} m off, P2 {ends[1]:.2f} m; "
+            f"snapping tolerance {tol_m} m)",
             file=file, key=feat.label)
     rline = LineString(ring)
     t1 = rline.project(Point(s_m[0]))
@@ -815,7 +814,7 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
             frame = LocalFrame(crs)
         except ValueError as exc:
             raise ConfigError(str(exc), file=team_path, key=where_key, value=crs) from None
-    all_ll = np.concatenate([water_rings[0], guarded_ll])
+    all_ll = water_rings[0]
     try:
         err = frame.scale_error(all_ll[:, 0], all_ll[:, 1])
         xy = frame.points_to_local(all_ll)
@@ -836,6 +835,9 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
 
     water = _projected_polygon(water_rings, frame, file=gj_path, feat=water_f, what="Polygon")
     s_m = frame.points_to_local(guarded_ll)
+    if not np.all(np.isfinite(s_m)):
+        raise ConfigError(f"the guarded line lies outside the area of the frame {frame.description}: "
+                          "are longitude and latitude swapped?", file=gj_path, key=guard_f.label)
     s_line = LineString(s_m)
     if not s_line.is_simple:
         segs = [LineString(s_m[i:i + 2]) for i in range(len(s_m) - 1)]
