@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from guidance import Region
 from mav_bridge.daemon.decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track,
-                                        assign_eq22, decide, law_functions, make_setpoint, rank_boats)
+                                        decide, law_functions, make_setpoint, rank_boats)
 from mav_bridge.geo import GEOD, LocalFrame
 
 V_R = 10.0
@@ -46,8 +46,9 @@ def _cfg(frame, region, *, u=0.0, sysid=1, law=None, **kw):
     speeds = (lambda c, x: np.full(len(c), u)) if law is None else law[0]
     patrol = (lambda n: (2 * np.arange(1, n + 1) - 1) * region.boundary.length_m / (2 * n)) if law is None else law[1]
     margin = None if law is None else law[2]
+    team_fn = None if law is None or len(law) < 4 else law[3]
     return DecisionConfig(region=region, frame=frame, own_sysid=sysid, v_r_m_s=V_R, v_i_m_s=V_I,
-                          speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, **kw)
+                          speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, team_fn=team_fn, **kw)
 
 
 def _fix(frame, xy, t, vn=0.0, ve=0.0):
@@ -263,26 +264,41 @@ def test_stale_track_returns_to_patrol_with_an_event(polar):
     assert [e.kind for e in d2.events] == ["track_lost"]
 
 
-def test_several_intruders_deterministic_assignment_by_mmsi(polar):
-    """Eq. 22 with ties broken by MMSI order: the same inputs in any dict order give the same target."""
+def test_several_intruders_paper_rule_eq22_keyed_by_mmsi(polar):
+    """Several intruders, paper law: boat 1 answers the intruder nearest P1, boat n the one farthest
+    (eq. 22, guidance.assign); tracks are keyed by MMSI, so the dict order does not matter."""
     frame, region, _ = polar
     b = region.boundary
-    cfg1 = _cfg(frame, region, u=1.0, sysid=1)
-    mates = {2: _fix(frame, b.point_at(500.0), 0.0), 3: _fix(frame, b.point_at(900.0), 0.0)}
-    own = _fix(frame, b.point_at(100.0), 0.0)
+    law = law_functions("paper", region, V_R, V_I, delta_m=1.0, dt_s=0.1)
+    pos = {1: b.point_at(100.0), 2: b.point_at(500.0), 3: b.point_at(900.0)}
     near = _track(frame, region, 50.0, 300.0, 0.0, 900)
     far = _track(frame, region, 950.0, 300.0, 0.0, 100)
-    for tracks in ({900: near, 100: far}, {100: far, 900: near}):
-        assert decide(cfg1, Inputs(0.1, own, mates, tracks)).command.target_mmsi == 900
-    cfg3 = _cfg(frame, region, u=1.0, sysid=3)
-    own3 = _fix(frame, b.point_at(900.0), 0.0)
-    mates3 = {1: own, 2: mates[2]}
-    assert decide(cfg3, Inputs(0.1, own3, mates3, {900: near, 100: far})).command.target_mmsi == 100
+    got = {}
+    for sysid in (1, 3):
+        cfg = _cfg(frame, region, sysid=sysid, law=law)
+        own = _fix(frame, pos[sysid], 0.0)
+        mates = {k: _fix(frame, v, 0.0) for k, v in pos.items() if k != sysid}
+        for tracks in ({900: near, 100: far}, {100: far, 900: near}):
+            d = decide(cfg, Inputs(0.1, own, mates, tracks))
+            got.setdefault(sysid, set()).add(d.command.target_mmsi)
+            assert d.state.plan is not None and d.state.plan.rule == "paper22"
+    assert got == {1: {900}, 3: {100}}
 
 
-def test_assign_eq22_single_boat_takes_nearest_to_P1():
-    _, region = _TENT
-    assert assign_eq22(region.boundary, [500.0], [[900, 100], [100, 100]]).tolist() == [1]
+def test_several_intruders_certified_plan_is_kept_between_steps(polar):
+    """Certified law with two intruders: our contiguous-group plan (guidance.assign_ours); the
+    previous plan is carried in the decision state for its hysteresis."""
+    frame, region, _ = polar
+    b = region.boundary
+    law = law_functions("certified", region, V_R, V_I, dt_s=0.1)
+    cfg = _cfg(frame, region, sysid=1, law=law)
+    mates = {2: _fix(frame, b.point_at(500.0), 0.0), 3: _fix(frame, b.point_at(900.0), 0.0)}
+    tracks = {7: _track(frame, region, 100.0, 300.0, 0.0, 7), 8: _track(frame, region, 900.0, 300.0, 0.0, 8)}
+    d1 = decide(cfg, Inputs(0.1, _fix(frame, b.point_at(100.0), 0.1), mates, tracks))
+    assert d1.command.target_mmsi == 7 and d1.state.plan.rule == "ours"
+    d2 = decide(cfg, Inputs(0.2, _fix(frame, b.point_at(100.0), 0.2), mates, tracks), d1.state)
+    assert d2.command.target_mmsi == 7
+    np.testing.assert_allclose(d2.state.plan.target_s_m, d1.state.plan.target_s_m)
 
 
 def test_dead_reckoning_moves_a_track_by_its_velocity(polar):

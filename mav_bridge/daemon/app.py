@@ -113,29 +113,18 @@ def decision_config(team, boat) -> DecisionConfig:
     """The decision step's configuration from a loaded team file (``mav_bridge.config``)."""
     t, th, site = team.team, team.threat, team.site
     rate = float(t.setpoint_rate_hz)
-    speeds, patrol, margin = law_functions(t.law, site.region, float(t.v_r_m_s), float(th.v_i_m_s),
+    speeds, patrol, margin, team_fn = law_functions(t.law, site.region, float(t.v_r_m_s), float(th.v_i_m_s),
                                            delta_m=float(getattr(t, "delta_m", 0.0)),
                                            min_spacing_m=float(getattr(t, "min_spacing_m", 0.0)),
                                            dt_s=1.0 / rate)
-    assign = _assign_hook()
-    kw = {} if assign is None else {"assign_fn": assign}
     return DecisionConfig(
         region=site.region, frame=site.frame, own_sysid=int(boat.sysid),
         v_r_m_s=float(t.v_r_m_s), v_i_m_s=float(th.v_i_m_s),
-        speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, law=t.law,
+        speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, team_fn=team_fn, law=t.law,
         period_s=1.0 / rate, own_timeout_s=float(t.own_timeout_s), mate_timeout_s=float(t.mate_timeout_s),
         track_timeout_s=float(th.track_timeout_s),
         cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),
-        hold_with_position=(boat.flavour != "px4"), **kw)
-
-
-def _assign_hook():
-    """guidance.assign's rule when it exists (the paper's eq. 22 is the fallback in decision)."""
-    try:
-        from guidance import assign as _a
-    except ImportError:
-        return None
-    return getattr(_a, "assign", None)
+        hold_with_position=(boat.flavour != "px4"))
 
 
 def settings_from_team(team, boat) -> DaemonSettings:
@@ -390,7 +379,8 @@ class Daemon:
     def _tick(self, now: float, *, telemetry: bool) -> None:
         """One control period: decide, engage, stream, report. Never raises."""
         try:
-            d = decide(self.dcfg, Inputs(now, self.own, dict(self.mates), dict(self.tracks)), self.state)
+            d = decide(self.dcfg, Inputs(now, self.own, dict(self.mates), dict(self.tracks), want_margin=telemetry),
+                       self.state)
         except Exception:   # noqa: BLE001 - a fault in the law must not kill the stream
             self.event("error", "decision step failed: not commanding", logging.ERROR, exc_info=True)
             d = None

@@ -14,9 +14,12 @@ What it does (DESIGN sec. 2-4):
 2. Ranking. Own and fresh team-mate positions are projected onto S with the
    site's local frame; rank = position in arc-length order (ties by system id),
    neighbours = the adjacent fresh boats.
-3. Guidance. With a fresh intruder track, the assignment hook picks the
-   intruder this boat answers (default: the paper's eq. 22) and the law gives
-   the along-track speed u_i of every ranked boat. Without one, the law's patrol
+3. Guidance. With one fresh intruder track the law gives the along-track
+   speed u_i of every ranked boat. With several, the assignment hook
+   (``team_fn``: guidance.assign, the paper's eq. 22 for the paper law, our
+   contiguous-group plan for the certified law, tracks ordered by MMSI so
+   every boat computes the same plan) says which intruder each boat answers
+   and its speed. Without one, the law's patrol
    posture: the static barrier c_i = (2i - 1) L / (2n) for the paper law, the
    formation about L/2 for the certified law (sec. 3).
 4. Setpoint. u_i along S's tangent plus a cross-track term pulling the boat
@@ -36,7 +39,7 @@ import numpy as np
 
 __all__ = [
     "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
-    "Decision", "decide", "rank_boats", "assign_eq22", "make_setpoint",
+    "Decision", "decide", "rank_boats", "make_setpoint", "law_functions",
 ]
 
 #: c (n,), x (2,) -> u (n,): along-track speeds of all ranked boats against intruder x
@@ -45,49 +48,9 @@ SpeedsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 PatrolFn = Callable[[int], np.ndarray]
 #: c (n,), x (2,) -> (margin_m, worst_s_m)
 MarginFn = Callable[[np.ndarray, np.ndarray], tuple]
-#: (boundary, c (n,), intruders (m, 2)) -> index of the intruder each boat answers (n,)
-AssignFn = Callable[[Any, np.ndarray, np.ndarray], np.ndarray]
-
-
-def assign_eq22(boundary, c_m, intruders_xy) -> np.ndarray:
-    """Which intruder each boat answers: the paper's rule (eq. 21-22).
-
-    Boat 1 answers the intruder nearest P1, boat n the one farthest from P1, any
-    other boat the intruder whose distance to P1 is nearest its own distance to
-    P1. The paper leaves the distances open; we use straight-line distances to
-    P1 for the intruders and |F(c_i) - P1| for the boats. Ties go to the lowest
-    intruder index (the caller orders intruders by MMSI), so the rule is
-    deterministic.
-
-    Parameters
-    ----------
-    boundary : guidance.Boundary
-    c_m : array_like, shape (n,)
-        Arc lengths of the ranked boats, ascending.
-    intruders_xy : array_like, shape (m, 2)
-
-    Returns
-    -------
-    numpy.ndarray of int, shape (n,)
-
-    Examples
-    --------
-    >>> from guidance import Boundary
-    >>> b = Boundary([[0, 0], [100, 0]])
-    >>> assign_eq22(b, [10, 50, 90], [[80, 30], [20, 30]]).tolist()
-    [1, 1, 0]
-    """
-    c = np.atleast_1d(np.asarray(c_m, dtype=float))
-    x = np.asarray(intruders_xy, dtype=float).reshape(-1, 2)
-    p1 = boundary.p1
-    d_int = np.hypot(x[:, 0] - p1[0], x[:, 1] - p1[1])
-    pts = boundary.point_at(c)
-    d_boat = np.hypot(pts[:, 0] - p1[0], pts[:, 1] - p1[1])
-    out = np.argmin(np.abs(d_boat[:, None] - d_int[None, :]), axis=1)
-    out[0] = int(np.argmin(d_int))
-    if c.size > 1:
-        out[-1] = int(np.argmax(d_int))
-    return out
+#: (c (n,), intruders (m, 2), ids (m,), previous plan) -> (u (n,), intruder index per boat (n,), plan)
+#: the several-intruder hook (guidance.assign: paper eq. 22 for the paper law, ours for the certified law)
+TeamFn = Callable[[np.ndarray, np.ndarray, np.ndarray, Any], tuple]
 
 
 @dataclass(frozen=True)
@@ -107,7 +70,7 @@ class DecisionConfig:
     speeds_fn: SpeedsFn
     patrol_fn: PatrolFn
     margin_fn: MarginFn | None = None
-    assign_fn: AssignFn = assign_eq22
+    team_fn: TeamFn | None = None       # several intruders; None: every boat answers the lowest MMSI
     law: str = "certified"
     period_s: float = 0.1               # setpoint period
     own_timeout_s: float = 1.0
@@ -149,6 +112,7 @@ class Inputs:
     own: Fix | None
     mates: Mapping[int, Fix] = field(default_factory=dict)
     tracks: Mapping[int, Track] = field(default_factory=dict)
+    want_margin: bool = True            # compute the escape margin (telemetry; costs time)
 
 
 @dataclass(frozen=True)
@@ -182,6 +146,7 @@ class DecisionState:
     target_mmsi: int | None = None
     ranked: tuple = ()                  # sysids in arc-length order
     rank: int = 0
+    plan: Any = field(default=None, compare=False)   # the last several-intruder plan (hysteresis)
 
 
 @dataclass(frozen=True)
@@ -355,18 +320,23 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     fresh = sorted((mmsi, t) for mmsi, t in inputs.tracks.items() if now - t.t_s <= cfg.track_timeout_s)
     margin_m = worst_s = math.nan
     target = None
+    plan = None
     if fresh:
         xs = np.array([_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg)
                        for _, t in fresh])
-        which = np.asarray(cfg.assign_fn(b, c, xs), dtype=int).reshape(-1)
-        k = int(which[rank])
-        target = fresh[k][0]
-        x = xs[k]
-        u_all = np.asarray(cfg.speeds_fn(c, x), dtype=float).reshape(-1)
-        u = float(u_all[rank])
+        ids = np.array([mmsi for mmsi, _ in fresh], dtype=np.int64)
+        if len(fresh) == 1 or cfg.team_fn is None:
+            k = 0
+            u_all = np.asarray(cfg.speeds_fn(c, xs[0]), dtype=float).reshape(-1)
+        else:
+            u_all, which, plan = cfg.team_fn(c, xs, ids, prev.plan)
+            k = int(np.asarray(which).reshape(-1)[rank])
+        target = fresh[k][0] if k >= 0 else None
+        x = xs[k] if k >= 0 else None
+        u = float(np.asarray(u_all, dtype=float).reshape(-1)[rank])
         kind, v, hold_xy, u = make_setpoint(cfg, p, float(c[rank]), u, hold_s_m=float(c[rank]) + u * cfg.period_s)
         posture = "intercept"
-        if cfg.margin_fn is not None:
+        if cfg.margin_fn is not None and x is not None and inputs.want_margin:
             margin_m, worst_s = (float(v_) for v_ in cfg.margin_fn(c, x))
     else:
         targets = np.asarray(cfg.patrol_fn(n), dtype=float).reshape(-1)
@@ -394,7 +364,8 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         cmd = Command("velocity", vn, ve)
     cmd = replace(cmd, posture=posture, s_m=float(c[rank]), u_m_s=u, rank=rank + 1, n_boats=n,
                   neighbours=neighbours, target_mmsi=target, margin_m=margin_m, worst_s_m=worst_s)
-    state = DecisionState(own_fresh=True, posture=posture, target_mmsi=target, ranked=order, rank=rank + 1)
+    state = DecisionState(own_fresh=True, posture=posture, target_mmsi=target, ranked=order, rank=rank + 1,
+                          plan=plan)
     return Decision(cmd, state, tuple(events))
 
 
@@ -406,8 +377,15 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
     barrier c_i = (2i - 1) L / (2n) (sec. 4.3). ``certified``: DESIGN sec. 3,
     ``dt_s`` its control step; patrol in the formation about L/2,
     c_i* = k L/2 + (1 - k) b_i, k = min(v_r / v_i, 1). The margin is the escape
-    margin W (eq. 10) and its worst point.
+    margin W (eq. 10) and its worst point. Several intruders: guidance.assign,
+    ``assign_paper22`` (eq. 21-22) for the paper law, ``assign_ours`` (with its
+    hysteresis on the previous plan) for the certified law.
+
+    Returns
+    -------
+    (speeds_fn, patrol_fn, margin_fn, team_fn)
     """
+    from guidance import assign as _assign
     from guidance.margin import escape_margin
 
     def margin_fn(c, x):
@@ -433,4 +411,15 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
             return certified_patrol_targets(region, n, v_r_m_s, v_i_m_s)
     else:
         raise ValueError(f"team.law: unknown law {kind!r} (certified | paper)")
-    return speeds_fn, patrol_fn, margin_fn
+
+    def team_fn(c, xs, ids, previous):
+        if kind == "paper":
+            plan = _assign.assign_paper22(region, c, xs, ids=ids)
+        else:
+            prev = previous if getattr(previous, "rule", None) == "ours" else None
+            plan = _assign.assign_ours(region, c, xs, v_r_m_s, v_i_m_s, ids=ids, previous=prev)
+        u = _assign.team_velocity(region, c, xs, v_r_m_s, v_i_m_s, plan, dt=dt_s, delta_m=delta_m,
+                                  min_spacing_m=min_spacing_m)
+        return u, plan.intruder, plan
+
+    return speeds_fn, patrol_fn, margin_fn, team_fn
