@@ -1,0 +1,443 @@
+"""Intruder policies: the adversary suite a law is judged against (DESIGN sec. 3).
+
+Every policy moves the intruder at most V_I, stays in R (it routes through
+R's reflex vertices when the straight way leaves a non-convex R), and ends
+its run on S. Policies are deterministic functions of their seed and of what
+they observed (the intruder position and the boats' arc lengths at each
+call); the only memory an attacker keeps is what it decided (its aim point,
+its phase, its slide direction) and the previous boat positions (to see
+which way a boat is heading).
+
+``make_attacker(name, region, v_i, eps_m, rng_seed, v_r=..., dt_s=..., **params)``
+returns an object with
+
+- ``velocity(t_s, x, c_boats) -> (vx, vy)``: one scenario, one step (for an
+  external actor such as the mock's intruder, called every simulated step);
+- ``velocity_batch(t_s, X, C) -> V``: B scenarios at once (the batch
+  simulator), X (B, 2), C (B, n), V (B, 2); ``rng_seed`` is then an array of B
+  seeds.
+
+Policies (DESIGN sec. 3):
+
+straight
+    At the first call aim at the worst point of S (argmax of g, eq. 10) and go
+    straight to it: the necessity attacker. It escapes whenever W(t0) > eps.
+greedy
+    Re-aim at the current worst point at every call.
+slide
+    Drive to just inside S (``standoff_m``, default 0.05 m, above the foot),
+    then run along S, away from the way the nearest boat is heading (if it
+    is still: away from it; tie: toward the farther end), and cross as soon
+    as W > eps (straight to the worst point then) or at an end of S.
+feint
+    Aim at one end of S (``first`` = "p1" | "p2"; default: chosen by the
+    seed), and switch to the other end at time ``switch_t_s`` after the
+    first call, or (default) once the remaining distance to the first end
+    is ``switch_fraction`` (default 0.5) of the initial one.
+waypoints
+    Visit ``waypoints`` [[x, y], ...] in order at V_I (the paper's a -> b -> c
+    -> d), then cross at the last one (its projection on S when the last
+    waypoint is not on S).
+random
+    A new heading every ``hold_s`` (default 1 s) drawn from the seed, plus a
+    drift toward the nearest point of S of weight ``drift`` (default 0.7);
+    a step that would leave R goes toward S instead.
+
+Examples
+--------
+>>> from guidance.geometry import Region
+>>> r = Region([[0, 0], [100, 0], [100, 80], [0, 80]], [[0, 0], [100, 0]])
+>>> a = make_attacker("straight", r, 4.2, 0.0, 1, v_r=3.0, dt_s=0.1)
+>>> vx, vy = a.velocity(0.0, (50.0, 50.0), [50.0])   # worst point: an end of S
+>>> round(float(np.hypot(vx, vy)), 9)
+4.2
+>>> make_attacker("slide", r, 4.2, 0.0, 1, v_r=3.0, standof_m=1.0)
+Traceback (most recent call last):
+...
+guidance.errors.GuidanceError: attacker 'slide': unknown parameter 'standof_m' (accepted: standoff_m)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._kernels import margin_many, u01
+from .errors import GuidanceError
+
+__all__ = ["ATTACKERS", "Attacker", "make_attacker", "attacker_parameters", "inward_normals"]
+
+#: names of the policies, in the order the suite runs them
+ATTACKERS = ("straight", "greedy", "slide", "feint", "waypoints", "random")
+
+_STREAM_FEINT = 11
+_STREAM_RANDOM = 12
+
+
+def inward_normals(region) -> np.ndarray:
+    """Unit normal of each edge of S pointing into R, shape (E, 2)."""
+    bd = region.boundary
+    left = np.column_stack([-bd.edge_units[:, 1], bd.edge_units[:, 0]])
+    mids = 0.5 * (bd.vertices[:-1] + bd.vertices[1:])
+    step = np.minimum(bd.edge_lengths_m, region.size_m) * 1e-4
+    ok = region.contains(mids + step[:, None] * left) & ~region.contains(mids - step[:, None] * left)
+    return np.where(ok[:, None], left, -left)
+
+
+def _unit(D):
+    d = np.hypot(D[:, 0], D[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        U = np.where(d[:, None] > 0, D / d[:, None], 0.0)
+    return U, d
+
+
+class Attacker:
+    """A batch of B intruder policies of one kind (see the module docstring).
+
+    Build it with :func:`make_attacker`. ``rng_seed`` is an int (B = 1) or an
+    array of B seeds. The first call fixes t0 and the batch size.
+    """
+
+    name = "?"
+    PARAMS: dict[str, object] = {}
+
+    def __init__(self, region, v_i, eps_m, rng_seed, *, v_r, dt_s=None, **params):
+        v_i = float(v_i)
+        v_r = float(v_r)
+        if not (v_i > 0 and math.isfinite(v_i)):
+            raise GuidanceError(f"attacker {self.name!r}: v_i must be > 0 m/s (got {v_i!r})")
+        if not (v_r > 0 and math.isfinite(v_r)):
+            raise GuidanceError(f"attacker {self.name!r}: v_r must be > 0 m/s (got {v_r!r})")
+        if dt_s is not None and not float(dt_s) > 0:
+            raise GuidanceError(f"attacker {self.name!r}: dt_s must be > 0 s (got {dt_s!r})")
+        unknown = sorted(set(params) - set(self.PARAMS))
+        if unknown:
+            acc = ", ".join(sorted(self.PARAMS)) or "none"
+            raise GuidanceError(
+                f"attacker {self.name!r}: unknown parameter {unknown[0]!r} (accepted: {acc})"
+            )
+        self.region = region
+        self.v_i = v_i
+        self.v_r = v_r
+        self.k = v_r / v_i
+        self.eps_m = float(eps_m)
+        self.dt_s = None if dt_s is None else float(dt_s)
+        self.seeds = np.atleast_1d(np.asarray(rng_seed, dtype=np.int64))
+        self.params = {**self.PARAMS, **params}
+        self._normals = inward_normals(region)
+        self._tol_m = 1e-9 * max(1.0, region.size_m)
+        self._t0 = None
+        self._t_last = None
+        self._prev_c = None
+        self._check_params()
+
+    # -- to override -------------------------------------------------------
+    def _check_params(self) -> None:
+        pass
+
+    def _start(self, t_s, X, C) -> None:
+        pass
+
+    def _target(self, t_s, X, C, dt) -> np.ndarray:
+        raise NotImplementedError
+
+    # -- public ------------------------------------------------------------
+    def velocity_batch(self, t_s, X, C):
+        """Velocities (B, 2) in m/s for intruders X (B, 2) against boats C (B, n) at time t_s."""
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        C = np.sort(np.asarray(C, dtype=float).reshape(X.shape[0], -1), axis=1)
+        if X.shape[0] != self.seeds.size:
+            if self.seeds.size == 1:
+                self.seeds = np.repeat(self.seeds, X.shape[0])
+            else:
+                raise GuidanceError(
+                    f"attacker {self.name!r}: {X.shape[0]} intruders but {self.seeds.size} seeds"
+                )
+        t_s = float(t_s)
+        if self._t0 is None:
+            self._t0 = t_s
+            self._start(t_s, X, C)
+        dt = self.dt_s
+        if dt is None and self._t_last is not None and t_s > self._t_last:
+            dt = t_s - self._t_last
+        T = self._target(t_s, X, C, dt)
+        self._t_last = t_s
+        self._prev_c = C.copy()
+        return self._toward(X, self._route(X, T), dt)
+
+    def velocity(self, t_s, x, c_boats):
+        """(vx, vy) in m/s for one intruder at x (2,) against boats at arc lengths c_boats (n,)."""
+        V = self.velocity_batch(t_s, np.asarray(x, dtype=float).reshape(1, 2),
+                                np.asarray(c_boats, dtype=float).reshape(1, -1))
+        return float(V[0, 0]), float(V[0, 1])
+
+    # -- helpers -----------------------------------------------------------
+    def _toward(self, X, T, dt):
+        U, d = _unit(T - X)
+        speed = np.full(d.shape, self.v_i)
+        if dt is not None:
+            speed = np.minimum(speed, d / dt)
+        return U * speed[:, None]
+
+    def _worst(self, X, C):
+        """(W, worst point (B, 2)); with no boats the nearest point of S."""
+        bd = self.region.boundary
+        if C.shape[1] == 0:
+            s = bd.project(X)[0]
+            return np.full(X.shape[0], np.inf), bd.point_at(s)
+        W, s = margin_many(self.region, C, X, self.k)
+        return W, bd.point_at(s)
+
+    def _standoff_point(self, s_m, standoff_m):
+        bd = self.region.boundary
+        e = bd._edge_index(np.clip(s_m, 0.0, bd.length_m))
+        return bd.point_at(s_m) + standoff_m * self._normals[e]
+
+    def _reached(self, X, T):
+        return np.hypot(*(T - X).T) <= self._tol_m
+
+    def _route(self, X, T):
+        """Next point to head for on the shortest path in R from X to T (T itself if visible)."""
+        region = self.region
+        if region.is_convex:
+            return T
+        direct = region.segments_inside(X, T)
+        if direct.all() or region._nodes.shape[0] == 0:
+            return T
+        out = T.copy()
+        rows = np.flatnonzero(~direct)
+        nodes = region._nodes
+        m = nodes.shape[0]
+        Xr, Tr = X[rows], T[rows]
+        vis_x = region.segments_inside(np.repeat(Xr, m, axis=0), np.tile(nodes, (rows.size, 1))).reshape(-1, m)
+        vis_t = region.segments_inside(np.repeat(Tr, m, axis=0), np.tile(nodes, (rows.size, 1))).reshape(-1, m)
+        d_x = np.hypot(nodes[None, :, 0] - Xr[:, None, 0], nodes[None, :, 1] - Xr[:, None, 1])
+        d_t = np.where(vis_t, np.hypot(nodes[None, :, 0] - Tr[:, None, 0], nodes[None, :, 1] - Tr[:, None, 1]), np.inf)
+        to_t = np.min(region._node_dist[None, :, :] + d_t[:, None, :], axis=2)       # (R, m)
+        cost = np.where(vis_x & (d_x > self._tol_m), d_x + to_t, np.inf)
+        j = np.argmin(cost, axis=1)
+        ok = np.isfinite(cost[np.arange(rows.size), j])
+        out[rows[ok]] = nodes[j[ok]]
+        return out
+
+
+class Straight(Attacker):
+    name = "straight"
+
+    def _start(self, t_s, X, C):
+        self.aim = self._worst(X, C)[1]
+
+    def _target(self, t_s, X, C, dt):
+        return self.aim
+
+
+class Greedy(Attacker):
+    name = "greedy"
+
+    def _target(self, t_s, X, C, dt):
+        return self._worst(X, C)[1]
+
+
+class Slide(Attacker):
+    name = "slide"
+    PARAMS = {"standoff_m": 0.05}
+
+    def _check_params(self):
+        so = float(self.params["standoff_m"])
+        if not so > 0:
+            raise GuidanceError(f"attacker 'slide': standoff_m must be > 0 m (got {so!r})")
+        self.standoff_m = so
+
+    def _start(self, t_s, X, C):
+        B = X.shape[0]
+        self.phase = np.zeros(B, dtype=int)        # 0 approach, 1 slide, 2 cross
+        self.direction = np.zeros(B)
+        self.aim = np.full((B, 2), np.nan)
+
+    def _target(self, t_s, X, C, dt):
+        bd = self.region.boundary
+        L = bd.length_m
+        W, worst = self._worst(X, C)
+        go = (self.phase < 2) & (W > self.eps_m + 1e-9)
+        self.aim[go] = worst[go]
+        self.phase[go] = 2
+        s_here = bd.project(X)[0]
+        T = self._standoff_point(s_here, self.standoff_m)
+        arrived = (self.phase == 0) & self._reached(X, T)
+        if arrived.any():
+            self._choose_direction(np.flatnonzero(arrived), s_here, C, dt)
+            self.phase[arrived] = 1
+        sliding = self.phase == 1
+        if sliding.any():
+            step = self.v_i * (dt if dt is not None else 1.0)
+            s_next = s_here + self.direction * step
+            at_end = sliding & ((s_next <= 0.0) | (s_next >= L))
+            self.aim[at_end] = bd.point_at(np.where(s_next[at_end] <= 0.0, 0.0, L))
+            self.phase[at_end] = 2
+            sliding = self.phase == 1
+            T[sliding] = self._standoff_point(s_next[sliding], self.standoff_m)
+        crossing = self.phase == 2
+        T[crossing] = self.aim[crossing]
+        return T
+
+    def _choose_direction(self, rows, s_here, C, dt):
+        L = self.region.boundary.length_m
+        for_rows = s_here[rows]
+        if C.shape[1] == 0:
+            self.direction[rows] = np.where(L - for_rows >= for_rows, 1.0, -1.0)
+            return
+        j = np.argmin(np.abs(C[rows] - for_rows[:, None]), axis=1)
+        cj = C[rows, j]
+        moving = np.zeros(rows.size)
+        if self._prev_c is not None and self._prev_c.shape == C.shape:
+            moving = C[rows, j] - self._prev_c[rows, j]
+        still = np.abs(moving) <= 1e-12
+        away = np.where(for_rows > cj, 1.0, np.where(for_rows < cj, -1.0,
+                        np.where(L - for_rows >= for_rows, 1.0, -1.0)))
+        self.direction[rows] = np.where(still, away, -np.sign(moving))
+
+
+class Feint(Attacker):
+    name = "feint"
+    PARAMS = {"first": None, "switch_t_s": None, "switch_fraction": 0.5}
+
+    def _check_params(self):
+        first = self.params["first"]
+        if first not in (None, "p1", "p2"):
+            raise GuidanceError(f"attacker 'feint': first must be 'p1' or 'p2' (got {first!r})")
+        st = self.params["switch_t_s"]
+        if st is not None and not float(st) >= 0:
+            raise GuidanceError(f"attacker 'feint': switch_t_s must be >= 0 s (got {st!r})")
+        sf = float(self.params["switch_fraction"])
+        if not 0.0 <= sf <= 1.0:
+            raise GuidanceError(f"attacker 'feint': switch_fraction must be in [0, 1] (got {sf!r})")
+
+    def _start(self, t_s, X, C):
+        bd = self.region.boundary
+        first = self.params["first"]
+        if first is None:
+            to_p2 = u01(self.seeds, _STREAM_FEINT, 0) >= 0.5
+        else:
+            to_p2 = np.full(X.shape[0], first == "p2")
+        self.first = np.where(to_p2[:, None], bd.p2, bd.p1)
+        self.other = np.where(to_p2[:, None], bd.p1, bd.p2)
+        self.d0 = np.hypot(*(self.first - X).T)
+        self.switched = np.zeros(X.shape[0], dtype=bool)
+
+    def _target(self, t_s, X, C, dt):
+        st = self.params["switch_t_s"]
+        if st is not None:
+            sw = np.full(X.shape[0], t_s - self._t0 >= float(st))
+        else:
+            sw = np.hypot(*(self.first - X).T) <= float(self.params["switch_fraction"]) * self.d0
+        self.switched |= sw
+        return np.where(self.switched[:, None], self.other, self.first)
+
+
+class Waypoints(Attacker):
+    name = "waypoints"
+    PARAMS = {"waypoints": None}
+
+    def _check_params(self):
+        wp = self.params["waypoints"]
+        if wp is None:
+            raise GuidanceError("attacker 'waypoints': needs waypoints = [[x, y], ...]")
+        try:
+            pts = np.asarray(wp, dtype=float)
+        except (TypeError, ValueError):
+            raise GuidanceError(f"attacker 'waypoints': waypoints must be [[x, y], ...] (got {wp!r})") from None
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] == 0 or not np.isfinite(pts).all():
+            raise GuidanceError(f"attacker 'waypoints': waypoints must be [[x, y], ...] (got {wp!r})")
+        inside = self.region.contains(pts)
+        if not inside.all():
+            i = int(np.flatnonzero(~inside)[0])
+            raise GuidanceError(f"attacker 'waypoints': waypoint {i} {pts[i].tolist()} is outside R")
+        bd = self.region.boundary
+        s, d = bd.project(pts[-1:])
+        if d[0] > self._tol_m:
+            pts = np.concatenate([pts, bd.point_at(s)])
+        self.path = pts
+
+    def _start(self, t_s, X, C):
+        self.index = np.zeros(X.shape[0], dtype=int)
+
+    def _target(self, t_s, X, C, dt):
+        last = self.path.shape[0] - 1
+        for _ in range(self.path.shape[0]):
+            T = self.path[self.index]
+            adv = self._reached(X, T) & (self.index < last)
+            if not adv.any():
+                break
+            self.index[adv] += 1
+        return self.path[self.index]
+
+    def times_at_waypoints(self):
+        """Index of the waypoint each intruder is heading for (for figures)."""
+        return self.index.copy()
+
+
+class RandomWalk(Attacker):
+    name = "random"
+    PARAMS = {"hold_s": 1.0, "drift": 0.7}
+
+    def _check_params(self):
+        h = float(self.params["hold_s"])
+        if not h > 0:
+            raise GuidanceError(f"attacker 'random': hold_s must be > 0 s (got {h!r})")
+        d = float(self.params["drift"])
+        if not d > 0:
+            raise GuidanceError(f"attacker 'random': drift must be > 0 (got {d!r})")
+
+    def _target(self, t_s, X, C, dt):
+        bd = self.region.boundary
+        foot = bd.point_at(bd.project(X)[0])
+        to_s, dist = _unit(foot - X)
+        j = int(math.floor((t_s - self._t0) / float(self.params["hold_s"]) + 1e-9))
+        theta = 2.0 * math.pi * u01(self.seeds, _STREAM_RANDOM, np.full(self.seeds.size, j))
+        D, _ = _unit(np.column_stack([np.cos(theta), np.sin(theta)]) + float(self.params["drift"]) * to_s)
+        look = self.v_i * (dt if dt is not None else 1.0)
+        T = X + look * D
+        bad = ~self.region.segments_inside(X, T)
+        near = dist <= look
+        T[bad | near] = foot[bad | near]
+        return T
+
+
+_CLASSES = {c.name: c for c in (Straight, Greedy, Slide, Feint, Waypoints, RandomWalk)}
+
+
+def attacker_parameters(name) -> dict:
+    """The parameters policy ``name`` accepts, with their defaults (None: required or chosen by the seed)."""
+    cls = _CLASSES.get(name)
+    if cls is None:
+        raise GuidanceError(f"attacker: unknown name {name!r} (choose from {', '.join(ATTACKERS)})")
+    return dict(cls.PARAMS)
+
+
+def make_attacker(name, region, v_i, eps_m=0.0, rng_seed=0, *, v_r, dt_s=None, **params):
+    """Build an intruder policy by name (see the module docstring).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`ATTACKERS`.
+    region : Region
+    v_i : float
+        Intruder maximum speed, m/s (the policy always moves at most this fast).
+    eps_m : float
+        The interception tolerance the intruder must beat (slide crosses when W > eps).
+    rng_seed : int or array of int
+        Seed (one scenario) or seeds (a batch, one per row).
+    v_r : float
+        The boats' maximum speed, m/s: the intruder's model of the team (g = beta - k alpha).
+    dt_s : float, optional
+        Step of the caller. Given, the intruder lands exactly on its aim point
+        within a step; omitted, it is inferred from successive call times.
+    **params
+        Policy parameters; an unknown one raises GuidanceError naming it.
+    """
+    cls = _CLASSES.get(name)
+    if cls is None:
+        raise GuidanceError(f"attacker: unknown name {name!r} (choose from {', '.join(ATTACKERS)})")
+    return cls(region, v_i, eps_m, rng_seed, v_r=v_r, dt_s=dt_s, **params)

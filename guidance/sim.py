@@ -1,0 +1,603 @@
+"""A fast kinematic simulator for laws against intruder policies (DESIGN sec. 2-3).
+
+Model. Fixed step dt. Boats move only along S: c_i <- clip(c_i + u_i dt, 0, L)
+with |u_i| <= V_R from the law, evaluated at the start of the step. Each
+intruder moves x <- x + v dt with |v| <= V_I from its policy, also at the
+start of the step (both sides see the same state, act simultaneously). An
+intruder stops when its straight path within the step reaches S: the
+crossing fraction f in [0, 1] of the step is found exactly (segment against
+the polyline S), and the crossing time t + f dt, point, arc length s_cross
+and the boats' positions at that instant (c + f u dt) are interpolated.
+
+Outcome per intruder: ``intercepted`` if some boat is within eps of the
+crossing point along S at that instant (Definition 1: |c(x) - c_i| <= eps),
+``escaped`` otherwise, ``timeout`` if it has not reached S by t_max. The miss
+is the curvilinear distance from the crossing point to the nearest boat.
+
+Discretisation. Against a continuous-time guarantee G (the certificate) the
+simulated miss can exceed G by at most (V_I + V_R) dt: within one step the
+intruder moves at most V_I dt and each boat lags its target by at most V_R dt.
+
+Two entry points:
+
+- :func:`simulate`: one scenario, one or more intruders, full trajectories;
+  the laws are the single-scenario references (``paper_law``,
+  ``certified_law``, the static barrier).
+- :func:`simulate_batch`: B scenarios (seeds) with one intruder each, every
+  step vectorised over the batch with numpy (no Python loop over scenarios);
+  outcomes only. The tests check that both agree seed by seed.
+
+Randomness. A seed drives (a) the intruder start when it is drawn at random
+(uniform in R, :func:`random_start`) and (b) the policies' own choices (feint
+end, random headings), through counter-based random numbers: scenario ``seed``
+gets the same numbers alone or in any batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._kernels import alpha_ends, u01
+from .attackers import ATTACKERS, make_attacker
+from .certified import barrier_points, certificate, formation_targets, threat_point
+from .errors import GuidanceError
+
+__all__ = [
+    "LAWS",
+    "IntruderOutcome",
+    "SimResult",
+    "BatchResult",
+    "simulate",
+    "simulate_batch",
+    "random_start",
+    "crossing_fraction",
+]
+
+#: laws the simulator knows
+LAWS = ("paper", "certified", "static")
+
+_STREAM_START = 21
+
+
+# ----------------------------------------------------------------------------
+# results
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class IntruderOutcome:
+    """What happened to one intruder (all lengths in metres, times in seconds).
+
+    ``margin_t0_m`` is W at t0 (eq. 10) against the whole team;
+    ``certificate_m`` the certified law's eps* for this team (DESIGN sec. 3,
+    from formation); ``bound_m`` the bound that applies to this run's law from
+    this run's start: certificate + initial formation error for ``certified``,
+    L / (2n) + initial error for ``static``, None for ``paper`` (no guarantee).
+    """
+
+    outcome: str                 #: intercepted | escaped | timeout
+    miss_m: float | None         #: curvilinear distance crossing point -> nearest boat
+    t_cross_s: float | None
+    s_cross_m: float | None
+    x_cross_m: tuple | None      #: crossing point (x, y)
+    nearest_boat: int | None     #: 0-based rank of the nearest boat at the crossing
+    margin_t0_m: float
+    certificate_m: float
+    bound_m: float | None
+
+    def as_dict(self) -> dict:
+        return {
+            "outcome": self.outcome,
+            "miss_m": self.miss_m,
+            "t_cross_s": self.t_cross_s,
+            "s_cross_m": self.s_cross_m,
+            "margin_t0_m": self.margin_t0_m,
+            "certificate_m": self.certificate_m,
+            "bound_m": self.bound_m,
+            "nearest_boat": self.nearest_boat,
+        }
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """One simulated scenario: per-intruder outcomes and the trajectories.
+
+    Trajectories are sampled every step: ``t_s`` (T,), ``boats_s_m`` (T, n)
+    arc lengths, ``boats_u_m_s`` (T, n) commands applied from that sample,
+    ``intruders_xy_m`` (T, m, 2) (an intruder stays at its crossing point
+    once it has crossed).
+    """
+
+    law: str
+    attackers: tuple
+    dt_s: float
+    eps_m: float
+    outcomes: tuple
+    t_s: np.ndarray
+    boats_s_m: np.ndarray
+    boats_u_m_s: np.ndarray
+    intruders_xy_m: np.ndarray
+    policies: tuple = field(default=(), repr=False)
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """B scenarios, one intruder each: arrays of shape (B,) (NaN where not applicable)."""
+
+    law: str
+    attacker: str
+    seeds: np.ndarray
+    outcome: np.ndarray          #: str array: intercepted | escaped | timeout
+    miss_m: np.ndarray
+    t_cross_s: np.ndarray
+    s_cross_m: np.ndarray
+    margin_t0_m: np.ndarray
+    bound_m: np.ndarray
+    certificate_m: float
+    start_xy_m: np.ndarray       #: (B, 2)
+    steps: int                   #: steps run (the batch stops when every row is done)
+
+    def records(self) -> list[dict]:
+        """One JSON-ready dict per seed."""
+        out = []
+        for i in range(self.seeds.size):
+            def num(a):
+                v = float(a[i])
+                return None if math.isnan(v) else v
+            out.append({
+                "seed": int(self.seeds[i]),
+                "outcome": str(self.outcome[i]),
+                "miss_m": num(self.miss_m),
+                "t_cross_s": num(self.t_cross_s),
+                "s_cross_m": num(self.s_cross_m),
+                "margin_t0_m": num(self.margin_t0_m),
+                "certificate_m": self.certificate_m,
+                "bound_m": num(self.bound_m),
+                "start_m": [float(self.start_xy_m[i, 0]), float(self.start_xy_m[i, 1])],
+            })
+        return out
+
+
+# ----------------------------------------------------------------------------
+# geometry helpers
+# ----------------------------------------------------------------------------
+def crossing_fraction(region, X0, X1):
+    """First fraction f in [0, 1] of each step X0 -> X1 at which the path meets S; NaN if none.
+
+    X0, X1 (B, 2). Exact segment/polyline intersection; an end point within
+    1e-9 of R's size of S counts as on S.
+    """
+    X0 = np.asarray(X0, dtype=float).reshape(-1, 2)
+    X1 = np.asarray(X1, dtype=float).reshape(-1, 2)
+    bd = region.boundary
+    A = bd.vertices[:-1]
+    E = bd.edge_vectors
+    r = X1 - X0                                                     # (B, 2)
+    qp = A[None] - X0[:, None, :]                                   # (B, E, 2)
+    denom = r[:, None, 0] * E[None, :, 1] - r[:, None, 1] * E[None, :, 0]
+    num_t = qp[..., 0] * E[None, :, 1] - qp[..., 1] * E[None, :, 0]
+    num_u = qp[..., 0] * r[:, None, 1] - qp[..., 1] * r[:, None, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num_t / denom
+        u = num_u / denom
+    tiny = 1e-12
+    hit = (np.abs(denom) > 0) & (t >= -tiny) & (t <= 1 + tiny) & (u >= -tiny) & (u <= 1 + tiny)
+    f = np.min(np.where(hit, np.clip(t, 0.0, 1.0), np.inf), axis=1)
+    tol = 1e-9 * max(1.0, region.size_m)
+    d0 = bd.project(X0)[1]
+    d1 = bd.project(X1)[1]
+    f = np.where(d1 <= tol, np.minimum(f, 1.0), f)
+    f = np.where(d0 <= tol, 0.0, f)
+    return np.where(np.isfinite(f), f, np.nan)
+
+
+def random_start(region, seeds, *, min_distance_m=0.0, attempts=256):
+    """Intruder starts drawn uniformly in R from each seed, shape (B, 2).
+
+    Rejection sampling in R's bounding box with counter-based random numbers
+    (a pure function of the seed). Points closer than ``min_distance_m`` to S
+    (and points on S) are rejected.
+    """
+    seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
+    minx, miny, maxx, maxy = region.polygon.bounds
+    out = np.full((seeds.size, 2), np.nan)
+    todo = np.ones(seeds.size, dtype=bool)
+    tol = 1e-9 * max(1.0, region.size_m)
+    for j in range(attempts):
+        if not todo.any():
+            break
+        ux = u01(seeds[todo], _STREAM_START, np.full(todo.sum(), 2 * j))
+        uy = u01(seeds[todo], _STREAM_START, np.full(todo.sum(), 2 * j + 1))
+        P = np.column_stack([minx + ux * (maxx - minx), miny + uy * (maxy - miny)])
+        ok = region.contains(P) & (region.boundary.project(P)[1] > max(min_distance_m, tol))
+        idx = np.flatnonzero(todo)[ok]
+        out[idx] = P[ok]
+        todo[idx] = False
+    if todo.any():
+        raise GuidanceError(f"random_start: no start found in R for seed {int(seeds[todo][0])} "
+                            f"after {attempts} draws")
+    return out
+
+
+# ----------------------------------------------------------------------------
+# laws: single-scenario and batch versions
+# ----------------------------------------------------------------------------
+def _check_common(law, v_r, v_i, dt_s, t_max_s, eps_m):
+    if law not in LAWS:
+        raise GuidanceError(f"law: unknown {law!r} (choose from {', '.join(LAWS)})")
+    for name, v in (("v_r", v_r), ("v_i", v_i), ("dt", dt_s), ("t_max", t_max_s)):
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
+            raise GuidanceError(f"{name}: must be a positive number (got {v!r})")
+    if not (math.isfinite(eps_m) and eps_m >= 0):
+        raise GuidanceError(f"eps: must be >= 0 m (got {eps_m!r})")
+
+
+def _boats_start(region, n, boats_start, v_r, v_i, X0):
+    """Initial arc lengths (B, n) for intruders X0 (B, 2)."""
+    L = region.boundary.length_m
+    B = X0.shape[0]
+    k = min(v_r / v_i, 1.0)
+    if isinstance(boats_start, str):
+        if n is None:
+            raise GuidanceError("team: n is needed when boats start at a named posture")
+        if boats_start == "static":
+            return np.broadcast_to(barrier_points(L, n), (B, n)).copy()
+        if boats_start == "patrol":
+            return np.broadcast_to(formation_targets(L, n, k, 0.5 * L), (B, n)).copy()
+        if boats_start == "formation":
+            return formation_targets(L, n, k, _threat_batch(region, X0))
+        raise GuidanceError(f"team.start: unknown posture {boats_start!r} "
+                            "(choose static, patrol, formation or give arc lengths)")
+    c = np.asarray(boats_start, dtype=float).reshape(-1)
+    if n is not None and c.size != n:
+        raise GuidanceError(f"team.start: {c.size} arc lengths for n = {n} boats")
+    if c.size == 0 or not np.isfinite(c).all():
+        raise GuidanceError(f"team.start: needs finite arc lengths (got {c.tolist()})")
+    if np.any(np.diff(c) < 0):
+        raise GuidanceError(f"team.start: arc lengths must be sorted from P1 (got {c.tolist()})")
+    if c[0] < 0 or c[-1] > L:
+        raise GuidanceError(f"team.start: arc lengths must lie in [0, {L:.6g}] m (got {c.tolist()})")
+    return np.broadcast_to(c, (B, c.size)).copy()
+
+
+def _threat_batch(region, X):
+    bd = region.boundary
+    if bd.is_straight:
+        return bd.project(X)[0]
+    if region.is_convex:
+        a1, a2 = alpha_ends(region, X)
+        return np.clip(0.5 * (bd.length_m - a2 + a1), 0.0, bd.length_m)
+    return threat_point(region, X)
+
+
+class _Law:
+    """Law dispatch: ``single(c, x)`` for one team/intruder, ``batch(C, X)`` vectorised."""
+
+    def __init__(self, region, law, v_r, v_i, dt_s, delta_m, min_spacing_m):
+        self.region = region
+        self.law = law
+        self.v_r = float(v_r)
+        self.v_i = float(v_i)
+        self.dt = float(dt_s)
+        self.delta_m = float(delta_m)
+        self.min_spacing_m = float(min_spacing_m)
+        self.L = region.boundary.length_m
+        self.k = min(self.v_r / self.v_i, 1.0)
+
+    def _toward(self, target, c):
+        return np.clip((target - c) / self.dt, -self.v_r, self.v_r)
+
+    def single(self, c, x):
+        if self.law == "static":
+            return self._toward(barrier_points(self.L, c.size), c)
+        if self.law == "certified":
+            from .certified import certified_law
+            return certified_law(self.region, c, x, self.v_r, self.v_i, dt=self.dt)
+        from .paper_law import paper_law
+        return np.asarray(paper_law(self.region, c, x, self.v_r, self.v_i,
+                                    delta_m=self.delta_m, min_spacing_m=self.min_spacing_m), dtype=float)
+
+    def batch(self, C, X):
+        n = C.shape[1]
+        if self.law == "static":
+            return self._toward(barrier_points(self.L, n)[None], C)
+        if self.law == "certified":
+            target = formation_targets(self.L, n, self.k, _threat_batch(self.region, X))
+            return self._toward(target, C)
+        from .paper_law import paper_law_batch
+        return np.asarray(paper_law_batch(self.region, C, X, self.v_r, self.v_i,
+                                          delta_m=self.delta_m, min_spacing_m=self.min_spacing_m), dtype=float)
+
+
+def _margin_single(region, c, x, v_r, v_i):
+    from .margin import escape_margin
+    return escape_margin(region, c, x, v_r, v_i)[0]
+
+
+def _margin_batch(region, C, X, v_r, v_i):
+    from .margin import escape_margin_batch
+    return escape_margin_batch(region, C, X, v_r, v_i)[0]
+
+
+def _bounds(law, region, C0, X0, v_r, v_i, cert):
+    """The bound that applies to each row's run (see IntruderOutcome.bound_m)."""
+    L = region.boundary.length_m
+    n = C0.shape[1]
+    if law == "certified":
+        k = min(v_r / v_i, 1.0)
+        err = np.max(np.abs(C0 - formation_targets(L, n, k, _threat_batch(region, X0))), axis=1)
+        return cert + err
+    if law == "static":
+        err = np.max(np.abs(C0 - barrier_points(L, n)[None]), axis=1)
+        return L / (2.0 * n) + err
+    return np.full(C0.shape[0], np.nan)
+
+
+def _attacker_list(attacker, attacker_params, m):
+    names = [attacker] * m if isinstance(attacker, str) else list(attacker)
+    if len(names) != m:
+        raise GuidanceError(f"intruder.attacker: {len(names)} attackers for {m} intruders")
+    for a in names:
+        if a not in ATTACKERS:
+            raise GuidanceError(f"intruder.attacker: unknown {a!r} (choose from {', '.join(ATTACKERS)})")
+    if attacker_params is None:
+        params = [{}] * m
+    elif isinstance(attacker_params, dict):
+        params = [dict(attacker_params)] * m
+    else:
+        params = [dict(p) for p in attacker_params]
+    if len(params) != m:
+        raise GuidanceError(f"intruder: {len(params)} parameter sets for {m} intruders")
+    return names, params
+
+
+def _steps(t_max_s, dt_s):
+    return int(math.ceil(t_max_s / dt_s - 1e-9))
+
+
+# ----------------------------------------------------------------------------
+# single scenario
+# ----------------------------------------------------------------------------
+def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attacker_params=None,
+             law="certified", n=None, boats_start="static", eps_m=0.0, dt_s=0.01, t_max_s=200.0,
+             seed=1, delta_m=0.0, min_spacing_m=0.0, assign=None, progress=None) -> SimResult:
+    """Simulate one scenario with one or more intruders.
+
+    Parameters
+    ----------
+    region : Region
+    v_r, v_i : float
+        Maximum speeds of the boats and of the intruders, m/s.
+    intruder_start : array_like (2,) or (m, 2), optional
+        Start point(s) in R; None draws one start from ``seed`` (:func:`random_start`).
+    attacker : str or sequence of str
+        Policy name (see ``guidance.attackers``), one for all or one per intruder.
+    attacker_params : dict or sequence of dict, optional
+        Policy parameters (e.g. ``{"waypoints": [[20, 40], [70, 20]]}``).
+    law : {"paper", "certified", "static"}
+    n : int, optional
+        Team size (needed with a named ``boats_start``).
+    boats_start : {"static", "patrol", "formation"} or array_like (n,)
+        Static barrier points, the certified patrol posture (formation about
+        L / 2), the certified formation for the intruder's start, or arc lengths.
+    eps_m : float
+        Interception tolerance eps (m).
+    dt_s, t_max_s : float
+        Step and horizon (s).
+    seed : int
+        Seeds the start (when drawn) and the policies; intruder j > 0 uses seed + 7919 j.
+    delta_m, min_spacing_m : float
+        Paper-law boundary layer and minimum spacing (``paper_law``).
+    assign : callable, optional
+        With several intruders: ``assign(region, c, X_active) -> (n,) int``,
+        for each boat the index (into X_active) of the intruder it answers;
+        the law is then applied to each intruder's sub-team (its boats, their
+        ranks and count). With one intruder every boat answers it.
+    progress : callable, optional
+        ``progress(fraction)`` called now and then with the fraction of t_max done.
+
+    Returns
+    -------
+    SimResult
+    """
+    _check_common(law, v_r, v_i, dt_s, t_max_s, float(eps_m))
+    X = _starts(region, intruder_start, [seed])
+    if X.ndim == 2:
+        X = X[None]
+    X = X[0].copy()                                                     # (m, 2)
+    m = X.shape[0]
+    names, params = _attacker_list(attacker, attacker_params, m)
+    if m > 1 and assign is None:
+        raise GuidanceError(f"simulate: {m} intruders need an assign callable "
+                            "(which intruder each boat answers; see guidance/assign.py)")
+    C = _boats_start(region, n, boats_start, v_r, v_i, X[:1])[0].copy()
+    n = C.size
+    L = region.boundary.length_m
+    lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m)
+    pols = [make_attacker(names[j], region, v_i, eps_m, seed + 7919 * j, v_r=v_r, dt_s=dt_s, **params[j])
+            for j in range(m)]
+    cert = certificate(region, n, v_r, v_i)
+    w0 = [_margin_single(region, C, X[j], v_r, v_i) for j in range(m)]
+    bound0 = [_bounds(law, region, C[None], X[j:j + 1], v_r, v_i, cert)[0] for j in range(m)]
+    active = np.ones(m, dtype=bool)
+    result = [None] * m
+    steps = _steps(t_max_s, dt_s)
+    ts, cs, us, xs = [], [], [], []
+    t = 0.0
+    for step in range(steps + 1):
+        t = step * dt_s
+        # crossings at the start (an intruder placed on S)
+        if step == 0:
+            f0 = crossing_fraction(region, X, X)
+            for j in np.flatnonzero(np.isfinite(f0)):
+                result[j] = _outcome(region, X[j], C, 0.0, eps_m, w0[j], cert, bound0[j])
+                active[j] = False
+        if not active.any() or step == steps:
+            ts.append(t); cs.append(C.copy()); us.append(np.zeros(n)); xs.append(X.copy())
+            break
+        act = np.flatnonzero(active)
+        V = np.zeros((m, 2))
+        for j in act:
+            V[j] = pols[j].velocity(t, X[j], C)
+        U = np.zeros(n)
+        if act.size == 1:
+            U = lawf.single(C, X[act[0]])
+        else:
+            who = np.asarray(assign(region, C.copy(), X[act].copy()), dtype=int).reshape(-1)
+            if who.shape != (n,) or who.min() < 0 or who.max() >= act.size:
+                raise GuidanceError(f"assign: must return {n} indices in [0, {act.size}) (got {who.tolist()})")
+            for jj, j in enumerate(act):
+                boats = np.flatnonzero(who == jj)
+                if boats.size:
+                    U[boats] = lawf.single(C[boats], X[j])
+        ts.append(t); cs.append(C.copy()); us.append(U.copy()); xs.append(X.copy())
+        Xn = X + V * dt_s
+        Cn = np.clip(C + U * dt_s, 0.0, L)
+        f = crossing_fraction(region, X[act], Xn[act])
+        for jj, j in enumerate(act):
+            if np.isfinite(f[jj]):
+                fr = float(f[jj])
+                xc = X[j] + fr * (Xn[j] - X[j])
+                cc = C + fr * (Cn - C)
+                result[j] = _outcome(region, xc, cc, t + fr * dt_s, eps_m, w0[j], cert, bound0[j])
+                Xn[j] = xc
+                active[j] = False
+        X, C = Xn, Cn
+        if progress is not None and step % 200 == 0:
+            progress(step / steps)
+    for j in range(m):
+        if result[j] is None:
+            result[j] = IntruderOutcome("timeout", None, None, None, None, None,
+                                        float(w0[j]), float(cert), _num(bound0[j]))
+    if progress is not None:
+        progress(1.0)
+    return SimResult(law=law, attackers=tuple(names), dt_s=float(dt_s), eps_m=float(eps_m),
+                     outcomes=tuple(result), t_s=np.array(ts), boats_s_m=np.array(cs),
+                     boats_u_m_s=np.array(us), intruders_xy_m=np.array(xs), policies=tuple(pols))
+
+
+def _num(v):
+    v = float(v)
+    return None if math.isnan(v) else v
+
+
+def _outcome(region, xc, cc, t, eps_m, w0, cert, bound):
+    s = float(region.boundary.arclength_of(np.asarray(xc)[None])[0])
+    d = np.abs(np.asarray(cc) - s)
+    j = int(np.argmin(d))
+    miss = float(d[j])
+    out = "intercepted" if miss <= eps_m else "escaped"
+    return IntruderOutcome(out, miss, float(t), s, (float(xc[0]), float(xc[1])), j,
+                           float(w0), float(cert), _num(bound))
+
+
+def _starts(region, intruder_start, seeds):
+    """(B, m, 2) or (B, 2) starts; validated inside R."""
+    if intruder_start is None:
+        return random_start(region, seeds)
+    X = np.asarray(intruder_start, dtype=float)
+    if X.ndim == 1:
+        X = X[None]
+    if X.ndim != 2 or X.shape[1] != 2 or not np.isfinite(X).all():
+        raise GuidanceError(f"intruder.start: expected [x, y] or [[x, y], ...] (got {np.asarray(intruder_start).tolist()})")
+    inside = region.contains(X)
+    if not inside.all():
+        i = int(np.flatnonzero(~inside)[0])
+        raise GuidanceError(f"intruder.start: {X[i].tolist()} is outside R")
+    return X
+
+
+# ----------------------------------------------------------------------------
+# batch
+# ----------------------------------------------------------------------------
+def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="greedy",
+                   attacker_params=None, law="certified", n=None, boats_start="static", eps_m=0.0,
+                   dt_s=0.01, t_max_s=200.0, delta_m=0.0, min_spacing_m=0.0,
+                   progress=None) -> BatchResult:
+    """Simulate B scenarios (one intruder each), vectorised over the batch.
+
+    Parameters are those of :func:`simulate`, except: ``seeds`` (B,) ints,
+    one scenario each; ``intruder_start`` None (drawn per seed), (2,) shared
+    or (B, 2) per seed; one attacker name for all rows. Row b gives the same
+    outcome as ``simulate(..., seed=seeds[b], intruder_start=<its start>)``.
+
+    Returns
+    -------
+    BatchResult
+    """
+    _check_common(law, v_r, v_i, dt_s, t_max_s, float(eps_m))
+    seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
+    B = seeds.size
+    if intruder_start is None:
+        X = random_start(region, seeds)
+    else:
+        X = _starts(region, intruder_start, seeds)
+        if X.shape[0] == 1:
+            X = np.repeat(X, B, axis=0)
+        elif X.shape[0] != B:
+            raise GuidanceError(f"intruder.start: {X.shape[0]} starts for {B} seeds")
+    X = X.copy()
+    if not isinstance(attacker, str):
+        raise GuidanceError("simulate_batch: one attacker name for the whole batch")
+    names, params = _attacker_list(attacker, attacker_params, 1)
+    C = _boats_start(region, n, boats_start, v_r, v_i, X)
+    n = C.shape[1]
+    L = region.boundary.length_m
+    lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m)
+    pol = make_attacker(names[0], region, v_i, eps_m, seeds, v_r=v_r, dt_s=dt_s, **params[0])
+    cert = certificate(region, n, v_r, v_i)
+    start = X.copy()
+    w0 = np.asarray(_margin_batch(region, C, X, v_r, v_i), dtype=float)
+    bound = _bounds(law, region, C, X, v_r, v_i, cert)
+    miss = np.full(B, np.nan)
+    t_cross = np.full(B, np.nan)
+    s_cross = np.full(B, np.nan)
+    done = np.zeros(B, dtype=bool)
+    steps = _steps(t_max_s, dt_s)
+    f0 = crossing_fraction(region, X, X)
+    _record_batch(region, np.isfinite(f0), X, C, 0.0, miss, t_cross, s_cross, done)
+    step = 0
+    for step in range(steps):
+        if done.all():
+            break
+        t = step * dt_s
+        V = pol.velocity_batch(t, X, C)
+        U = lawf.batch(C, X)
+        V[done] = 0.0
+        U[done] = 0.0
+        Xn = X + V * dt_s
+        Cn = np.clip(C + U * dt_s, 0.0, L)
+        live = np.flatnonzero(~done)
+        f = np.full(B, np.nan)
+        f[live] = crossing_fraction(region, X[live], Xn[live])
+        hit = np.isfinite(f)
+        if hit.any():
+            fr = f[hit][:, None]
+            Xn[hit] = X[hit] + fr * (Xn[hit] - X[hit])
+            Cc = C[hit] + fr * (Cn[hit] - C[hit])
+            tt = t + f[hit] * dt_s
+            _record_rows(region, np.flatnonzero(hit), Xn[hit], Cc, tt, miss, t_cross, s_cross, done)
+        X, C = Xn, Cn
+        if progress is not None and step % 200 == 0:
+            progress(step / steps)
+    if progress is not None:
+        progress(1.0)
+    outcome = np.where(~done, "timeout", np.where(miss <= eps_m, "intercepted", "escaped"))
+    return BatchResult(law=law, attacker=names[0], seeds=seeds, outcome=outcome.astype(str),
+                       miss_m=miss, t_cross_s=t_cross, s_cross_m=s_cross, margin_t0_m=w0,
+                       bound_m=bound, certificate_m=float(cert), start_xy_m=start, steps=step + 1)
+
+
+def _record_batch(region, mask, X, C, t, miss, t_cross, s_cross, done):
+    rows = np.flatnonzero(mask)
+    if rows.size:
+        _record_rows(region, rows, X[rows], C[rows], np.full(rows.size, t), miss, t_cross, s_cross, done)
+
+
+def _record_rows(region, rows, Xc, Cc, tt, miss, t_cross, s_cross, done):
+    s = region.boundary.arclength_of(Xc)
+    miss[rows] = np.min(np.abs(Cc - s[:, None]), axis=1)
+    t_cross[rows] = tt
+    s_cross[rows] = s
+    done[rows] = True
