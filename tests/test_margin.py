@@ -1,0 +1,297 @@
+"""Side maxima (eq. 6) and escape margin (eq. 10) are exact (DESIGN sec. 2 and 6).
+
+The oracle is a dense brute force: g = beta - k alpha on >= 20,001 equally
+spaced points of S. g is (1 + k)-Lipschitz along S, so with spacing D the
+true maximum lies in [brute, brute + (1 + k) D / 2]; an exact method must land
+in that interval (to 1e-6 relative). For k > 1 this fails for any method that
+looks only at side ends, which is what the paper's eq. 16 does.
+"""
+
+import doctest
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+import guidance.margin
+from guidance import (
+    GuidanceError,
+    Region,
+    escape_margin,
+    escape_margin_batch,
+    margin_error_bound_m,
+    side_maxima,
+    side_maxima_batch,
+)
+
+SAMPLES = 20001
+REL = 1e-6
+
+
+# -- the oracle ---------------------------------------------------------------------
+def brute(region, c, x, k, samples=SAMPLES):
+    """Dense g on S: returns (W_brute, sides_brute (2n,), sampling error bound)."""
+    b = region.boundary
+    s = np.linspace(0.0, b.length_m, samples)
+    c = np.asarray(c, dtype=float)
+    alpha = region.alpha(np.asarray(x, dtype=float), s)
+    g = np.min(np.abs(s[:, None] - c[None, :]), axis=1) - k * alpha
+    bound = (1.0 + k) * (b.length_m / (samples - 1)) / 2.0
+    # sides: [0, c1], [c1, m1], [m1, c2], ... [cn, L]
+    mids = 0.5 * (c[:-1] + c[1:])
+    bp = np.concatenate([[0.0], np.ravel(np.column_stack([c, np.append(mids, b.length_m)]))])
+    g_bp = np.min(np.abs(bp[:, None] - c[None, :]), axis=1) - k * region.alpha(np.asarray(x, float), bp)
+    sides = np.empty(2 * c.size)
+    for j in range(2 * c.size):
+        inside = (s >= bp[j]) & (s <= bp[j + 1])
+        sides[j] = max(g_bp[j], g_bp[j + 1], g[inside].max() if inside.any() else -np.inf)
+    return max(g.max(), g_bp.max()), sides, bound
+
+
+def danger(region, c, x, k, s):
+    return float(np.min(np.abs(np.asarray(c) - s)) - k * region.alpha(np.asarray(x, float), [s])[0])
+
+
+def assert_within(exact, brute_value, bound):
+    tol = REL * max(1.0, abs(brute_value))
+    assert brute_value - tol <= exact <= brute_value + bound + tol, (exact, brute_value, bound)
+
+
+# -- random convex scenarios -------------------------------------------------------------
+@st.composite
+def convex_scenario(draw, k_lo, k_hi):
+    """Random convex R (hull of random points), S a chain of 2-8 consecutive hull vertices,
+    n = 1..8 sorted boats (ends and coincident boats included), an intruder in R, k in range."""
+    pts = draw(st.lists(st.tuples(st.floats(-100, 100), st.floats(-100, 100)), min_size=3, max_size=14))
+    hull = shapely.MultiPoint(pts).convex_hull
+    assume(hull.geom_type == "Polygon" and hull.area > 10.0)
+    ring = np.asarray(shapely.normalize(hull).exterior.coords)[:-1]
+    m = ring.shape[0]
+    edges = np.hypot(*np.diff(np.vstack([ring, ring[:1]]), axis=0).T)
+    assume(edges.min() > 1e-3)
+    chain = draw(st.integers(2, min(8, m)))
+    start = draw(st.integers(0, m - 1))
+    s_pts = ring[(start + np.arange(chain)) % m]
+    if draw(st.booleans()):
+        s_pts = s_pts[::-1]
+    region = Region(shapely.Polygon(ring), s_pts)
+    weights = np.array(draw(st.lists(st.floats(0.0, 1.0), min_size=m, max_size=m)))
+    assume(weights.sum() > 1e-6)
+    x = (weights / weights.sum()) @ ring
+    n = draw(st.integers(1, 8))
+    frac = draw(st.lists(st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1.0])), min_size=n, max_size=n))
+    c = np.sort(np.array(frac)) * region.boundary.length_m
+    if n >= 2 and draw(st.booleans()):
+        c[1] = c[0]                                   # two boats at the same point
+    k = draw(st.floats(k_lo, k_hi))
+    return region, c, x, k
+
+
+def check_against_brute(region, c, x, k):
+    w, s_worst = escape_margin(region, c, x, k, 1.0)
+    m_minus, m_plus = side_maxima(region, c, x, k, 1.0)
+    w_b, sides_b, bound = brute(region, c, x, k)
+    assert_within(w, w_b, bound)
+    sides = np.ravel(np.column_stack([m_minus, m_plus]))
+    for j in range(sides.size):
+        assert_within(sides[j], sides_b[j], bound)
+    # W is the max of the side maxima, and the worst point really has danger W
+    assert w == pytest.approx(sides.max(), abs=1e-12)
+    assert 0.0 <= s_worst <= region.boundary.length_m
+    assert danger(region, c, x, k, s_worst) == pytest.approx(w, abs=1e-9 * max(1.0, abs(w)))
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(convex_scenario(0.2, 1.0))
+def test_exact_equals_dense_brute_force_k_at_most_1(scn):
+    """DESIGN sec. 2, eq. 16: for k <= 1 the side ends give the exact side maxima."""
+    check_against_brute(*scn)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(convex_scenario(1.0001, 3.0))
+def test_exact_equals_dense_brute_force_k_above_1(scn):
+    """DESIGN sec. 2: for k > 1 the closed-form interior candidates make the maxima exact."""
+    check_against_brute(*scn)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(st.data())
+def test_batch_equals_one_at_a_time(data):
+    """The batch variants are the same function, row by row (convex R)."""
+    region, c0, _, k = data.draw(convex_scenario(0.2, 3.0))
+    rows = data.draw(st.integers(1, 6))
+    n = c0.size
+    length = region.boundary.length_m
+    ring = np.asarray(region.polygon.exterior.coords)[:-1]
+    cs, xs = [], []
+    for _ in range(rows):
+        frac = data.draw(st.lists(st.floats(0.0, 1.0), min_size=n, max_size=n))
+        cs.append(np.sort(frac) * length)
+        w = np.array(data.draw(st.lists(st.floats(0.01, 1.0), min_size=ring.shape[0], max_size=ring.shape[0])))
+        xs.append((w / w.sum()) @ ring)
+    cs, xs = np.array(cs), np.array(xs)
+    w_b, s_b = escape_margin_batch(region, cs, xs, k, 1.0)
+    mm_b, mp_b = side_maxima_batch(region, cs, xs, k, 1.0)
+    assert w_b.shape == (rows,) and mm_b.shape == (rows, n)
+    for i in range(rows):
+        w, s = escape_margin(region, cs[i], xs[i], k, 1.0)
+        mm, mp = side_maxima(region, cs[i], xs[i], k, 1.0)
+        assert w_b[i] == pytest.approx(w, abs=1e-12)
+        assert s_b[i] == pytest.approx(s, abs=1e-9)
+        np.testing.assert_allclose(mm_b[i], mm, atol=1e-12)
+        np.testing.assert_allclose(mp_b[i], mp, atol=1e-12)
+
+
+# -- explicit cases ------------------------------------------------------------------
+SEG10 = Region([(0, 0), (10, 0), (10, 10), (0, 10)], [(0, 0), (10, 0)])
+
+
+def eq16_margin(c, x, k, length):
+    """The paper's H form (eq. 16): danger at the gap midpoints and the ends only."""
+    c = np.asarray(c, float)
+    pts = np.concatenate([[0.0], 0.5 * (c[:-1] + c[1:]), [length]])
+    beta = np.min(np.abs(pts[:, None] - c[None, :]), axis=1)
+    return float(np.max(beta - k * np.hypot(pts - x[0], x[1])))
+
+
+def test_k_above_1_worst_point_inside_a_side():
+    """S = [0, 10], boats 6.03 and 9.45, intruder (4.38, 1.12), k = 1.52 (issue 2)."""
+    c, x, k = [6.03, 9.45], np.array([4.38, 1.12]), 1.52
+    w, s = escape_margin(SEG10, c, x, k, 1.0)
+    # closed form: minus side of boat 1, s* = s0 - h / sqrt(k^2 - 1)
+    s_star = 4.38 - 1.12 / math.sqrt(k * k - 1)
+    w_star = (6.03 - s_star) - k * math.hypot(s_star - 4.38, 1.12)
+    assert s == pytest.approx(s_star, abs=1e-12)
+    assert w == pytest.approx(w_star, abs=1e-12)
+    assert w == pytest.approx(0.368, abs=1e-3)
+    assert 0.0 < s < 6.03                                  # strictly inside S_1^-
+    h_form = eq16_margin(c, x, k, 10.0)
+    assert h_form == pytest.approx(-0.842, abs=1e-3)      # midpoints/ends say "safe"
+    m_minus, m_plus = side_maxima(SEG10, c, x, k, 1.0)
+    assert m_minus[0] == pytest.approx(w_star, abs=1e-12)
+    w_b, _, bound = brute(SEG10, c, x, k)
+    assert_within(w, w_b, bound)
+
+
+def test_design_counterexample_margin():
+    """DESIGN sec. 3: S = [0, 100], one boat at 50, intruder (50, 50), V_I 4.2, V_R 3: W = -0.51 m."""
+    r = Region([(0, 0), (100, 0), (100, 1000), (0, 1000)], [(0, 0), (100, 0)])
+    w, s = escape_margin(r, [50.0], [50.0, 50.0], 3.0, 4.2)
+    assert w == pytest.approx(50 - (3 / 4.2) * math.hypot(50, 50), abs=1e-12)
+    assert round(w, 2) == -0.51
+    assert s == 0.0                                   # tie between both ends: the smaller s
+    m_minus, m_plus = side_maxima(r, [50.0], [50.0, 50.0], 3.0, 4.2)
+    assert m_minus[0] == m_plus[0] == w
+
+
+def test_paper_five_boats_static_barrier_margin_matches_eq16():
+    """k < 1 (paper sec. 5 speeds): W equals the H form of eq. 16 exactly."""
+    r = Region([(0, 0), (100, 0), (100, 100), (0, 100)], [(0, 0), (100, 0)])
+    c = [10.0, 30.0, 50.0, 70.0, 90.0]
+    x = np.array([37.0, 20.0])
+    w, s = escape_margin(r, c, x, 3.0, 4.2)
+    assert w == pytest.approx(eq16_margin(c, x, 3.0 / 4.2, 100.0), abs=1e-12)
+    assert s == 40.0
+
+
+def test_boats_at_the_ends_and_coincident():
+    c = [0.0, 0.0, 10.0]
+    m_minus, m_plus = side_maxima(SEG10, c, [3.0, 2.0], 1.0, 2.0)
+    k_a = lambda s: 0.5 * math.hypot(s - 3.0, 2.0)
+    assert m_minus[0] == pytest.approx(-k_a(0.0))            # S_1^- = {P1}
+    assert m_plus[0] == pytest.approx(-k_a(0.0))             # S_1^+ = [0, 0]
+    assert m_minus[1] == pytest.approx(-k_a(0.0))
+    assert m_plus[1] == pytest.approx(5.0 - k_a(5.0))
+    assert m_plus[2] == pytest.approx(-k_a(10.0))            # S_3^+ = {P2}
+
+
+def test_k_equal_1_uses_the_side_ends():
+    """At k = 1 exactly the stationary point is at infinity: g is monotone on each side."""
+    w, s = escape_margin(SEG10, [5.0], [2.0, 1.0], 1.0, 1.0)
+    assert w == pytest.approx(max(5 - math.hypot(2, 1), 5 - math.hypot(8, 1)))
+    assert s == 0.0
+
+
+# -- non-convex R ------------------------------------------------------------------------
+L_SHAPE = Region([(0, 0), (10, 0), (10, 4), (4, 4), (4, 10), (0, 10)], [(0, 10), (0, 0), (10, 0)])
+
+
+@pytest.mark.parametrize(
+    "c, x, k",
+    [
+        ([5.0, 12.0], [9.0, 2.0], 0.7),
+        ([2.0, 9.0, 17.0], [2.0, 9.0], 1.0),
+        ([5.0, 12.0], [9.0, 2.0], 1.6),
+        ([1.0, 19.0], [3.0, 3.0], 2.5),
+    ],
+)
+def test_nonconvex_margin_within_its_stated_bound(c, x, k):
+    """Non-convex R: exact for k <= 1 (eq. 16 with the 1-Lipschitz geodesic alpha);
+    for k > 1 dense, under-estimating by at most margin_error_bound_m."""
+    w, s = escape_margin(L_SHAPE, c, x, k, 1.0, dense_samples=4001)
+    m_minus, m_plus = side_maxima(L_SHAPE, c, x, k, 1.0, dense_samples=4001)
+    w_b, sides_b, bound = brute(L_SHAPE, c, x, k)
+    ours = margin_error_bound_m(L_SHAPE, k, 1.0, dense_samples=4001)
+    assert (ours == 0.0) == (k <= 1.0)
+    tol = REL * max(1.0, abs(w_b))
+    assert w_b - ours - tol <= w <= w_b + bound + tol
+    sides = np.ravel(np.column_stack([m_minus, m_plus]))
+    assert np.all(sides >= sides_b - ours - tol) and np.all(sides <= sides_b + bound + tol)
+    assert danger(L_SHAPE, c, x, k, s) == pytest.approx(w, abs=1e-9)
+
+
+def test_error_bound_formula():
+    assert margin_error_bound_m(SEG10, 3.0, 1.0) == 0.0
+    assert margin_error_bound_m(L_SHAPE, 0.5, 1.0) == 0.0
+    assert margin_error_bound_m(L_SHAPE, 2.0, 1.0, dense_samples=101) == pytest.approx(3.0 * 20.0 / 200.0)
+
+
+# -- bad input -----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "c, x, v_r, v_i, fragment",
+    [
+        ([3.0, 2.0], [5, 5], 1, 1, "boat 1 at 2.0 m is before boat 0 at 3.0 m"),
+        ([3.0, float("nan")], [5, 5], 1, 1, "boat 1 is not finite"),
+        ([-1.0], [5, 5], 1, 1, "boat 0 is -1.0 m, outside S"),
+        ([11.0], [5, 5], 1, 1, "outside S = [0, 10.0]"),
+        ([], [5, 5], 1, 1, "n >= 1"),
+        ([[1.0]], [5, 5], 1, 1, "shape (n,)"),
+        ([1.0], [5, 5, 5], 1, 1, "x must have shape (2,)"),
+        ([1.0], [5, float("inf")], 1, 1, "intruder: position is not finite"),
+        ([1.0], [5, 5], 0.0, 1, "v_r must be finite and > 0"),
+        ([1.0], [5, 5], 1, -2, "v_i must be finite and > 0"),
+        ([1.0], [5, 5], "fast", 1, "must be numbers"),
+    ],
+)
+def test_bad_input_raises_guidance_error(c, x, v_r, v_i, fragment):
+    with pytest.raises(GuidanceError) as err:
+        escape_margin(SEG10, c, x, v_r, v_i)
+    assert fragment in str(err.value)
+    with pytest.raises(GuidanceError):
+        side_maxima(SEG10, c, x, v_r, v_i)
+
+
+def test_bad_batch_input_names_the_row():
+    with pytest.raises(GuidanceError, match="boat 1 of row 1"):
+        escape_margin_batch(SEG10, [[1.0, 2.0], [3.0, 1.0]], [[5, 5], [5, 5]], 1, 1)
+    with pytest.raises(GuidanceError, match=r"x must have shape \(2, 2\)"):
+        escape_margin_batch(SEG10, [[1.0, 2.0], [3.0, 4.0]], [[5, 5]], 1, 1)
+    with pytest.raises(GuidanceError, match="expected a guidance.Region"):
+        escape_margin("not a region", [1.0], [5, 5], 1, 1)
+    with pytest.raises(GuidanceError, match="dense_samples"):
+        escape_margin(SEG10, [1.0], [5, 5], 1, 1, dense_samples=1)
+
+
+def test_positions_within_rounding_of_the_ends_are_clamped():
+    w, s = escape_margin(SEG10, [-1e-12, 10.0 + 1e-12], [5.0, 5.0], 1.0, 2.0)
+    assert w == pytest.approx(5.0 - 0.5 * 5.0)
+    assert s == 5.0
+
+
+def test_docstring_examples():
+    failed, tried = doctest.testmod(guidance.margin)
+    assert tried >= 3 and failed == 0
