@@ -29,3 +29,13 @@ __all__ = [
     "static_barrier",
     "TIE_TOL_M",
 ]
+
+# certified law, attackers, simulator (DESIGN sec. 3)
+from .attackers import ATTACKERS, make_attacker  # noqa: E402
+from .certified import (certificate, certified_law, certified_patrol_targets,  # noqa: E402
+                        team_size_certified, team_size_paper_claim, team_size_static, threat_point)
+from .sim import LAWS, simulate, simulate_batch  # noqa: E402
+
+__all__ += ["ATTACKERS", "make_attacker", "certificate", "certified_law", "certified_patrol_targets",
+            "team_size_certified", "team_size_paper_claim", "team_size_static", "threat_point",
+            "LAWS", "simulate", "simulate_batch"]
