@@ -106,6 +106,9 @@ class DaemonSettings:
     telemetry_rate_hz: float = 1.0
     heartbeat_rate_hz: float = 1.0
     heartbeat_timeout_s: float = 3.0
+    #: ask the autopilot for its HEARTBEAT at this rate (SET_MESSAGE_INTERVAL; ArduPilot and PX4
+    #: honour it) so an operator's mode switch is seen within 1/rate; 0 = leave the autopilot's 1 Hz
+    heartbeat_request_hz: float = 10.0
     signing_key: bytes | None = None
 
 
@@ -208,6 +211,8 @@ class Daemon:
         self.team: MavLink | None = None
         self._unknown_mates: set[int] = set()
         self._last_fix_rx_s: float | None = None
+        self._hb_times: deque = deque(maxlen=8)
+        self._running = False
         self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
 
     # -- logging --------------------------------------------------------------------
@@ -240,6 +245,10 @@ class Daemon:
                 return
             armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
             self.heartbeat = Heartbeat(armed, int(msg.custom_mode), now)
+            self._hb_times.append(now)
+            if self._running:
+                # react at once (an operator's mode switch stops the stream before the next tick)
+                self._engage(now)
         elif t == "COMMAND_ACK":
             self.event("ack", f"command {msg.command} result {msg.result}", logging.DEBUG,
                        command=msg.command, result=msg.result)
@@ -340,6 +349,8 @@ class Daemon:
             await self.clock.sleep(period)
 
     async def _streams_task(self) -> None:
+        """Ask for the streams the daemon needs when they do not arrive (or arrive too slowly)."""
+        want_hb = self.s.heartbeat_request_hz
         while True:
             await self.clock.sleep(2.0)
             now = self.clock.now()
@@ -349,6 +360,13 @@ class Daemon:
             if self._last_fix_rx_s is None or now - self._last_fix_rx_s > 2.0:
                 self._command(MAV_CMD_SET_MESSAGE_INTERVAL, float(MSG_GLOBAL_POSITION_INT), 100_000.0)
                 self.event("streams", "asked the autopilot for GLOBAL_POSITION_INT at 10 Hz", logging.INFO)
+            times = list(self._hb_times)
+            if want_hb > 0 and len(times) >= 2:
+                period = (times[-1] - times[0]) / (len(times) - 1)
+                if period > 1.5 / want_hb:
+                    self._command(MAV_CMD_SET_MESSAGE_INTERVAL, 0.0, 1e6 / want_hb)
+                    self.event("streams", f"asked the autopilot for HEARTBEAT at {want_hb:g} Hz "
+                               f"(seen every {period:.2f} s)", logging.DEBUG)
 
     async def _control_task(self) -> None:
         period = 1.0 / self.s.setpoint_rate_hz
@@ -389,12 +407,7 @@ class Daemon:
             self.state = d.state
             for e in d.events:
                 self._report(e)
-        actions, events = self.engagement.step(now, self.heartbeat, was_streaming=self.streaming_now)
-        for e in events:
-            self._report(e)
-        if not self.dry_run:
-            for a in actions:
-                self._do_action(a.kind)
+        self._engage(now)
         self.last_command = cmd
         stream = self.engagement.streaming and cmd.kind != "none"
         if self.engagement.streaming and cmd.kind == "none":
@@ -414,6 +427,17 @@ class Daemon:
         if self.dry_run and cmd.kind != "none":
             self.event("setpoint", "would send", logging.DEBUG, kind=cmd.kind, vn_m_s=cmd.vn_m_s,
                        ve_m_s=cmd.ve_m_s, posture=cmd.posture)
+
+    def _engage(self, now: float) -> None:
+        """Advance the engagement state machine; report its events, send its commands."""
+        actions, events = self.engagement.step(now, self.heartbeat, was_streaming=self.streaming_now)
+        for e in events:
+            self._report(e)
+        if not self.dry_run:
+            for a in actions:
+                self._do_action(a.kind)
+        if not self.engagement.streaming:
+            self.streaming_now = False
 
     def _report(self, e) -> None:
         level = logging.WARNING if e.severity <= 4 else logging.INFO
@@ -460,6 +484,7 @@ class Daemon:
                        f"{', dry run' if self.dry_run else ''})", logging.INFO,
                        autopilot=self.s.autopilot, team_link=self.s.team_link,
                        signing=self.s.signing_key is not None, clock_scale=self.clock.scale)
+            self._running = True
             try:
                 async with asyncio.TaskGroup() as tg:
                     tg.create_task(self._heartbeat_task(), name="heartbeat")
@@ -469,6 +494,7 @@ class Daemon:
                     tg.create_task(self._stop_task(), name="stop")
             except* _Stop:
                 pass
+            self._running = False
             self._shutdown()
         finally:
             if install_signals:
