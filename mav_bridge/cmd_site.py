@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -42,8 +43,8 @@ def _load(target: str, crs: str | None) -> tuple[Site, TeamConfig | None]:
     if not p.exists():
         raise UsageError(f"SITE {target!r}: no such file or folder")
     team_file = p / "team.toml" if p.is_dir() else (p if p.suffix.lower() == ".toml" else None)
-    if team_file is not None and team_file.is_file() and crs is None:
-        cfg = load_team(team_file)
+    if team_file is not None and team_file.is_file():
+        cfg = load_team(team_file, crs=crs)
         return cfg.site, cfg
     if p.is_dir() and not (p / "site.geojson").exists() and team_file is None:
         raise UsageError(f"SITE {target!r}: folder has neither site.geojson nor team.toml")
@@ -106,10 +107,17 @@ def _fmt_n(n) -> str:
     return "no finite team" if n is None else str(n)
 
 
+def _show_path(p: str) -> str:
+    """A path relative to the working directory when it lies below it."""
+    rel = os.path.relpath(p)
+    return p if rel.startswith("..") else rel
+
+
 def _text(s: dict) -> str:
     lines = [
-        f"site: {s['folder']}",
-        f"  geojson: {s['geojson']}" + (f"   team file: {s['team_file']}" if s["team_file"] else ""),
+        f"site: {_show_path(s['folder'])}",
+        f"  geojson: {_show_path(s['geojson'])}"
+        + (f"   team file: {_show_path(s['team_file'])}" if s["team_file"] else ""),
         f"  frame: {s['frame']}",
         f"  S: L = {s['length_m']:.1f} m (geodesic {s['geodesic_length_m']:.1f} m), "
         f"{'straight' if s['straight'] else 'bent'}, {s['vertices']} vertices, "

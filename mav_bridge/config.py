@@ -333,6 +333,14 @@ def _one_of(choices):
     return check
 
 
+def _check_attacker(name):
+    try:
+        from guidance.attackers import ATTACKERS
+    except ImportError:          # the attacker module is optional for loading a site
+        return None if name.strip() else "must not be empty"
+    return _one_of(tuple(ATTACKERS))(name)
+
+
 _TABLES: dict[str, dict[str, _Field]] = {
     "site": {"geojson": _Field("str", "site.geojson")},
     "frame": {"crs": _Field("str", None)},
@@ -366,7 +374,7 @@ _TABLES: dict[str, dict[str, _Field]] = {
     },
     "mock": {
         "speedup": _Field("float", 1.0, _positive),
-        "attacker": _Field("str", "greedy", lambda v: None if v.strip() else "must not be empty"),
+        "attacker": _Field("str", "greedy", lambda v: _check_attacker(v)),
         "intruder_start": _Field("any", None),
         "intruder_mmsi": _Field("int", 503000001, lambda v: None if 100000000 <= v <= 999999999
                                 else "must be a 9-digit MMSI"),
@@ -819,7 +827,8 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
         err = frame.scale_error(all_ll[:, 0], all_ll[:, 1])
         xy = frame.points_to_local(all_ll)
     except Exception as exc:  # pyproj raises ProjError for points outside the CRS's domain
-        raise ConfigError(f"cannot project the site into the frame {frame.description}: {exc}",
+        detail = " ".join(str(exc).split())
+        raise ConfigError(f"cannot project the site into the frame {frame.description}: {detail}",
                           file=team_path if crs else gj_path, key=where_key if crs else water_f.label) from None
     if not np.all(np.isfinite(xy)) or not np.all(np.isfinite(err)):
         raise ConfigError(f"the site lies outside the area of the frame {frame.description}",
@@ -943,13 +952,15 @@ def _default_intruder_start(site: Site) -> tuple[float, float]:
     return (float(lon), float(lat))
 
 
-def load_team(path) -> TeamConfig:
+def load_team(path, *, crs: str | None = None) -> TeamConfig:
     """Load and validate a team file and its site.
 
     Parameters
     ----------
     path : str or Path
         The team TOML file, or a site folder holding ``team.toml``.
+    crs : str, optional
+        Projected CRS for the frame; overrides the file's ``frame.crs``.
 
     Returns
     -------
@@ -1029,7 +1040,7 @@ def load_team(path) -> TeamConfig:
 
     gj = Path(site_t["geojson"]).expanduser()
     gj = gj if gj.is_absolute() else path.parent / gj
-    site = _load_site(gj.parent, gj, path, frame_t["crs"])
+    site = _load_site(gj.parent, gj, path, crs if crs is not None else frame_t["crs"])
 
     # the team against the site
     n = len(boats)

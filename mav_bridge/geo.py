@@ -63,7 +63,8 @@ class LocalFrame:
         try:
             crs_obj = CRS.from_user_input(crs)
         except CRSError as exc:
-            raise ValueError(f"CRS {label!r} is not a CRS pyproj knows ({exc})") from None
+            detail = " ".join(str(exc).split())
+            raise ValueError(f"CRS {label!r} is not a CRS pyproj knows ({detail})") from None
         if not crs_obj.is_projected:
             raise ValueError(
                 f"CRS {label!r} is not a projected CRS ({crs_obj.name} is geographic, in degrees); "

@@ -380,3 +380,13 @@ def test_good_connections(text):
 def test_bad_connections(text, words):
     problem = validate_connection(text)
     assert problem is not None and words in problem
+
+
+def test_attacker_name_checked(tmp_path):
+    from guidance.attackers import ATTACKERS
+
+    d = make_site(tmp_path, extra='[mock]\nattacker = "greedyy"\n')
+    with pytest.raises(ConfigError, match="did you mean 'greedy'") as e:
+        load_team(d / "team.toml")
+    assert e.value.key == "mock.attacker"
+    assert "greedy" in ATTACKERS
