@@ -1,0 +1,919 @@
+"""A mock boat autopilot that speaks MAVLink 2 like ArduPilot Rover (boat frame) or PX4.
+
+The core, ``Autopilot``, is sans-IO: ``receive(data) -> [datagrams]`` answers
+what a client sent, ``update(dt_s) -> [datagrams]`` advances the boat's
+true state with ``dynamics.step``, runs the autopilot's own timeouts and
+emits the telemetry streams that are due. ``AutopilotEndpoint`` puts it on a
+UDP port (asyncio datagram endpoint): it answers the address it last heard
+from, like pymavlink's ``udpin:``, and optionally also sends to a fixed
+``udpout`` peer.
+
+Behaviours copied from the real autopilots (DESIGN sec. 7; read in ArduPilot
+Rover's ``GCS_Mavlink.cpp``/``mode_guided.cpp`` and PX4's commander):
+
+ArduPilot flavour
+    HEARTBEAT autopilot MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode = Rover mode
+    number (MANUAL 0, HOLD 4, LOITER 5, AUTO 10, RTL 11, GUIDED 15).
+    SET_POSITION_TARGET_* is used only in GUIDED (silently ignored in other
+    modes). A type_mask that does not ignore acceleration is dropped with
+    STATUSTEXT "Ignoring SET_POSITION_TARGET_...; set ACC_IGNORE in mask".
+    Velocity only: heading atan2(vy, vx), speed |v| capped by WP_SPEED; a
+    zero velocity therefore means "stop and turn to face north". A used yaw
+    replaces that heading and a negative vx then means reverse. A position
+    target is driven to and held (no timeout). A velocity target not renewed
+    for GUID_TIMEOUT (3 s) -> STATUSTEXT "target not received last 3secs,
+    stopping" and the boat stops while the heartbeat still says GUIDED.
+    SET_POSITION_TARGET_LOCAL_NED is dropped silently while the EKF origin is
+    not set. The mock sets the origin by itself at GPS lock (as ArduPilot's
+    EKF does once it uses the GPS) unless ``ekf_origin_auto=False``; then only
+    SET_GPS_GLOBAL_ORIGIN sets it.
+PX4 flavour
+    HEARTBEAT autopilot MAV_AUTOPILOT_PX4, custom_mode = main << 16 | sub << 24
+    (OFFBOARD 6, Hold = AUTO(4)/LOITER(3), RTL = AUTO/RTL(5), MANUAL 1,
+    POSCTL 3). Setpoints are recorded in every mode (they keep the offboard
+    signal alive) and obeyed only in OFFBOARD. OFFBOARD can be entered only
+    while the signal is alive (a setpoint within COM_OF_LOSS_T, 1 s);
+    otherwise the mode change is TEMPORARILY_REJECTED with a STATUSTEXT.
+    In OFFBOARD, no setpoint for COM_OF_LOSS_T -> Hold, with a STATUSTEXT.
+    The yaw of a setpoint is ignored (a boat goes where its velocity
+    points; zero velocity = stop, heading kept).
+Both
+    Cold start: no position (GPS_RAW_INT fix 1, no GLOBAL_POSITION_INT, no
+    HOME_POSITION) for ``gps_lock_s``; arming and the position-needing modes
+    are refused with a reason (COMMAND_ACK FAILED for ArduPilot,
+    TEMPORARILY_REJECTED for PX4, plus STATUSTEXT). Messages addressed to
+    another system id are ignored. Every COMMAND_LONG/COMMAND_INT gets a
+    COMMAND_ACK (UNSUPPORTED for what the mock does not do). With a signing
+    key, unsigned or wrongly signed messages (other than HEARTBEAT and
+    RADIO_STATUS) are refused and counted.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from dataclasses import dataclass, field
+
+from . import dynamics
+from .dynamics import BoatParams, BoatState, Command, GpsNoise, LocalTangentFrame, wrap_pi
+from .mav import Codec, mavlink2 as ml
+
+__all__ = ["AutopilotConfig", "Autopilot", "AutopilotEndpoint", "ARDUPILOT_MODES", "PX4_MODES",
+           "px4_custom_mode", "FLAVOURS"]
+
+FLAVOURS = ("ardupilot", "px4")
+
+#: ArduPilot Rover mode numbers the mock implements
+ARDUPILOT_MODES = {"MANUAL": 0, "HOLD": 4, "LOITER": 5, "AUTO": 10, "RTL": 11, "GUIDED": 15}
+#: ArduPilot Rover mode numbers the mock knows but refuses (need RC or a mission)
+_ARDUPILOT_KNOWN = {1: "ACRO", 3: "STEERING", 6: "FOLLOW", 7: "SIMPLE", 8: "DOCK", 9: "CIRCLE",
+                    12: "SMART_RTL", 16: "INITIALISING"}
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4's HEARTBEAT custom_mode for (main, sub) mode numbers.
+
+    >>> hex(px4_custom_mode(6)), hex(px4_custom_mode(4, 3))
+    ('0x60000', '0x3040000')
+    """
+    return (main << 16) | (sub << 24)
+
+
+#: PX4 modes the mock implements: name -> (main, sub)
+PX4_MODES = {"MANUAL": (1, 0), "POSCTL": (3, 0), "HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5),
+             "OFFBOARD": (6, 0)}
+_PX4_BY_NUM = {v: k for k, v in PX4_MODES.items()}
+
+# MAVLink constants used below
+_ACC_IGNORE = 64 | 128 | 256
+_POS_IGNORE = 1 | 2 | 4
+_VEL_IGNORE = 8 | 16 | 32
+_YAW_IGNORE = 1024
+_YAW_RATE_IGNORE = 2048
+_GLOBAL_FRAMES = {0, 3, 5, 6, 10, 11}
+_LOCAL_FRAMES = {1, 7, 8, 9}
+_UNSIGNED_OK = frozenset({ml.MAVLINK_MSG_ID_HEARTBEAT, ml.MAVLINK_MSG_ID_RADIO_STATUS})
+_SENSOR_GPS = ml.MAV_SYS_STATUS_SENSOR_GPS
+_SENSORS = (ml.MAV_SYS_STATUS_SENSOR_3D_GYRO | ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | ml.MAV_SYS_STATUS_SENSOR_3D_MAG | _SENSOR_GPS | ml.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | ml.MAV_SYS_STATUS_AHRS)
+_CAPABILITIES = (ml.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | ml.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_INT | ml.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                 | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                 | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                 | ml.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+#: default telemetry streams: message id -> interval in simulated seconds
+DEFAULT_STREAMS_S = {
+    ml.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
+    ml.MAVLINK_MSG_ID_ATTITUDE: 0.1,
+    ml.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    ml.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    ml.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+    ml.MAVLINK_MSG_ID_VFR_HUD: 1.0,
+}
+_MAX_RATE_HZ = 50.0
+_SUBSTEP_S = 0.05
+
+
+@dataclass
+class AutopilotConfig:
+    """Plain settings of one mock autopilot (no file parsing here)."""
+
+    sysid: int = 1
+    flavour: str = "ardupilot"
+    boat: BoatParams = field(default_factory=BoatParams)
+    cruise_speed_m_s: float | None = None     # WP_SPEED / RO_SPEED_LIM; default: the hull's maximum
+    guided_timeout_s: float = 3.0             # ArduPilot: velocity target lifetime in GUIDED
+    offboard_loss_timeout_s: float = 1.0      # PX4 COM_OF_LOSS_T
+    gps_lock_s: float = 43.0                  # cold start: seconds until the position is valid
+    ekf_origin_auto: bool = True              # ArduPilot: set the EKF origin at GPS lock
+    signing_key: bytes | None = None          # 32 bytes: enforce MAVLink 2 signing
+    gps_noise_m: float = 0.0                  # GPS error sigma per axis (seeded Gauss-Markov)
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.flavour not in FLAVOURS:
+            raise ValueError(f"flavour must be one of {', '.join(FLAVOURS)} (got {self.flavour!r})")
+        if not 1 <= int(self.sysid) <= 255:
+            raise ValueError(f"sysid must be 1..255 (got {self.sysid!r})")
+        for name in ("guided_timeout_s", "offboard_loss_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)!r})")
+        if not self.gps_lock_s >= 0:
+            raise ValueError(f"gps_lock_s must be >= 0 (got {self.gps_lock_s!r})")
+
+
+def _f(x, default=0.0) -> float:
+    """A command parameter as float, NaN (PX4's 'unused') mapped to ``default``."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return default
+    return default if math.isnan(v) else v
+
+
+def _clamp_int(v: float, lo: int, hi: int) -> int:
+    if not math.isfinite(v):
+        return hi
+    return int(min(max(round(v), lo), hi))
+
+
+class Autopilot:
+    """One boat: true state, autopilot state machine and MAVLink codec (sans-IO).
+
+    Parameters
+    ----------
+    config : AutopilotConfig
+    start : BoatState
+        True initial state (its ``frame`` is also the frame of LOCAL_NED
+        positions until the EKF origin is set).
+    clock : object with ``now_s()``
+        Simulated time; the world advances it and then calls ``update``.
+    on_event : callable(str) or None
+        Called with one line for every notable event (mode change, arming,
+        STATUSTEXT sent, refusals).
+    """
+
+    def __init__(self, config: AutopilotConfig, start: BoatState, clock, *, on_event=None):
+        self.config = config
+        self.clock = clock
+        self.state = start
+        self._on_event = on_event
+        self.codec = Codec(config.sysid, 1, key=config.signing_key, allow_unsigned=_UNSIGNED_OK)
+        self.flavour = config.flavour
+        self.armed = False
+        self.mode = "HOLD" if self.flavour == "px4" else "MANUAL"
+        self.position_valid = config.gps_lock_s == 0
+        self.home: tuple[float, float] | None = None
+        self.ekf_origin: tuple[float, float] | None = None
+        self._gps = GpsNoise(config.gps_noise_m, seed=config.seed)
+        self._gps_err = (0.0, 0.0)
+        self._t0_s = clock.now_s()
+        self._cmd: Command = dynamics.STOP
+        self._target_kind: str | None = None     # "velocity" | "position" | None
+        self._target_t_s = -math.inf
+        self._last_setpoint_t_s = -math.inf       # any setpoint (PX4 offboard signal)
+        self._streams_s = dict(DEFAULT_STREAMS_S)
+        self._next_due_s = {mid: self._t0_s for mid in self._streams_s}
+        self._pending: list[bytes] = []
+        self.params = self._default_params()
+        self.counters = {
+            "messages_in": 0, "setpoints_received": 0, "setpoints_accepted": 0,
+            "setpoints_ignored_mode": 0, "setpoints_dropped_mask": 0, "setpoints_dropped_no_origin": 0,
+            "setpoints_dropped_frame": 0, "commands": 0, "ignored_other_target": 0,
+            "refused_unsigned": 0, "refused_bad_signature": 0, "statustext": 0,
+        }
+        #: every STATUSTEXT sent, in order
+        self.statustexts: list[str] = []
+        self._pending_offboard = None
+        if self.position_valid:
+            self._gain_position()
+
+    # ------------------------------------------------------------------ params
+    def _default_params(self) -> dict[str, float]:
+        b = self.config.boat
+        cruise = self.config.cruise_speed_m_s or b.max_speed_m_s
+        if self.flavour == "ardupilot":
+            return {"SYSID_THISMAV": float(self.config.sysid), "WP_SPEED": cruise,
+                    "CRUISE_SPEED": cruise, "ATC_ACCEL_MAX": b.max_accel_m_s2,
+                    "ACRO_TURN_RATE": b.max_turn_rate_deg_s, "GUID_TIMEOUT": self.config.guided_timeout_s,
+                    "FRAME_CLASS": 2.0}
+        return {"MAV_SYS_ID": float(self.config.sysid), "RO_SPEED_LIM": cruise,
+                "RO_ACCEL_LIM": b.max_accel_m_s2, "RO_YAW_RATE_LIM": b.max_turn_rate_deg_s,
+                "COM_OF_LOSS_T": self.config.offboard_loss_timeout_s, "MAV_TYPE": 11.0}
+
+    @property
+    def cruise_speed_m_s(self) -> float:
+        key = "WP_SPEED" if self.flavour == "ardupilot" else "RO_SPEED_LIM"
+        return max(0.0, min(self.params[key], self.config.boat.max_speed_m_s))
+
+    @property
+    def guided_timeout_s(self) -> float:
+        return self.params.get("GUID_TIMEOUT", self.config.guided_timeout_s)
+
+    @property
+    def offboard_loss_timeout_s(self) -> float:
+        return self.params.get("COM_OF_LOSS_T", self.config.offboard_loss_timeout_s)
+
+    # ------------------------------------------------------------------ helpers
+    def _now(self) -> float:
+        return self.clock.now_s()
+
+    def _event(self, text: str) -> None:
+        if self._on_event is not None:
+            self._on_event(text)
+
+    def _send(self, msg) -> None:
+        self._pending.append(self.codec.encode(msg))
+
+    def _take(self) -> list[bytes]:
+        out, self._pending = self._pending, []
+        return out
+
+    def statustext(self, text: str, severity: int = ml.MAV_SEVERITY_INFO) -> None:
+        """Send a STATUSTEXT (and log it as an event)."""
+        self.counters["statustext"] += 1
+        self.statustexts.append(text)
+        raw = text.encode()
+        if len(raw) <= 50:
+            self._send(ml.MAVLink_statustext_message(severity, raw))
+        else:
+            # MAVLink 2: a long text goes out in 50-byte chunks sharing a non-zero id
+            self._text_id = self._text_id % 65535 + 1
+            chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+            for seq, chunk in enumerate(chunks):
+                self._send(ml.MAVLink_statustext_message(severity, chunk, self._text_id, seq))
+        self._event(f"STATUSTEXT {text!r}")
+
+    _text_id = 0
+
+    def _boot_ms(self) -> int:
+        return int((self._now() - self._t0_s) * 1000) & 0xFFFFFFFF
+
+    def _set_mode(self, mode: str) -> None:
+        if mode == self.mode:
+            return
+        old, self.mode = self.mode, mode
+        self._event(f"mode {old} -> {mode}")
+        self._target_kind = None
+        if mode in ("GUIDED", "LOITER") or (self.flavour == "px4" and mode in ("HOLD", "POSCTL", "OFFBOARD")):
+            # hold where we are until a target arrives (Rover GUIDED enters at its stopping point)
+            self._cmd = Command(target_north_m=self.state.north_m, target_east_m=self.state.east_m)
+        elif mode == "RTL" and self.home is not None:
+            hn, he = self.state.frame.to_ne(*self.home)
+            self._cmd = Command(speed_m_s=self.cruise_speed_m_s, target_north_m=hn, target_east_m=he)
+        else:
+            self._cmd = dynamics.STOP
+
+    def _gain_position(self) -> None:
+        self.position_valid = True
+        self.home = (self.state.lat_deg, self.state.lon_deg)
+        if self.flavour == "px4" or self.config.ekf_origin_auto:
+            self.ekf_origin = self.home
+        self._event("position valid: home set" + (", EKF origin set" if self.ekf_origin else ""))
+        if self.flavour == "ardupilot":
+            self.statustext("EKF3 IMU0 is using GPS")
+        if self.ekf_origin is not None and self.flavour == "ardupilot":
+            self._send_gps_global_origin()
+
+    def reported_latlon(self) -> tuple[float, float]:
+        """What the GPS says (true position plus GPS error)."""
+        n = self.state.north_m + self._gps_err[0]
+        e = self.state.east_m + self._gps_err[1]
+        return self.state.frame.to_latlon(n, e)
+
+    # ------------------------------------------------------------------ stepping
+    def update(self, dt_s: float) -> list[bytes]:
+        """Advance by ``dt_s`` simulated seconds (the clock already shows the new time)."""
+        now = self._now()
+        if not self.position_valid and now - self._t0_s >= self.config.gps_lock_s:
+            self._gain_position()
+        self._check_timeouts(now)
+        cmd = self._cmd if self.armed else dynamics.STOP
+        remaining = dt_s
+        while remaining > 1e-12:
+            h = min(_SUBSTEP_S, remaining)
+            self.state = dynamics.step(self.state, cmd, h, self.config.boat)
+            remaining -= h
+        self._gps_err = self._gps.sample(dt_s)
+        self._emit_streams(now)
+        return self._take()
+
+    def _check_timeouts(self, now: float) -> None:
+        if self.flavour == "ardupilot":
+            if (self.mode == "GUIDED" and self._target_kind == "velocity"
+                    and now - self._target_t_s > self.guided_timeout_s):
+                self._target_kind = None
+                self._cmd = dynamics.STOP
+                secs = int(round(self.guided_timeout_s))
+                self.statustext(f"target not received last {secs}secs, stopping", ml.MAV_SEVERITY_WARNING)
+        else:
+            if self.mode == "OFFBOARD" and now - self._last_setpoint_t_s > self.offboard_loss_timeout_s:
+                self.statustext("Failsafe: offboard signal lost, switching to Hold", ml.MAV_SEVERITY_WARNING)
+                self._set_mode("HOLD")
+
+    def _emit_streams(self, now: float) -> None:
+        for mid, interval in self._streams_s.items():
+            if interval <= 0:
+                continue
+            due = self._next_due_s.get(mid, now)
+            if now + 1e-9 >= due:
+                self._emit(mid)
+                nxt = due + interval
+                self._next_due_s[mid] = nxt if nxt > now else now + interval
+
+    def _emit(self, mid: int) -> bool:
+        """Send message ``mid`` now if the mock can produce it; False if it cannot."""
+        fn = _EMITTERS.get(mid)
+        if fn is None:
+            return False
+        return fn(self) is not False
+
+    # ------------------------------------------------------------------ telemetry
+    def _custom_mode(self) -> int:
+        if self.flavour == "ardupilot":
+            return ARDUPILOT_MODES[self.mode]
+        return px4_custom_mode(*PX4_MODES[self.mode])
+
+    def _send_heartbeat(self):
+        base = ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= ml.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode in ("GUIDED", "AUTO", "RTL", "LOITER", "OFFBOARD", "HOLD", "MISSION"):
+            base |= ml.MAV_MODE_FLAG_GUIDED_ENABLED | ml.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.flavour == "ardupilot":
+            base |= ml.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        status = ml.MAV_STATE_ACTIVE if self.armed else ml.MAV_STATE_STANDBY
+        ap = ml.MAV_AUTOPILOT_ARDUPILOTMEGA if self.flavour == "ardupilot" else ml.MAV_AUTOPILOT_PX4
+        self._send(ml.MAVLink_heartbeat_message(ml.MAV_TYPE_SURFACE_BOAT, ap, base, self._custom_mode(), status, 3))
+
+    def _send_global_position(self):
+        if not self.position_valid:
+            return
+        lat, lon = self.reported_latlon()
+        vn, ve = self.state.velocity_ne(self.config.boat)
+        hdg = int(round(math.degrees(self.state.heading_rad) * 100)) % 36000
+        self._send(ml.MAVLink_global_position_int_message(
+            self._boot_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0,
+            _clamp_int(vn * 100, -32768, 32767), _clamp_int(ve * 100, -32768, 32767), 0, hdg))
+
+    def _send_attitude(self):
+        self._send(ml.MAVLink_attitude_message(self._boot_ms(), 0.0, 0.0, wrap_pi(self.state.heading_rad),
+                                               0.0, 0.0, self.state.turn_rate_rad_s))
+
+    def _send_sys_status(self):
+        health = _SENSORS if self.position_valid else (_SENSORS & ~_SENSOR_GPS)
+        self._send(ml.MAVLink_sys_status_message(_SENSORS, _SENSORS, health, 100, 12600, -1, 100,
+                                                 0, 0, 0, 0, 0, 0))
+
+    def _send_gps_raw(self):
+        if self.position_valid:
+            lat, lon = self.reported_latlon()
+            vn, ve = self.state.velocity_ne(self.config.boat)
+            speed = math.hypot(vn, ve)
+            cog = (int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000) if speed > 0.05 else 65535
+            eph = max(self.config.gps_noise_m, 0.5) * 100
+            self._send(ml.MAVLink_gps_raw_int_message(
+                int(self._now() * 1e6), ml.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                0, _clamp_int(eph, 0, 65534), _clamp_int(eph * 1.5, 0, 65534),
+                _clamp_int(speed * 100, 0, 65534), cog, 12))
+        else:
+            self._send(ml.MAVLink_gps_raw_int_message(int(self._now() * 1e6), ml.GPS_FIX_TYPE_NO_FIX,
+                                                      0, 0, 0, 65535, 65535, 0, 65535, 0))
+
+    def _send_extended_sys_state(self):
+        self._send(ml.MAVLink_extended_sys_state_message(ml.MAV_VTOL_STATE_UNDEFINED, ml.MAV_LANDED_STATE_ON_GROUND))
+
+    def _send_home(self):
+        if self.home is None:
+            return False
+        lat, lon = self.home
+        hn, he = self.state.frame.to_ne(lat, lon)
+        o = self.ekf_origin or self.home
+        on, oe = self.state.frame.to_ne(*o)
+        self._send(ml.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)), 0,
+                                                    hn - on, he - oe, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                                    0.0, 0.0, 0.0, int(self._now() * 1e6)))
+
+    def _send_vfr_hud(self):
+        vn, ve = self.state.velocity_ne(self.config.boat)
+        hdg = int(round(math.degrees(self.state.heading_rad))) % 360
+        thr = int(round(100 * abs(self.state.speed_m_s) / self.config.boat.max_speed_m_s))
+        self._send(ml.MAVLink_vfr_hud_message(0.0, math.hypot(vn, ve), hdg, min(thr, 100), 0.0, 0.0))
+
+    def _send_gps_global_origin(self):
+        if self.ekf_origin is None:
+            return False
+        lat, lon = self.ekf_origin
+        self._send(ml.MAVLink_gps_global_origin_message(int(round(lat * 1e7)), int(round(lon * 1e7)), 0,
+                                                        int(self._now() * 1e6)))
+
+    def _send_autopilot_version(self):
+        if self.flavour == "ardupilot":
+            sw = (4 << 24) | (7 << 16) | (0 << 8) | ml.FIRMWARE_VERSION_TYPE_DEV
+        else:
+            sw = (1 << 24) | (15 << 16) | (0 << 8) | ml.FIRMWARE_VERSION_TYPE_OFFICIAL
+        self._send(ml.MAVLink_autopilot_version_message(_CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                        0, 0, self.config.sysid))
+
+    # ------------------------------------------------------------------ receiving
+    def receive(self, data: bytes) -> list[bytes]:
+        """Handle one datagram from a client; return the datagrams to send back."""
+        before_u, before_b = self.codec.rejected_unsigned, self.codec.rejected_bad_signature
+        msgs = self.codec.decode(data)
+        du = self.codec.rejected_unsigned - before_u
+        db = self.codec.rejected_bad_signature - before_b
+        if du or db:
+            self.counters["refused_unsigned"] += du
+            self.counters["refused_bad_signature"] += db
+            if (self.counters["refused_unsigned"] + self.counters["refused_bad_signature"]) in (1, 10, 100, 1000):
+                self._event(f"signing: refused {self.counters['refused_unsigned']} unsigned and "
+                            f"{self.counters['refused_bad_signature']} badly signed messages so far")
+        for m in msgs:
+            self.counters["messages_in"] += 1
+            handler = _HANDLERS.get(m.get_msgId())
+            if handler is not None:
+                handler(self, m)
+        return self._take()
+
+    def _for_me(self, m, comp_field: str | None = "target_component") -> bool:
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, comp_field, 0) if comp_field else 0
+        if ts not in (0, self.config.sysid) or tc not in (0, 1):
+            self.counters["ignored_other_target"] += 1
+            return False
+        return True
+
+    def _ack(self, m, command: int, result: int) -> None:
+        self._send(ml.MAVLink_command_ack_message(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+
+    # --- commands
+    def _on_command_long(self, m):
+        if not self._for_me(m):
+            return
+        self._command(m, m.command, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7])
+
+    def _on_command_int(self, m):
+        if not self._for_me(m):
+            return
+        self._command(m, m.command, [m.param1, m.param2, m.param3, m.param4, m.x / 1e7, m.y / 1e7, m.z])
+
+    def _command(self, m, cmd: int, p: list) -> None:
+        self.counters["commands"] += 1
+        handler = _COMMANDS.get(cmd)
+        if handler is None:
+            self._ack(m, cmd, ml.MAV_RESULT_UNSUPPORTED)
+            return
+        result = handler(self, m, p)
+        if result is not None:
+            self._ack(m, cmd, result)
+
+    def _refused(self) -> int:
+        return ml.MAV_RESULT_FAILED if self.flavour == "ardupilot" else ml.MAV_RESULT_TEMPORARILY_REJECTED
+
+    def _cmd_arm(self, m, p):
+        arm = _f(p[0]) >= 0.5
+        if not arm:
+            if self.armed:
+                self.armed = False
+                self._event("disarmed")
+            return ml.MAV_RESULT_ACCEPTED
+        if self.armed:
+            return ml.MAV_RESULT_ACCEPTED
+        if not self.position_valid:
+            self.statustext("PreArm: Need Position Estimate" if self.flavour == "ardupilot"
+                            else "Arming denied: no valid global position", ml.MAV_SEVERITY_CRITICAL)
+            self._event("arming refused: no position yet")
+            return self._refused()
+        self.armed = True
+        self._event(f"armed in {self.mode}")
+        return ml.MAV_RESULT_ACCEPTED
+
+    def _cmd_set_mode(self, m, p):
+        if not int(_f(p[0])) & ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return ml.MAV_RESULT_UNSUPPORTED
+        if self.flavour == "ardupilot":
+            return self._request_mode_ardupilot(int(_f(p[1])))
+        return self._request_mode_px4(int(_f(p[1])), int(_f(p[2])))
+
+    def _request_mode_ardupilot(self, number: int) -> int:
+        name = next((k for k, v in ARDUPILOT_MODES.items() if v == number), None)
+        if name is None:
+            label = _ARDUPILOT_KNOWN.get(number)
+            if label is not None:
+                self.statustext(f"Mode change to {label} failed: not available in the mock")
+            self._event(f"mode {number} refused: unknown or not available")
+            return ml.MAV_RESULT_FAILED
+        if name in ("GUIDED", "AUTO", "RTL", "LOITER") and not self.position_valid:
+            self.statustext(f"Mode change to {name} failed: requires position")
+            return ml.MAV_RESULT_FAILED
+        if name == "AUTO":
+            self.statustext("Mode change to AUTO failed: no mission")
+            return ml.MAV_RESULT_FAILED
+        self._set_mode(name)
+        return ml.MAV_RESULT_ACCEPTED
+
+    def _request_mode_px4(self, main: int, sub: int) -> int:
+        if main != 4:
+            sub = 0
+        name = _PX4_BY_NUM.get((main, sub))
+        if name is None:
+            self._event(f"PX4 mode main={main} sub={sub} refused: not available")
+            return ml.MAV_RESULT_TEMPORARILY_REJECTED if main in range(1, 9) else ml.MAV_RESULT_DENIED
+        if name != "MANUAL" and not self.position_valid:
+            self.statustext(f"Switching to {name} is currently not possible: no position")
+            return ml.MAV_RESULT_TEMPORARILY_REJECTED
+        if name == "MISSION":
+            self.statustext("Switching to Mission is currently not possible: no mission")
+            return ml.MAV_RESULT_TEMPORARILY_REJECTED
+        if name == "OFFBOARD" and self._now() - self._last_setpoint_t_s > self.offboard_loss_timeout_s:
+            self.statustext("Switching to Offboard is currently not possible: no setpoint stream")
+            self._event("OFFBOARD refused: no live setpoint stream")
+            return ml.MAV_RESULT_TEMPORARILY_REJECTED
+        self._set_mode(name)
+        if name == "OFFBOARD" and self._pending_offboard is not None:
+            self._apply_setpoint(*self._pending_offboard)
+        return ml.MAV_RESULT_ACCEPTED
+
+    def _cmd_set_message_interval(self, m, p):
+        mid, interval_us = int(_f(p[0])), _f(p[1])
+        if mid not in _EMITTERS:
+            return ml.MAV_RESULT_UNSUPPORTED
+        if interval_us < 0:
+            self._streams_s[mid] = 0.0
+        elif interval_us == 0:
+            self._streams_s[mid] = DEFAULT_STREAMS_S.get(mid, 0.0)
+        else:
+            self._streams_s[mid] = max(interval_us / 1e6, 1.0 / _MAX_RATE_HZ)
+        self._next_due_s[mid] = self._now()
+        return ml.MAV_RESULT_ACCEPTED
+
+    def _cmd_get_message_interval(self, m, p):
+        mid = int(_f(p[0]))
+        if mid not in _EMITTERS:
+            return ml.MAV_RESULT_UNSUPPORTED
+        iv = self._streams_s.get(mid, 0.0)
+        self._ack(m, ml.MAV_CMD_GET_MESSAGE_INTERVAL, ml.MAV_RESULT_ACCEPTED)
+        self._send(ml.MAVLink_message_interval_message(mid, int(iv * 1e6) if iv > 0 else -1))
+        return None
+
+    def _cmd_request_message(self, m, p):
+        mid = int(_f(p[0]))
+        if mid not in _EMITTERS:
+            return ml.MAV_RESULT_UNSUPPORTED
+        if mid == ml.MAVLINK_MSG_ID_HOME_POSITION and self.home is None:
+            return ml.MAV_RESULT_FAILED
+        if mid == ml.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN and self.ekf_origin is None:
+            return ml.MAV_RESULT_FAILED
+        self._ack(m, ml.MAV_CMD_REQUEST_MESSAGE, ml.MAV_RESULT_ACCEPTED)
+        self._emit(mid)
+        return None
+
+    def _cmd_request_capabilities(self, m, p):
+        self._ack(m, ml.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, ml.MAV_RESULT_ACCEPTED)
+        self._send_autopilot_version()
+        return None
+
+    def _cmd_rtl(self, m, p):
+        if self.flavour == "ardupilot":
+            return self._request_mode_ardupilot(ARDUPILOT_MODES["RTL"])
+        return self._request_mode_px4(4, 5)
+
+    def _cmd_change_speed(self, m, p):
+        speed = _f(p[1], -1.0)
+        if speed <= 0:
+            return ml.MAV_RESULT_ACCEPTED          # -1: no change
+        key = "WP_SPEED" if self.flavour == "ardupilot" else "RO_SPEED_LIM"
+        self.params[key] = min(speed, self.config.boat.max_speed_m_s)
+        return ml.MAV_RESULT_ACCEPTED
+
+    def _cmd_set_home(self, m, p):
+        if _f(p[0]) >= 0.5:
+            if not self.position_valid:
+                return ml.MAV_RESULT_FAILED
+            self.home = (self.state.lat_deg, self.state.lon_deg)
+        else:
+            lat, lon = _f(p[4]), _f(p[5])
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180) or (lat == 0 and lon == 0):
+                return ml.MAV_RESULT_DENIED
+            self.home = (lat, lon)
+        self._event(f"home set to {self.home[0]:.7f}, {self.home[1]:.7f}")
+        self._send_home()
+        return ml.MAV_RESULT_ACCEPTED
+
+    # --- other messages
+    def _on_set_mode(self, m):
+        if m.target_system != self.config.sysid:
+            self.counters["ignored_other_target"] += 1
+            return
+        if not m.base_mode & ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = ml.MAV_RESULT_UNSUPPORTED
+        elif self.flavour == "ardupilot":
+            result = self._request_mode_ardupilot(int(m.custom_mode))
+        else:
+            result = self._request_mode_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
+        # ArduPilot acknowledges SET_MODE with the message id as the command
+        self._ack(m, ml.MAVLINK_MSG_ID_SET_MODE, result)
+
+    def _on_ping(self, m):
+        if m.target_system == 0 and m.target_component == 0:
+            self._send(ml.MAVLink_ping_message(m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()))
+
+    def _on_timesync(self, m):
+        if m.tc1 == 0:
+            self._send(ml.MAVLink_timesync_message(int(self._now() * 1e9) or 1, m.ts1))
+
+    def _on_param_request_list(self, m):
+        if not self._for_me(m):
+            return
+        for i, name in enumerate(self.params):
+            self._send_param(name, i)
+
+    def _on_param_request_read(self, m):
+        if not self._for_me(m):
+            return
+        names = list(self.params)
+        pid = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id
+        if m.param_index >= 0:
+            if m.param_index < len(names):
+                self._send_param(names[m.param_index], m.param_index)
+        elif pid in self.params:
+            self._send_param(pid, names.index(pid))
+
+    def _on_param_set(self, m):
+        if not self._for_me(m):
+            return
+        pid = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id
+        if pid not in self.params or not math.isfinite(m.param_value):
+            return          # unknown parameter: no answer, as the real autopilots
+        value = float(m.param_value)
+        if pid in ("GUID_TIMEOUT", "COM_OF_LOSS_T") and value <= 0:
+            value = self.params[pid]
+        self.params[pid] = value
+        self._event(f"param {pid} = {value:g}" + (" (takes effect after a reboot: not in the mock)"
+                                                  if pid in ("SYSID_THISMAV", "MAV_SYS_ID") else ""))
+        self._send_param(pid, list(self.params).index(pid))
+
+    def _send_param(self, name: str, index: int):
+        self._send(ml.MAVLink_param_value_message(name.encode(), float(self.params[name]),
+                                                  ml.MAV_PARAM_TYPE_REAL32, len(self.params), index))
+
+    def _on_mission_request_list(self, m):
+        if not self._for_me(m):
+            return
+        self._send(ml.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), 0,
+                                                    getattr(m, "mission_type", 0)))
+
+    def _on_set_gps_global_origin(self, m):
+        if m.target_system != self.config.sysid:
+            self.counters["ignored_other_target"] += 1
+            return
+        if self.ekf_origin is None:
+            self.ekf_origin = (m.latitude / 1e7, m.longitude / 1e7)
+            self._event(f"EKF origin set by SET_GPS_GLOBAL_ORIGIN to {self.ekf_origin[0]:.7f}, "
+                        f"{self.ekf_origin[1]:.7f}")
+            self._send_gps_global_origin()
+
+    # --- setpoints
+    def _on_position_target_global(self, m):
+        if not self._for_me(m):
+            return
+        self.counters["setpoints_received"] += 1
+        if m.coordinate_frame not in _GLOBAL_FRAMES:
+            self.counters["setpoints_dropped_frame"] += 1
+            return
+        lat, lon = m.lat_int / 1e7, m.lon_int / 1e7
+        target = None
+        if not m.type_mask & _POS_IGNORE:
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                self.counters["setpoints_dropped_frame"] += 1
+                return
+            target = self.state.frame.to_ne(lat, lon)
+        self._setpoint(m, "SET_POSITION_TARGET_GLOBAL_INT", target, m.vx, m.vy, body=False)
+
+    def _on_position_target_local(self, m):
+        if not self._for_me(m):
+            return
+        self.counters["setpoints_received"] += 1
+        if m.coordinate_frame not in _LOCAL_FRAMES:
+            self.counters["setpoints_dropped_frame"] += 1
+            return
+        if self.flavour == "ardupilot" and self.mode != "GUIDED":
+            self.counters["setpoints_ignored_mode"] += 1
+            return
+        if self.ekf_origin is None:
+            # ArduPilot: "need ekf origin"; PX4: no local position yet
+            self.counters["setpoints_dropped_no_origin"] += 1
+            return
+        target = None
+        if not m.type_mask & _POS_IGNORE:
+            h = self.state.heading_rad
+            if m.coordinate_frame == ml.MAV_FRAME_LOCAL_NED:
+                on, oe = self.state.frame.to_ne(*self.ekf_origin)
+                target = (on + m.x, oe + m.y)
+            elif m.coordinate_frame == ml.MAV_FRAME_LOCAL_OFFSET_NED:
+                target = (self.state.north_m + m.x, self.state.east_m + m.y)
+            else:
+                target = (self.state.north_m + m.x * math.cos(h) - m.y * math.sin(h),
+                          self.state.east_m + m.x * math.sin(h) + m.y * math.cos(h))
+        body = m.coordinate_frame in (ml.MAV_FRAME_BODY_NED, ml.MAV_FRAME_BODY_OFFSET_NED)
+        self._setpoint(m, "SET_POSITION_TARGET_LOCAL_NED", target, m.vx, m.vy, body=body)
+
+    def _setpoint(self, m, name: str, target, vx: float, vy: float, *, body: bool) -> None:
+        now = self._now()
+        mask = m.type_mask
+        pos_used = target is not None
+        # as in ArduPilot: any bit of a group set means the whole group is ignored
+        vel_used = not mask & _VEL_IGNORE
+        yaw_used = not mask & _YAW_IGNORE
+        yaw_rate_used = not mask & _YAW_RATE_IGNORE
+        if self.flavour == "px4":
+            self._last_setpoint_t_s = now          # any setpoint keeps the offboard signal alive
+            if not (pos_used or vel_used):
+                return
+            args = (target, vx, vy, body)
+            if self.mode != "OFFBOARD":
+                self._pending_offboard = args
+                self.counters["setpoints_ignored_mode"] += 1
+                return
+            self.counters["setpoints_accepted"] += 1
+            self._apply_setpoint(*args)
+            return
+        # ArduPilot
+        if self.mode != "GUIDED":
+            self.counters["setpoints_ignored_mode"] += 1
+            return
+        if not mask & _ACC_IGNORE:
+            self.counters["setpoints_dropped_mask"] += 1
+            self.statustext(f"Ignoring {name}; set ACC_IGNORE in mask")
+            return
+        if not (pos_used or vel_used or yaw_used or yaw_rate_used):
+            return
+        self.counters["setpoints_accepted"] += 1
+        self._last_setpoint_t_s = now
+        if pos_used:
+            self._cmd = Command(speed_m_s=self.cruise_speed_m_s, target_north_m=target[0], target_east_m=target[1])
+            self._target_kind = "position"
+            self._target_t_s = now
+            return
+        cap = self.cruise_speed_m_s
+        speed = min(math.hypot(vx, vy), cap) if vel_used else 0.0
+        heading = math.atan2(vy, vx) if vel_used else self.state.heading_rad
+        if body and vel_used:
+            heading = wrap_pi(heading + self.state.heading_rad)
+        if vel_used and (yaw_used or yaw_rate_used) and vx < 0:
+            speed = -speed
+        if yaw_used:
+            heading = m.yaw + (self.state.heading_rad if body else 0.0)
+            self._cmd = Command(speed_m_s=speed, heading_rad=wrap_pi(heading))
+        elif yaw_rate_used:
+            self._cmd = Command(speed_m_s=speed, turn_rate_rad_s=m.yaw_rate)
+        else:
+            self._cmd = Command(speed_m_s=speed, heading_rad=wrap_pi(heading))
+        self._target_kind = "velocity"
+        self._target_t_s = now
+
+    def _apply_setpoint(self, target, vx: float, vy: float, body: bool) -> None:
+        """PX4 OFFBOARD: position target, else the velocity vector (yaw ignored, never reverses)."""
+        self._pending_offboard = None
+        if target is not None:
+            self._cmd = Command(speed_m_s=self.cruise_speed_m_s, target_north_m=target[0], target_east_m=target[1])
+            self._target_kind = "position"
+            return
+        speed = min(math.hypot(vx, vy), self.cruise_speed_m_s)
+        if speed < 1e-3:
+            self._cmd = Command(speed_m_s=0.0, heading_rad=None)
+        else:
+            heading = math.atan2(vy, vx)
+            if body:
+                heading += self.state.heading_rad
+            self._cmd = Command(speed_m_s=speed, heading_rad=wrap_pi(heading))
+        self._target_kind = "velocity"
+
+
+_EMITTERS = {
+    ml.MAVLINK_MSG_ID_HEARTBEAT: Autopilot._send_heartbeat,
+    ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: Autopilot._send_global_position,
+    ml.MAVLINK_MSG_ID_ATTITUDE: Autopilot._send_attitude,
+    ml.MAVLINK_MSG_ID_SYS_STATUS: Autopilot._send_sys_status,
+    ml.MAVLINK_MSG_ID_GPS_RAW_INT: Autopilot._send_gps_raw,
+    ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Autopilot._send_extended_sys_state,
+    ml.MAVLINK_MSG_ID_HOME_POSITION: Autopilot._send_home,
+    ml.MAVLINK_MSG_ID_VFR_HUD: Autopilot._send_vfr_hud,
+    ml.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: Autopilot._send_gps_global_origin,
+    ml.MAVLINK_MSG_ID_AUTOPILOT_VERSION: Autopilot._send_autopilot_version,
+}
+
+_HANDLERS = {
+    ml.MAVLINK_MSG_ID_COMMAND_LONG: Autopilot._on_command_long,
+    ml.MAVLINK_MSG_ID_COMMAND_INT: Autopilot._on_command_int,
+    ml.MAVLINK_MSG_ID_SET_MODE: Autopilot._on_set_mode,
+    ml.MAVLINK_MSG_ID_PING: Autopilot._on_ping,
+    ml.MAVLINK_MSG_ID_TIMESYNC: Autopilot._on_timesync,
+    ml.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: Autopilot._on_param_request_list,
+    ml.MAVLINK_MSG_ID_PARAM_REQUEST_READ: Autopilot._on_param_request_read,
+    ml.MAVLINK_MSG_ID_PARAM_SET: Autopilot._on_param_set,
+    ml.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: Autopilot._on_mission_request_list,
+    ml.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN: Autopilot._on_set_gps_global_origin,
+    ml.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: Autopilot._on_position_target_global,
+    ml.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: Autopilot._on_position_target_local,
+}
+
+_COMMANDS = {
+    ml.MAV_CMD_COMPONENT_ARM_DISARM: Autopilot._cmd_arm,
+    ml.MAV_CMD_DO_SET_MODE: Autopilot._cmd_set_mode,
+    ml.MAV_CMD_SET_MESSAGE_INTERVAL: Autopilot._cmd_set_message_interval,
+    ml.MAV_CMD_GET_MESSAGE_INTERVAL: Autopilot._cmd_get_message_interval,
+    ml.MAV_CMD_REQUEST_MESSAGE: Autopilot._cmd_request_message,
+    ml.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: Autopilot._cmd_request_capabilities,
+    ml.MAV_CMD_NAV_RETURN_TO_LAUNCH: Autopilot._cmd_rtl,
+    ml.MAV_CMD_DO_CHANGE_SPEED: Autopilot._cmd_change_speed,
+    ml.MAV_CMD_DO_SET_HOME: Autopilot._cmd_set_home,
+}
+
+
+class AutopilotEndpoint(asyncio.DatagramProtocol):
+    """UDP transport of one ``Autopilot``: listens on a port, answers the last sender.
+
+    Parameters
+    ----------
+    autopilot : Autopilot
+    udpout : (host, port) or None
+        An extra peer that always gets everything the autopilot sends.
+    tlog : TlogWriter or None
+        Log of every datagram sent and received.
+    link_up : callable() -> bool or None
+        False while the autopilot link is cut (fault injection): every
+        datagram in either direction is then dropped and counted.
+    """
+
+    def __init__(self, autopilot: Autopilot, *, udpout=None, tlog=None, link_up=None):
+        self.autopilot = autopilot
+        self.udpout = udpout
+        self.tlog = tlog
+        self.link_up = link_up
+        self.peer = None
+        self.transport = None
+        self.dropped_link_cut = 0
+        self.sent = 0
+        self.received = 0
+
+    def connection_made(self, transport):
+        self.transport = transport
+
+    def connection_lost(self, exc):
+        self.transport = None
+
+    def error_received(self, exc):
+        # ICMP port unreachable from a client that went away: keep serving
+        pass
+
+    def datagram_received(self, data, addr):
+        if self.link_up is not None and not self.link_up():
+            self.dropped_link_cut += 1
+            return
+        self.received += 1
+        self.peer = addr
+        if self.tlog is not None:
+            self.tlog.write(self.autopilot.clock.now_s(), data)
+        self.send_all(self.autopilot.receive(data))
+
+    def send_all(self, datagrams: list[bytes]) -> None:
+        if not datagrams or self.transport is None:
+            return
+        if self.link_up is not None and not self.link_up():
+            self.dropped_link_cut += len(datagrams)
+            return
+        t = self.autopilot.clock.now_s()
+        for d in datagrams:
+            if self.tlog is not None:
+                self.tlog.write(t, d)
+            if self.peer is not None:
+                self.transport.sendto(d, self.peer)
+                self.sent += 1
+            if self.udpout is not None and self.udpout != self.peer:
+                self.transport.sendto(d, self.udpout)
+                self.sent += 1

@@ -1,0 +1,270 @@
+"""Boat dynamics for the mock autopilot: a unicycle with speed, acceleration and turn-rate limits.
+
+``step(state, command, dt_s, params) -> state`` is pure: no clock, no
+randomness, no I/O (STYLE: one abstract step on simulated time). Positions
+are kept as metres north/east of a local tangent frame and exposed as WGS 84
+latitude/longitude through it; velocities are true north/east in m/s.
+
+Model (per step of length ``dt_s``):
+
+- the heading turns toward the commanded heading by at most
+  ``max_turn_rate_deg_s * dt_s`` (shortest way round); a boat may turn at
+  any speed, including zero (a simplification: the ArduPilot boat does turn
+  on the spot to face north when told to stop, DESIGN sec. 7);
+- the signed speed along the heading moves toward the commanded speed by at
+  most ``max_accel_m_s2 * dt_s`` and stays in
+  ``[-max_reverse_speed_m_s, max_speed_m_s]``;
+- the position moves with the mean of the old and new water velocity plus
+  the water current ``(current_north_m_s, current_east_m_s)``.
+
+GPS noise is not in ``step``: ``GpsNoise`` (seeded) perturbs what the
+autopilot reports, never the true state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+__all__ = ["LocalTangentFrame", "BoatParams", "BoatState", "Command", "step", "GpsNoise",
+           "wrap_pi"]
+
+# WGS 84
+_A_M = 6378137.0
+_F = 1.0 / 298.257223563
+_E2 = _F * (2.0 - _F)
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class LocalTangentFrame:
+    """A local tangent plane at (``lat0_deg``, ``lon0_deg``) on the WGS 84 ellipsoid.
+
+    North/east metres use the meridional and prime-vertical radii of
+    curvature at the origin (a first-order tangent-plane map). Within 5 km of
+    the origin it agrees with the geodesic to better than 0.1 m; the mock
+    keeps every boat of a site on one frame, so relative geometry is exact
+    to that order.
+
+    Examples
+    --------
+    >>> f = LocalTangentFrame(-33.83, 151.30)
+    >>> lat, lon = f.to_latlon(1000.0, 0.0)
+    >>> n, e = f.to_ne(lat, lon)
+    >>> round(n, 9), round(e, 9)
+    (1000.0, 0.0)
+    """
+
+    lat0_deg: float
+    lon0_deg: float
+
+    def _radii(self) -> tuple[float, float]:
+        s = math.sin(math.radians(self.lat0_deg))
+        w = math.sqrt(1.0 - _E2 * s * s)
+        m = _A_M * (1.0 - _E2) / (w ** 3)          # meridional radius of curvature
+        n = _A_M / w                                # prime vertical radius
+        return m, n * math.cos(math.radians(self.lat0_deg))
+
+    def to_ne(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """(north_m, east_m) of a WGS 84 point."""
+        m, p = self._radii()
+        dlon = (lon_deg - self.lon0_deg + 180.0) % 360.0 - 180.0
+        return math.radians(lat_deg - self.lat0_deg) * m, math.radians(dlon) * p
+
+    def to_latlon(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """(lat_deg, lon_deg) of a point given in metres north/east of the origin."""
+        m, p = self._radii()
+        lon = self.lon0_deg + math.degrees(east_m / p)
+        return self.lat0_deg + math.degrees(north_m / m), (lon + 180.0) % 360.0 - 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class BoatParams:
+    """Limits of a small USV (defaults: a 4 m survey boat)."""
+
+    max_speed_m_s: float = 5.0            # hull top speed, forward
+    max_reverse_speed_m_s: float = 1.0    # only used when a setpoint with yaw asks for reverse
+    max_accel_m_s2: float = 1.0           # |d speed / dt|
+    max_turn_rate_deg_s: float = 45.0     # |d heading / dt|
+    arrive_radius_m: float = 1.0          # a position target closer than this is reached
+    current_north_m_s: float = 0.0        # water current, true north
+    current_east_m_s: float = 0.0         # water current, true east
+
+    def __post_init__(self):
+        for name in ("max_speed_m_s", "max_accel_m_s2", "max_turn_rate_deg_s", "arrive_radius_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"BoatParams.{name} must be a finite number > 0 (got {v!r})")
+        if not (math.isfinite(self.max_reverse_speed_m_s) and self.max_reverse_speed_m_s >= 0):
+            raise ValueError(f"BoatParams.max_reverse_speed_m_s must be >= 0 (got {self.max_reverse_speed_m_s!r})")
+
+
+@dataclass(frozen=True, slots=True)
+class BoatState:
+    """True state of a boat."""
+
+    frame: LocalTangentFrame
+    north_m: float = 0.0          # m north of the frame origin
+    east_m: float = 0.0           # m east of the frame origin
+    heading_rad: float = 0.0      # true heading, clockwise from north, in [-pi, pi)
+    speed_m_s: float = 0.0        # signed speed through the water along the heading (< 0: reverse)
+    turn_rate_rad_s: float = 0.0  # heading rate of the last step
+    t_s: float = 0.0              # simulated time of this state
+
+    @property
+    def lat_deg(self) -> float:
+        return self.frame.to_latlon(self.north_m, self.east_m)[0]
+
+    @property
+    def lon_deg(self) -> float:
+        return self.frame.to_latlon(self.north_m, self.east_m)[1]
+
+    def velocity_ne(self, params: BoatParams | None = None) -> tuple[float, float]:
+        """Velocity over ground (north_m_s, east_m_s), including the water current."""
+        cn = params.current_north_m_s if params else 0.0
+        ce = params.current_east_m_s if params else 0.0
+        return (self.speed_m_s * math.cos(self.heading_rad) + cn,
+                self.speed_m_s * math.sin(self.heading_rad) + ce)
+
+    @classmethod
+    def at(cls, lat_deg: float, lon_deg: float, heading_deg: float = 0.0,
+           frame: LocalTangentFrame | None = None) -> "BoatState":
+        """A boat at rest at a WGS 84 point (its own frame unless one is given)."""
+        frame = frame or LocalTangentFrame(lat_deg, lon_deg)
+        n, e = frame.to_ne(lat_deg, lon_deg)
+        return cls(frame=frame, north_m=n, east_m=e, heading_rad=wrap_pi(math.radians(heading_deg)))
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """What the autopilot asks of the hull.
+
+    ``speed_m_s`` is the signed speed wanted along ``heading_rad`` (None:
+    keep the current heading, or turn at ``turn_rate_rad_s`` if given). With a target (``target_north_m``,
+    ``target_east_m``), the boat steers to it at up to ``speed_m_s`` (or the
+    hull's maximum when that is 0), slows so it can stop at the arrival
+    radius, and holds there.
+    """
+
+    speed_m_s: float = 0.0
+    heading_rad: float | None = None
+    turn_rate_rad_s: float | None = None      # instead of a heading: turn at this rate (limited)
+    target_north_m: float | None = None
+    target_east_m: float | None = None
+
+    @property
+    def has_target(self) -> bool:
+        return self.target_north_m is not None and self.target_east_m is not None
+
+
+STOP = Command()
+
+
+def _toward(value: float, goal: float, max_delta: float) -> float:
+    d = goal - value
+    if d > max_delta:
+        return value + max_delta
+    if d < -max_delta:
+        return value - max_delta
+    return goal
+
+
+def step(state: BoatState, command: Command, dt_s: float, params: BoatParams = BoatParams()) -> BoatState:
+    """Advance the boat by ``dt_s`` seconds under ``command``; pure.
+
+    Parameters
+    ----------
+    state : BoatState
+    command : Command
+    dt_s : float
+        Step length in seconds (>= 0; 0 returns the state unchanged). Steps
+        of 0.05 s or less keep the integration error below a centimetre per
+        second of motion.
+    params : BoatParams
+
+    Returns
+    -------
+    BoatState
+        The new state, ``t_s`` advanced by ``dt_s``.
+
+    Examples
+    --------
+    >>> s = BoatState.at(-33.83, 151.30)
+    >>> for _ in range(100):
+    ...     s = step(s, Command(speed_m_s=3.0, heading_rad=0.0), 0.1)
+    >>> round(s.speed_m_s, 6), round(s.north_m, 3)     # 3 s to reach 3 m/s at 1 m/s^2
+    (3.0, 25.5)
+    """
+    if dt_s <= 0.0:
+        return state
+    want_speed = command.speed_m_s
+    want_heading = state.heading_rad if command.heading_rad is None else command.heading_rad
+    if command.has_target:
+        dn = command.target_north_m - state.north_m
+        de = command.target_east_m - state.east_m
+        dist = math.hypot(dn, de)
+        cap = command.speed_m_s if command.speed_m_s > 0 else params.max_speed_m_s
+        if dist <= params.arrive_radius_m:
+            want_speed = 0.0
+        else:
+            want_heading = math.atan2(de, dn)
+            # slow so the boat can stop at the arrival radius
+            stop_speed = math.sqrt(2.0 * params.max_accel_m_s2 * (dist - params.arrive_radius_m))
+            want_speed = min(cap, stop_speed)
+            # do not drive at full speed while pointing away from the target
+            err = abs(wrap_pi(want_heading - state.heading_rad))
+            want_speed *= max(0.0, math.cos(err))
+    want_speed = min(max(want_speed, -params.max_reverse_speed_m_s), params.max_speed_m_s)
+    max_turn = math.radians(params.max_turn_rate_deg_s) * dt_s
+    if command.turn_rate_rad_s is not None and command.heading_rad is None and not command.has_target:
+        err = command.turn_rate_rad_s * dt_s
+    else:
+        err = wrap_pi(want_heading - state.heading_rad)
+    turn = min(max(err, -max_turn), max_turn)
+    heading = wrap_pi(state.heading_rad + turn)
+    speed = _toward(state.speed_m_s, want_speed, params.max_accel_m_s2 * dt_s)
+    vn0, ve0 = state.speed_m_s * math.cos(state.heading_rad), state.speed_m_s * math.sin(state.heading_rad)
+    vn1, ve1 = speed * math.cos(heading), speed * math.sin(heading)
+    north = state.north_m + (0.5 * (vn0 + vn1) + params.current_north_m_s) * dt_s
+    east = state.east_m + (0.5 * (ve0 + ve1) + params.current_east_m_s) * dt_s
+    return replace(state, north_m=north, east_m=east, heading_rad=heading, speed_m_s=speed,
+                   turn_rate_rad_s=turn / dt_s, t_s=state.t_s + dt_s)
+
+
+class GpsNoise:
+    """Seeded GPS error: a first-order Gauss-Markov process per axis.
+
+    The error has standard deviation ``sigma_m`` per axis and correlation
+    time ``tau_s`` (real receivers wander slowly rather than jump). With
+    ``sigma_m = 0`` it is always zero. The same seed and the same sequence
+    of ``sample`` calls give the same errors.
+
+    Examples
+    --------
+    >>> a, b = GpsNoise(2.0, seed=7), GpsNoise(2.0, seed=7)
+    >>> [a.sample(0.1) for _ in range(3)] == [b.sample(0.1) for _ in range(3)]
+    True
+    """
+
+    def __init__(self, sigma_m: float = 0.0, *, seed: int = 0, tau_s: float = 10.0):
+        if not (math.isfinite(sigma_m) and sigma_m >= 0):
+            raise ValueError(f"GPS noise sigma_m must be >= 0 (got {sigma_m!r})")
+        if not tau_s > 0:
+            raise ValueError(f"GPS noise tau_s must be > 0 (got {tau_s!r})")
+        self.sigma_m = float(sigma_m)
+        self.tau_s = float(tau_s)
+        self._rng = np.random.default_rng(seed)
+        self._err = self._rng.normal(0.0, self.sigma_m, 2) if self.sigma_m > 0 else np.zeros(2)
+
+    def sample(self, dt_s: float) -> tuple[float, float]:
+        """Advance the error by ``dt_s`` and return (north_err_m, east_err_m)."""
+        if self.sigma_m > 0 and dt_s > 0:
+            phi = math.exp(-dt_s / self.tau_s)
+            self._err = phi * self._err + self._rng.normal(0.0, self.sigma_m * math.sqrt(1 - phi * phi), 2)
+        return float(self._err[0]), float(self._err[1])

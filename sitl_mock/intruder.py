@@ -1,0 +1,277 @@
+"""The intruder actor: moves intruders with guidance's attacker policies, broadcasts AIS, judges outcomes.
+
+Each intruder runs one policy from ``guidance.attackers`` (``make_attacker``)
+at a fixed simulated step, in the site's local metric frame. The policy is
+fed the boats' arc lengths on S, from one of two sources:
+
+``"radio"`` (default)
+    the positions the daemons publish on the team radio (GLOBAL_POSITION_INT
+    heard on the actor's hub link, through the radio's faults), as an
+    adversary with a scanner would. Until the first boat is heard, the actor
+    uses the TRUE positions (an attacker with prior intelligence), so a
+    policy is never blind at the start.
+``"true"``
+    the mock's TRUE boat positions (the best-informed adversary).
+
+Every ``ais_period_s`` (0.5 s: 2 Hz) each live intruder is broadcast on the
+radio as AIS_VESSEL from system id 250, component 1.
+
+When an intruder reaches S (its step touches or crosses the line) the actor
+records the outcome from the TRUE boat positions, never from what the boats
+report: crossing time and point, ``s_cross_m``, the miss (curvilinear
+distance along S from the crossing point to the nearest boat's projection,
+DESIGN sec. 2 beta(P)) and ``intercepted`` iff miss <= eps_m, else
+``escaped``. Undecided intruders at ``t_max_s`` get ``timeout``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString
+
+from guidance.attackers import make_attacker
+
+from .dynamics import LocalTangentFrame
+from .mav import Codec, mavlink2 as ml
+
+__all__ = ["IntruderSpec", "IntruderActor", "AIS_SYSID"]
+
+AIS_SYSID = 250
+AIS_COMPID = 1
+
+
+@dataclass
+class IntruderSpec:
+    """One intruder: identity, start (lon_deg, lat_deg), policy name and its parameters."""
+
+    mmsi: int
+    start_lonlat: tuple[float, float]
+    attacker: str = "greedy"
+    params: dict = field(default_factory=dict)
+    seed: int = 0
+
+
+@dataclass
+class _Intruder:
+    spec: IntruderSpec
+    policy: object
+    x: np.ndarray                      # local frame, m
+    v: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    lon_deg: float = 0.0
+    lat_deg: float = 0.0
+    cog_deg: float = 0.0
+    speed_m_s: float = 0.0
+    outcome: dict | None = None
+
+
+class IntruderActor:
+    """Intruders on the world's clock.
+
+    Parameters
+    ----------
+    specs : list of IntruderSpec
+    region, boundary : guidance.Region, guidance.Boundary
+        The site in its local frame.
+    to_local, to_lonlat : callables
+        (lon_deg, lat_deg) -> (x_m, y_m) and back, the site's frame.
+    v_i_m_s, v_r_m_s, eps_m : float
+        Intruder speed, the boats' speed (the policy's model of the team),
+        the interception tolerance.
+    true_boats : callable() -> dict id -> (lon_deg, lat_deg)
+        The mock's TRUE boat positions.
+    boat_sysids : dict sysid -> boat id
+        To recognise the boats' GLOBAL_POSITION_INT on the radio.
+    knows : "radio" | "true"
+    send : callable(bytes) or None
+        Puts a datagram on the radio.
+    on_event : callable(str) or None
+    step_s : float
+        Policy step (simulated seconds).
+    """
+
+    def __init__(self, specs, *, region, boundary, to_local, to_lonlat, v_i_m_s, v_r_m_s, eps_m,
+                 true_boats, boat_sysids, knows="radio", send=None, on_event=None, step_s=0.05,
+                 ais_period_s=0.5, t_max_s=math.inf):
+        if knows not in ("radio", "true"):
+            raise ValueError(f"intruder knows must be 'radio' or 'true' (got {knows!r})")
+        self.region, self.boundary = region, boundary
+        self.to_local, self.to_lonlat = to_local, to_lonlat
+        self.v_i_m_s, self.v_r_m_s, self.eps_m = float(v_i_m_s), float(v_r_m_s), float(eps_m)
+        self.true_boats = true_boats
+        self.boat_sysids = dict(boat_sysids)
+        self.knows = knows
+        self.send = send
+        self.on_event = on_event
+        self.step_s = float(step_s)
+        self.ais_period_s = float(ais_period_s)
+        self.t_max_s = float(t_max_s)
+        self.codec = Codec(AIS_SYSID, AIS_COMPID)
+        self.heard: dict[str, tuple[float, float, float]] = {}   # id -> (lon, lat, t_s)
+        self._t_s = 0.0
+        self._acc_s = 0.0
+        self._next_ais_s = 0.0
+        self.intruders: list[_Intruder] = []
+        for spec in specs:
+            x = np.asarray(to_local(*spec.start_lonlat), dtype=float).reshape(2)
+            pol = make_attacker(spec.attacker, region, self.v_i_m_s, self.eps_m, spec.seed,
+                                v_r=self.v_r_m_s, dt_s=self.step_s, **spec.params)
+            it = _Intruder(spec, pol, x, lon_deg=spec.start_lonlat[0], lat_deg=spec.start_lonlat[1])
+            self.intruders.append(it)
+        self._line = boundary.line
+        self._tol_m = 1e-6 * max(1.0, boundary.length_m)
+
+    # ------------------------------------------------------------------ radio in
+    def on_radio(self, data: bytes) -> None:
+        """A datagram heard on the radio: remember boats' published positions."""
+        for m in self.codec.decode(data):
+            if m.get_msgId() != ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+                continue
+            bid = self.boat_sysids.get(m.get_srcSystem())
+            if bid is not None:
+                self.heard[bid] = (m.lon / 1e7, m.lat / 1e7, self._t_s)
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def done(self) -> bool:
+        return all(it.outcome is not None for it in self.intruders)
+
+    def _boat_arcs(self, source: dict) -> tuple[list[str], np.ndarray]:
+        ids = sorted(source)
+        if not ids:
+            return [], np.zeros(0)
+        ll = np.array([source[i][:2] for i in ids], dtype=float)
+        xy = np.column_stack(self.to_local(ll[:, 0], ll[:, 1]))
+        return ids, np.asarray(self.boundary.arclength_of(xy), dtype=float).reshape(-1)
+
+    def update(self, t_s: float, dt_s: float) -> list[dict]:
+        """Advance to simulated time ``t_s``; return the outcomes decided during this call."""
+        decided = []
+        self._acc_s += dt_s
+        while self._acc_s >= self.step_s - 1e-12:
+            self._acc_s -= self.step_s
+            self._t_s += self.step_s
+            decided += self._step()
+        self._t_s = max(self._t_s, t_s - self._acc_s)
+        if t_s >= self.t_max_s:
+            for it in self.intruders:
+                if it.outcome is None:
+                    it.outcome = self._record(it, "timeout", None)
+                    decided.append(it.outcome)
+        if t_s + 1e-9 >= self._next_ais_s:
+            self._next_ais_s = max(self._next_ais_s + self.ais_period_s, t_s)
+            self._broadcast()
+        return decided
+
+    def _step(self) -> list[dict]:
+        live = [it for it in self.intruders if it.outcome is None]
+        if not live:
+            return []
+        source = self.true_boats() if self.knows == "true" or not self.heard else {
+            k: v for k, v in self.heard.items()}
+        _, c = self._boat_arcs(source)
+        out = []
+        for it in live:
+            vx, vy = it.policy.velocity(self._t_s, it.x, c)
+            v = np.array([vx, vy], dtype=float)
+            sp = float(np.hypot(*v))
+            if sp > self.v_i_m_s:
+                v *= self.v_i_m_s / sp
+            x_old = it.x
+            x_new = x_old + v * self.step_s
+            lon0, lat0 = it.lon_deg, it.lat_deg
+            it.x, it.v = x_new, v
+            lon1, lat1 = (float(a) for a in self.to_lonlat(x_new[0], x_new[1]))
+            it.lon_deg, it.lat_deg = lon1, lat1
+            f = LocalTangentFrame(lat0, lon0)
+            dn, de = f.to_ne(lat1, lon1)
+            it.speed_m_s = math.hypot(dn, de) / self.step_s
+            if it.speed_m_s > 1e-6:
+                it.cog_deg = math.degrees(math.atan2(de, dn)) % 360.0
+            cross = self._crossing(x_old, x_new)
+            if cross is not None:
+                it.x = cross
+                lonc, latc = (float(a) for a in self.to_lonlat(cross[0], cross[1]))
+                it.lon_deg, it.lat_deg = lonc, latc
+                it.outcome = self._judge(it, cross)
+                out.append(it.outcome)
+        return out
+
+    def _crossing(self, a: np.ndarray, b: np.ndarray):
+        """First point of segment a->b on S, or None."""
+        s_b, d_b = self.boundary.project(b.reshape(1, 2))
+        if float(d_b[0]) <= self._tol_m:
+            return b.copy()
+        if np.allclose(a, b):
+            return None
+        seg = LineString([a, b])
+        if not seg.intersects(self._line):
+            return None
+        inter = seg.intersection(self._line)
+        pts = np.asarray(shapely.get_coordinates(inter), dtype=float)
+        if pts.size == 0:
+            return None
+        j = int(np.argmin(np.hypot(pts[:, 0] - a[0], pts[:, 1] - a[1])))
+        return pts[j]
+
+    def _judge(self, it: _Intruder, cross: np.ndarray) -> dict:
+        s_cross = float(np.asarray(self.boundary.arclength_of(cross.reshape(1, 2))).reshape(-1)[0])
+        ids, c = self._boat_arcs(self.true_boats())
+        if ids:
+            j = int(np.argmin(np.abs(c - s_cross)))
+            miss, nearest = float(abs(c[j] - s_cross)), ids[j]
+        else:
+            miss, nearest = math.inf, None
+        outcome = "intercepted" if miss <= self.eps_m else "escaped"
+        return self._record(it, outcome, (s_cross, miss, nearest))
+
+    def _record(self, it: _Intruder, outcome: str, judged) -> dict:
+        rec = {"mmsi": it.spec.mmsi, "attacker": it.spec.attacker, "outcome": outcome,
+               "t_cross_s": None, "lon_deg": None, "lat_deg": None, "s_cross_m": None,
+               "miss_m": None, "nearest_boat": None, "eps_m": self.eps_m}
+        if judged is not None:
+            s_cross, miss, nearest = judged
+            rec.update(t_cross_s=round(self._t_s, 3), lon_deg=it.lon_deg, lat_deg=it.lat_deg,
+                       s_cross_m=s_cross, miss_m=miss if math.isfinite(miss) else None, nearest_boat=nearest)
+        else:
+            rec["t_s"] = round(self._t_s, 3)
+        if self.on_event is not None:
+            if judged is not None:
+                self.on_event(f"intruder {it.spec.mmsi} reached S at s={rec['s_cross_m']:.1f} m, t={self._t_s:.2f} s: "
+                              f"{outcome}, miss {rec['miss_m'] if rec['miss_m'] is None else round(rec['miss_m'], 2)} m "
+                              f"(nearest {nearest}, eps {self.eps_m:g} m)")
+            else:
+                self.on_event(f"intruder {it.spec.mmsi}: {outcome} at t={self._t_s:.2f} s (not at S)")
+        return rec
+
+    # ------------------------------------------------------------------ AIS out
+    def _broadcast(self) -> None:
+        if self.send is None:
+            return
+        flags = (ml.AIS_FLAGS_POSITION_ACCURACY | ml.AIS_FLAGS_VALID_COG | ml.AIS_FLAGS_VALID_VELOCITY
+                 | ml.AIS_FLAGS_VALID_NAME)
+        for k, it in enumerate(self.intruders):
+            if it.outcome is not None:
+                continue
+            cog = int(round(it.cog_deg * 100)) % 36000
+            vel = int(min(max(round(it.speed_m_s * 100), 0), 65534))
+            msg = ml.MAVLink_ais_vessel_message(
+                it.spec.mmsi, int(round(it.lat_deg * 1e7)), int(round(it.lon_deg * 1e7)), cog, cog, vel, 0,
+                0, 0, 0, 0, 0, 0,                      # under way; type and dimensions unknown
+                b"", f"INTRUDER{k + 1}".encode(), 0, flags)
+            self.send(self.codec.encode(msg))
+
+    def snapshot(self) -> dict[str, list[float]]:
+        return {str(it.spec.mmsi): [it.lon_deg, it.lat_deg] for it in self.intruders}
+
+    def results(self) -> list[dict]:
+        out = []
+        for it in self.intruders:
+            out.append(it.outcome if it.outcome is not None else {
+                "mmsi": it.spec.mmsi, "attacker": it.spec.attacker, "outcome": None, "t_cross_s": None,
+                "lon_deg": None, "lat_deg": None, "s_cross_m": None, "miss_m": None, "nearest_boat": None,
+                "eps_m": self.eps_m})
+        return out

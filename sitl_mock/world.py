@@ -1,0 +1,346 @@
+"""The mock world: every boat's autopilot, the radio hub and the intruder actor on one loop and one clock.
+
+``World(WorldConfig(...))`` takes plain parameters (ports, start positions,
+flavours, speeds, signing keys, faults); only ``sitl_mock.cli`` reads a team
+file. Topology (docs/INTERFACES.md "Processes and links"):
+
+- boat i's autopilot listens on UDP ``host:autopilot_port`` and answers the
+  address it last heard from; with ``udpout`` set it also always sends to
+  that peer;
+- the radio hub listens on ``host:team_port`` for each boat and forwards
+  every datagram to the other links, the intruder actor and the optional
+  ground station (``ground_station = (host, port)``: the hub sends to it
+  from an ephemeral port and forwards what comes back);
+- the intruder actor broadcasts AIS_VESSEL at 2 Hz on the hub.
+
+Outputs: ``results_path`` (JSON, written atomically when an outcome is
+decided and at exit), ``trace_path`` (JSON lines at 5 Hz simulated, TRUE
+state), ``tlog_dir`` (one ``<boat id>.tlog`` per autopilot link).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .autopilot import Autopilot, AutopilotConfig, AutopilotEndpoint
+from .clock import SimClock
+from .dynamics import BoatParams, BoatState, LocalTangentFrame
+from .radio import CLEAN, LinkFaults, Partition, RadioHub, RadioRouter
+from .tlog import TlogWriter
+
+__all__ = ["BoatSpec", "IntruderSetup", "WorldConfig", "World"]
+
+LOG = logging.getLogger("sitl_mock")
+
+
+@dataclass
+class BoatSpec:
+    """One boat of the mock world."""
+
+    id: str
+    sysid: int
+    autopilot_port: int                     # 0: any free port (read it back from World.autopilot_port)
+    lon_deg: float
+    lat_deg: float
+    team_port: int | None = None            # radio hub port of this boat's team link (None: no link)
+    flavour: str = "ardupilot"
+    heading_deg: float = 0.0
+    signing_key: bytes | None = None
+    udpout: tuple[str, int] | None = None   # extra peer that gets everything the autopilot sends
+    boat: BoatParams = field(default_factory=BoatParams)
+    cruise_speed_m_s: float | None = None
+    gps_noise_m: float = 0.0
+    gps_lock_s: float = 43.0
+    guided_timeout_s: float = 3.0
+    offboard_loss_timeout_s: float = 1.0
+    ekf_origin_auto: bool = True
+    link_cuts: tuple[tuple[float, float], ...] = ()   # autopilot link down in [t0, t1) simulated s
+
+
+@dataclass
+class IntruderSetup:
+    """What the intruder actor needs (see ``sitl_mock.intruder.IntruderActor``)."""
+
+    specs: list
+    region: object
+    boundary: object
+    to_local: object
+    to_lonlat: object
+    v_i_m_s: float
+    v_r_m_s: float
+    eps_m: float
+    knows: str = "radio"
+
+
+@dataclass
+class WorldConfig:
+    boats: list[BoatSpec]
+    speedup: float = 1.0
+    host: str = "127.0.0.1"
+    radio_default: LinkFaults = CLEAN
+    radio_links: dict[str, LinkFaults] = field(default_factory=dict)
+    partitions: tuple[Partition, ...] = ()
+    ground_station: tuple[str, int] | None = None
+    seed: int = 0
+    intruders: IntruderSetup | None = None
+    results_path: Path | None = None
+    trace_path: Path | None = None
+    tlog_dir: Path | None = None
+    t_max_s: float = math.inf
+    exit_when_done: bool = False
+    trace_period_s: float = 0.2
+
+    def __post_init__(self):
+        if not self.boats:
+            raise ValueError("the mock world needs at least one boat")
+        ids = [b.id for b in self.boats]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ValueError(f"duplicate boat ids {dup}")
+        sysids = [b.sysid for b in self.boats]
+        if len(set(sysids)) != len(sysids):
+            raise ValueError(f"duplicate system ids {sysids}")
+        if not (math.isfinite(self.speedup) and self.speedup > 0):
+            raise ValueError(f"speedup must be a finite number > 0 (got {self.speedup!r})")
+
+
+class World:
+    """The mock world. ``await world.start()`` binds every socket; ``await world.run(stop)`` runs it.
+
+    Parameters
+    ----------
+    config : WorldConfig
+    clock : SimClock-like, optional
+        Default: ``SimClock(config.speedup)``.
+    log : logging.Logger, optional
+        One line per notable event (default: the ``sitl_mock`` logger).
+    """
+
+    def __init__(self, config: WorldConfig, *, clock=None, log: logging.Logger | None = None):
+        self.config = config
+        self.clock = clock or SimClock(config.speedup, max_step_s=max(0.25, 0.05 * config.speedup))
+        self.log = log or LOG
+        lat0 = sum(b.lat_deg for b in config.boats) / len(config.boats)
+        lon0 = sum(b.lon_deg for b in config.boats) / len(config.boats)
+        self.frame = LocalTangentFrame(lat0, lon0)
+        self.autopilots: dict[str, Autopilot] = {}
+        self.endpoints: dict[str, AutopilotEndpoint] = {}
+        self._tlogs: dict[str, TlogWriter] = {}
+        for i, b in enumerate(config.boats):
+            cfg = AutopilotConfig(
+                sysid=b.sysid, flavour=b.flavour, boat=b.boat, cruise_speed_m_s=b.cruise_speed_m_s,
+                guided_timeout_s=b.guided_timeout_s, offboard_loss_timeout_s=b.offboard_loss_timeout_s,
+                gps_lock_s=b.gps_lock_s, ekf_origin_auto=b.ekf_origin_auto, signing_key=b.signing_key,
+                gps_noise_m=b.gps_noise_m, seed=config.seed * 1000 + i)
+            start = BoatState.at(b.lat_deg, b.lon_deg, b.heading_deg, frame=self.frame)
+            self.autopilots[b.id] = Autopilot(cfg, start, self.clock, on_event=self._event_fn(b.id))
+        links = [b.id for b in config.boats if b.team_port is not None] + ["intruder", "gcs"]
+        self.router = RadioRouter(links, faults=dict(config.radio_links), default=config.radio_default,
+                                  partitions=tuple(config.partitions), seed=config.seed)
+        self.hub = RadioHub(self.router, self.clock, host=config.host)
+        self.actor = None
+        if config.intruders is not None:
+            from .intruder import IntruderActor
+            s = config.intruders
+            self.actor = IntruderActor(
+                s.specs, region=s.region, boundary=s.boundary, to_local=s.to_local, to_lonlat=s.to_lonlat,
+                v_i_m_s=s.v_i_m_s, v_r_m_s=s.v_r_m_s, eps_m=s.eps_m, true_boats=self.true_positions,
+                boat_sysids={b.sysid: b.id for b in config.boats}, knows=s.knows,
+                send=lambda data: self.hub.submit("intruder", data), on_event=self._event_fn("intruders"),
+                t_max_s=config.t_max_s)
+        self._trace = None
+        self._next_trace_s = 0.0
+        self._started = False
+        self._closed = False
+        self._done_at_s: float | None = None
+        self.epoch_s = time.time()       # wall time of simulated 0, for tlog stamps only
+
+    # ------------------------------------------------------------------ events
+    def _event_fn(self, who: str):
+        def event(text: str) -> None:
+            self.log.info("t=%8.2f %s: %s", self.clock.now_s(), who, text)
+        return event
+
+    # ------------------------------------------------------------------ lifecycle
+    async def start(self) -> None:
+        """Bind every socket and open the output files. Raises OSError naming the port on failure."""
+        if self._started:
+            return
+        self._started = True
+        loop = asyncio.get_running_loop()
+        c = self.config
+        try:
+            if c.tlog_dir is not None:
+                Path(c.tlog_dir).mkdir(parents=True, exist_ok=True)
+            for b in c.boats:
+                ap = self.autopilots[b.id]
+                tlog = None
+                if c.tlog_dir is not None:
+                    tlog = TlogWriter(Path(c.tlog_dir) / f"{b.id}.tlog", self.epoch_s)
+                    self._tlogs[b.id] = tlog
+                ep = AutopilotEndpoint(ap, udpout=b.udpout, tlog=tlog, link_up=self._link_up_fn(b))
+                try:
+                    await loop.create_datagram_endpoint(lambda ep=ep: ep, local_addr=(c.host, b.autopilot_port))
+                except OSError as exc:
+                    raise OSError(exc.errno, f"boat {b.id!r}: cannot listen on autopilot port "
+                                             f"{c.host}:{b.autopilot_port}: {exc.strerror}") from None
+                self.endpoints[b.id] = ep
+                self.log.info("t=%8.2f %s: %s autopilot sysid %d on udp %s:%d%s", 0.0, b.id, b.flavour, b.sysid,
+                              c.host, self.autopilot_port(b.id),
+                              f", also sending to {b.udpout[0]}:{b.udpout[1]}" if b.udpout else "")
+                if b.team_port is not None:
+                    try:
+                        port = await self.hub.open_link(b.id, b.team_port)
+                    except OSError as exc:
+                        raise OSError(exc.errno, f"boat {b.id!r}: cannot listen on team link port "
+                                                 f"{c.host}:{b.team_port}: {exc.strerror}") from None
+                    self.log.info("t=%8.2f radio: link %s on udp %s:%d", 0.0, b.id, c.host, port)
+            if self.actor is not None:
+                self.hub.attach("intruder", self.actor.on_radio)
+            if c.ground_station is not None:
+                port = await self.hub.open_link("gcs", 0, peer=tuple(c.ground_station))
+                self.log.info("t=%8.2f radio: ground station %s:%d (from port %d)", 0.0, *c.ground_station, port)
+            if c.trace_path is not None:
+                Path(c.trace_path).parent.mkdir(parents=True, exist_ok=True)
+                self._trace = open(c.trace_path, "w", encoding="utf-8")
+        except BaseException:
+            self.close()
+            raise
+
+    def _link_up_fn(self, b: BoatSpec):
+        if not b.link_cuts:
+            return None
+        cuts = tuple(b.link_cuts)
+        state = {"up": True}
+
+        def link_up() -> bool:
+            t = self.clock.now_s()
+            up = not any(t0 <= t < t1 for t0, t1 in cuts)
+            if up != state["up"]:
+                state["up"] = up
+                self._event_fn(b.id)("autopilot link " + ("restored" if up else "CUT (fault injection)"))
+            return up
+        return link_up
+
+    def autopilot_port(self, boat_id: str) -> int:
+        ep = self.endpoints[boat_id]
+        return ep.transport.get_extra_info("sockname")[1]
+
+    def team_port(self, boat_id: str) -> int:
+        return self.hub.port_of(boat_id)
+
+    async def run(self, stop: asyncio.Event | None = None) -> None:
+        """Run until ``stop`` is set (or, with ``exit_when_done``, the intruders are decided)."""
+        await self.start()
+        stop = stop or asyncio.Event()
+        tick_wall_s = min(0.02, max(0.002, 0.02 / self.clock.speedup))
+        try:
+            while not stop.is_set():
+                self.step(self.clock.tick())
+                if self._finished():
+                    break
+                await asyncio.sleep(tick_wall_s)
+        finally:
+            self.close()
+
+    def step(self, dt_s: float) -> None:
+        """Advance everything by ``dt_s`` (the clock already shows the new time)."""
+        if dt_s <= 0:
+            return
+        now = self.clock.now_s()
+        for bid, ap in self.autopilots.items():
+            out = ap.update(dt_s)
+            ep = self.endpoints.get(bid)
+            if ep is not None:
+                link_up = ep.link_up
+                if link_up is not None:
+                    link_up()          # logs link transitions even when nothing is sent
+                ep.send_all(out)
+        if self.actor is not None:
+            decided = self.actor.update(now, dt_s)
+            if decided:
+                self.write_results()
+        if self._trace is not None and now + 1e-9 >= self._next_trace_s:
+            self._next_trace_s = max(self._next_trace_s + self.config.trace_period_s, now)
+            self._trace.write(json.dumps(self.snapshot()) + "\n")
+            self._trace.flush()
+
+    def _finished(self) -> bool:
+        now = self.clock.now_s()
+        if now >= self.config.t_max_s and (self.actor is None or self.actor.done):
+            if self.config.exit_when_done or self.actor is None:
+                self.log.info("t=%8.2f world: t_max %.1f s reached", now, self.config.t_max_s)
+                return True
+        if self.config.exit_when_done and self.actor is not None and self.actor.done:
+            if self._done_at_s is None:
+                self._done_at_s = now
+                self.log.info("t=%8.2f world: every intruder decided; exiting in 1 s", now)
+            return now - self._done_at_s >= 1.0
+        return False
+
+    def close(self) -> None:
+        """Close every socket and file; write the results. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        for ep in self.endpoints.values():
+            if ep.transport is not None:
+                ep.transport.close()
+        self.hub.close()
+        if self._started:
+            self.write_results()
+        for t in self._tlogs.values():
+            t.close()
+        if self._trace is not None:
+            self._trace.close()
+
+    # ------------------------------------------------------------------ state
+    def true_positions(self) -> dict[str, tuple[float, float]]:
+        """TRUE (lon_deg, lat_deg) of every boat."""
+        out = {}
+        for bid, ap in self.autopilots.items():
+            lat, lon = ap.state.frame.to_latlon(ap.state.north_m, ap.state.east_m)
+            out[bid] = (lon, lat)
+        return out
+
+    def snapshot(self) -> dict:
+        """One trace record: TRUE state of boats and intruders."""
+        boats = {}
+        for bid, ap in self.autopilots.items():
+            lat, lon = ap.state.frame.to_latlon(ap.state.north_m, ap.state.east_m)
+            vn, ve = ap.state.velocity_ne(ap.config.boat)
+            boats[bid] = [round(lon, 8), round(lat, 8), round(vn, 3), round(ve, 3), ap.mode, ap.armed]
+        rec = {"t_s": round(self.clock.now_s(), 3), "boats": boats, "intruders": {}}
+        if self.actor is not None:
+            rec["intruders"] = {k: [round(v[0], 8), round(v[1], 8)] for k, v in self.actor.snapshot().items()}
+        return rec
+
+    def results(self) -> dict:
+        boats = {}
+        for bid, ap in self.autopilots.items():
+            st = dict(ap.counters)
+            ep = self.endpoints.get(bid)
+            if ep is not None:
+                st["link_cut_dropped"] = ep.dropped_link_cut
+            st["mode"], st["armed"] = ap.mode, ap.armed
+            boats[bid] = st
+        return {"t_s": round(self.clock.now_s(), 3),
+                "intruders": self.actor.results() if self.actor is not None else [],
+                "radio": self.router.summary(), "boats": boats}
+
+    def write_results(self) -> None:
+        path = self.config.results_path
+        if path is None:
+            return
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.results(), indent=1), encoding="utf-8")
+        os.replace(tmp, path)
