@@ -871,14 +871,18 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
             c = frame.to_lonlat(*ko.representative_point().coords[0])
             raise ConfigError(f"keep-out area at {_fmt_ll(float(c[0]), float(c[1]))} does not overlap the water "
                               "polygon (wrong coordinates?)", file=gj_path, key=f.label)
-        cut = s_line.intersection(ko.buffer(-SNAP_TOLERANCE_M))
-        if not cut.is_empty and cut.length > 0:
+        # S inside a keep-out area, or along its edge (then the water beside S is gone): both cut S.
+        # Touching S at a point (a breakwater's root at P1 or P2) is fine.
+        cut = s_line.intersection(ko)
+        if not cut.is_empty and cut.length > 2 * SNAP_TOLERANCE_M:
             s_in = s_line.project(Point(cut.representative_point()))
             c = frame.to_lonlat(*cut.representative_point().coords[0])
             raise ConfigError(f"keep-out area cuts the guarded line: {cut.length:.1f} m of S lie inside it, "
                               f"around s = {s_in:.0f} m {_fmt_ll(float(c[0]), float(c[1]))}",
                               file=gj_path, key=f.label)
         region_poly = region_poly.difference(ko)
+    if region_poly.is_empty or region_poly.area <= 0:
+        raise ConfigError("the keep-out areas cover all of the water", file=gj_path, key="keep_out")
     if isinstance(region_poly, MultiPolygon) or region_poly.geom_type != "Polygon":
         parts = len(getattr(region_poly, "geoms", [region_poly]))
         raise ConfigError(f"the keep-out areas cut the water into {parts} separate pieces; R must be one "

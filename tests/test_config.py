@@ -390,3 +390,36 @@ def test_attacker_name_checked(tmp_path):
         load_team(d / "team.toml")
     assert e.value.key == "mock.attacker"
     assert "greedy" in ATTACKERS
+
+
+def _ring_around(lonlat_pts):
+    p = [list(q) for q in lonlat_pts]
+    return [p + [p[0]]]
+
+
+def test_keep_out_along_guarded_edge_cuts_it(tmp_path):
+    """A keep-out area sharing 600 m of S's edge (a moored barge line) removes the water beside S."""
+    m1 = [A[0] + 0.3 * (B[0] - A[0]), A[1] + 0.3 * (B[1] - A[1])]
+    m2 = [A[0] + 0.6 * (B[0] - A[0]), A[1] + 0.6 * (B[1] - A[1])]
+    ko = _ring_around([m1, m2, _offset_east(m2, 50.0), _offset_east(m1, 50.0)])
+    with pytest.raises(ConfigError, match="cuts the guarded line"):
+        load_site(make_site(tmp_path, keep_out=[ko]))
+
+
+def test_keep_out_touching_p2_is_allowed(tmp_path):
+    """A breakwater whose root touches S only at P2 does not cut S; R becomes non-convex."""
+    def fwd(p, az, m):
+        lon, lat, _ = GEOD.fwd(p[0], p[1], az, m)
+        return [float(lon), float(lat)]
+
+    x1 = fwd(B, 100.0, 300.0)              # S leaves P2 at an azimuth of about 37 degrees
+    ko = _ring_around([B, x1, fwd(x1, 10.0, 25.0), fwd(B, 60.0, 25.0)])
+    site = load_site(make_site(tmp_path, keep_out=[ko]))
+    assert not site.is_convex and "keep-out" in site.nonconvex_reason
+    assert site.length_m == pytest.approx(load_site(SYDNEY).length_m, abs=1e-6)
+
+
+def test_keep_out_covering_the_water(tmp_path):
+    ko = _ring_around([[151.25, -33.86], [151.35, -33.86], [151.35, -33.80], [151.25, -33.80]])
+    with pytest.raises(ConfigError):
+        load_site(make_site(tmp_path, keep_out=[ko]))
