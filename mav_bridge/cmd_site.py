@@ -73,6 +73,7 @@ def summarise(site: Site, cfg: TeamConfig | None) -> dict:
         "water_holes": len(site.water_lonlat) - 1,
         "keep_out_areas": len(site.keep_out_lonlat),
         "snap_m": site.snap_m,
+        "convexified_m": site.convexified_m,
         "scenarios": [str(s) for s in site.scenarios],
     }
     if cfg is not None:
@@ -125,7 +126,8 @@ def _text(s: dict) -> str:
         f"P2 (lon {s['p2_lonlat'][0]:.6f}, lat {s['p2_lonlat'][1]:.6f})",
         f"  S snapped onto R's boundary by at most {s['snap_m']:.3f} m",
         f"  R: area {s['area_m2'] / 1e6:.3f} km^2, "
-        + ("convex" if s["convex"] else f"non-convex ({s['nonconvex_reason']}): shortest-path alpha"),
+        + ("convex" if s["convex"] else f"non-convex ({s['nonconvex_reason']}): shortest-path alpha")
+        + (f" (taken as its convex hull, at most {s['convexified_m']:.3f} m off)" if s["convexified_m"] else ""),
     ]
     t = s.get("team")
     if t:

@@ -46,11 +46,13 @@ from .geo import GEOD, LocalFrame
 __all__ = [
     "TeamConfig", "Site", "Threat", "Team", "Boat", "Mock",
     "load_site", "load_team", "validate_connection",
-    "SNAP_TOLERANCE_M", "LAWS", "FLAVOURS", "ENGAGE_MODES",
+    "SNAP_TOLERANCE_M", "CONVEX_TOLERANCE_M", "LAWS", "FLAVOURS", "ENGAGE_MODES",
 ]
 
 #: how far (metres) S may be from R's boundary and still be snapped onto it
 SNAP_TOLERANCE_M = 0.5
+#: a water polygon (no holes, no keep-out) this close (metres) to its convex hull is taken as convex
+CONVEX_TOLERANCE_M = 0.1
 #: largest distortion of frame distances we accept anywhere on R (0.1 %)
 MAX_SCALE_ERROR = 1e-3
 #: S farther than this from the water (and farther than R's size) is "far outside R"
@@ -168,6 +170,7 @@ class Site:
     keep_out_lonlat: tuple
     scenarios: tuple = ()
     snap_m: float = 0.0                 #: how far S was moved onto R's boundary (max, m)
+    convexified_m: float = 0.0          #: R was replaced by its convex hull, at most this far off (m)
     team_path: Path | None = None       #: the team file that chose the frame, if any
 
     # -- conversions --------------------------------------------------------
@@ -888,6 +891,16 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
         raise ConfigError(f"the keep-out areas cut the water into {parts} separate pieces; R must be one "
                           "connected piece of water", file=gj_path, key="keep_out")
 
+    # Rounded GIS coordinates make a straight shore wiggle by millimetres; a polygon that close
+    # to its convex hull is taken as convex (its hull), as S is snapped onto R's boundary.
+    convexified_m = 0.0
+    if not region_poly.interiors and not keep_polys_ll:
+        hull = region_poly.convex_hull
+        if hull.area - region_poly.area > 1e-9 * hull.area:
+            gap, _ = _worst_gap(LineString(hull.exterior.coords), LineString(region_poly.exterior.coords))
+            if gap <= CONVEX_TOLERANCE_M:
+                region_poly = Polygon(hull.exterior.coords)
+                convexified_m = gap
     snapped, snap_m = _snap_guarded(s_m, region_poly, frame, file=gj_path, feat=guard_f, water=water,
                                     tol_m=SNAP_TOLERANCE_M)
     try:
@@ -916,6 +929,7 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
         keep_out_lonlat=tuple(tuple(frozen(r) for r in rings) for _, rings in keep_polys_ll),
         scenarios=scenarios,
         snap_m=float(snap_m),
+        convexified_m=float(convexified_m),
         team_path=None if team_path is None else team_path.resolve(),
     )
 

@@ -423,3 +423,17 @@ def test_keep_out_covering_the_water(tmp_path):
     ko = _ring_around([[151.25, -33.86], [151.35, -33.86], [151.35, -33.80], [151.25, -33.80]])
     with pytest.raises(ConfigError):
         load_site(make_site(tmp_path, keep_out=[ko]))
+
+
+@pytest.mark.parametrize("inward_m, convex", [(0.05, True), (1.0, False)])
+def test_nearly_convex_water_taken_as_convex(tmp_path, inward_m, convex):
+    """A shore vertex a few cm inside a straight edge (rounding) keeps R convex; a metre does not."""
+    az, _, dist = GEOD.inv(C[0], C[1], D[0], D[1])
+    mlon, mlat, _ = GEOD.fwd(C[0], C[1], az, dist / 2)          # on the edge (the geodesic midpoint)
+    lon, lat, _ = GEOD.fwd(mlon, mlat, az - 90.0, inward_m)       # square to the edge, into R
+    site = load_site(make_site(tmp_path, water=[[A, B, C, [float(lon), float(lat)], D, A]]))
+    assert site.is_convex is convex
+    if convex:
+        assert 0 < site.convexified_m <= 0.1
+    else:
+        assert site.convexified_m == 0.0 and "outline is not convex" in site.nonconvex_reason
