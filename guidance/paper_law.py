@@ -56,7 +56,8 @@ def _law(c: np.ndarray, m_minus: np.ndarray, m_plus: np.ndarray, v_r: float,
     """Eq. 7 with tie tolerance, boundary layer and order constraint; rows of (B, n)."""
     diff = m_plus - m_minus
     if delta_m > 0.0:
-        u = v_r * np.clip(diff / delta_m, -1.0, 1.0)
+        with np.errstate(over="ignore"):                 # a tiny delta_m: the ratio may be +-inf
+            u = v_r * np.clip(diff / delta_m, -1.0, 1.0)
     else:
         u = v_r * np.sign(diff)
     u[np.abs(diff) <= TIE_TOL_M] = 0.0
