@@ -28,7 +28,8 @@ slide
     Drive to just inside S (``standoff_m``, default 0.05 m, above the foot),
     then run along S, away from the way the nearest boat is heading (if it
     is still: away from it; tie: toward the farther end), and cross as soon
-    as W > eps (straight to the worst point then) or at an end of S.
+    as W > eps while sliding (straight to the worst point then) or at an end
+    of S. (W is not checked on the way down: that is the greedy policy.)
 feint
     Aim at one end of S (``first`` = "p1" | "p2"; default: chosen by the
     seed), and switch to the other end at time ``switch_t_s`` after the
@@ -258,10 +259,6 @@ class Slide(Attacker):
     def _target(self, t_s, X, C, dt):
         bd = self.region.boundary
         L = bd.length_m
-        W, worst = self._worst(X, C)
-        go = (self.phase < 2) & (W > self.eps_m + 1e-9)
-        self.aim[go] = worst[go]
-        self.phase[go] = 2
         s_here = bd.project(X)[0]
         T = self._standoff_point(s_here, self.standoff_m)
         arrived = (self.phase == 0) & self._reached(X, T)
@@ -269,6 +266,12 @@ class Slide(Attacker):
             self._choose_direction(np.flatnonzero(arrived), s_here, C, dt)
             self.phase[arrived] = 1
         sliding = self.phase == 1
+        if sliding.any():
+            W, worst = self._worst(X, C)
+            go = sliding & (W > self.eps_m + 1e-9)
+            self.aim[go] = worst[go]
+            self.phase[go] = 2
+            sliding = self.phase == 1
         if sliding.any():
             step = self.v_i * (dt if dt is not None else 1.0)
             s_next = s_here + self.direction * step
