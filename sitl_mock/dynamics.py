@@ -42,46 +42,76 @@ def wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _ecef(lat_deg: float, lon_deg: float, h_m: float = 0.0) -> tuple[float, float, float]:
+    la, lo = math.radians(lat_deg), math.radians(lon_deg)
+    sl, cl = math.sin(la), math.cos(la)
+    n = _A_M / math.sqrt(1.0 - _E2 * sl * sl)
+    return ((n + h_m) * cl * math.cos(lo), (n + h_m) * cl * math.sin(lo), (n * (1.0 - _E2) + h_m) * sl)
+
+
+def _geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """ECEF -> (lat_deg, lon_deg, h_m); fixed-point iteration, converged to < 1e-12 rad near the surface."""
+    lon = math.atan2(y, x)
+    p = math.hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - _E2))
+    h = 0.0
+    for _ in range(6):
+        sl = math.sin(lat)
+        n = _A_M / math.sqrt(1.0 - _E2 * sl * sl)
+        h = p / math.cos(lat) - n if abs(lat) < 1.4 else z / sl - n * (1.0 - _E2)
+        lat = math.atan2(z, p * (1.0 - _E2 * n / (n + h)))
+    return math.degrees(lat), math.degrees(lon), h
+
+
 @dataclass(frozen=True, slots=True)
 class LocalTangentFrame:
-    """A local tangent plane at (``lat0_deg``, ``lon0_deg``) on the WGS 84 ellipsoid.
+    """The local tangent plane (north/east) at (``lat0_deg``, ``lon0_deg``) on the WGS 84 ellipsoid.
 
-    North/east metres use the meridional and prime-vertical radii of
-    curvature at the origin (a first-order tangent-plane map). Within 5 km of
-    the origin it agrees with the geodesic to better than 0.1 m; the mock
-    keeps every boat of a site on one frame, so relative geometry is exact
-    to that order.
+    A point of the ellipsoid maps to the north/east components of its ECEF
+    offset from the origin (the ENU frame, up dropped); the inverse puts the
+    plane point back on the ellipsoid along the local vertical. Distances in
+    the plane agree with the geodesic to better than 1e-6 relative within
+    5 km of the origin, at any latitude.
 
     Examples
     --------
     >>> f = LocalTangentFrame(-33.83, 151.30)
-    >>> lat, lon = f.to_latlon(1000.0, 0.0)
+    >>> lat, lon = f.to_latlon(1000.0, -250.0)
     >>> n, e = f.to_ne(lat, lon)
-    >>> round(n, 9), round(e, 9)
-    (1000.0, 0.0)
+    >>> round(n, 6), round(e, 6)
+    (1000.0, -250.0)
     """
 
     lat0_deg: float
     lon0_deg: float
 
-    def _radii(self) -> tuple[float, float]:
-        s = math.sin(math.radians(self.lat0_deg))
-        w = math.sqrt(1.0 - _E2 * s * s)
-        m = _A_M * (1.0 - _E2) / (w ** 3)          # meridional radius of curvature
-        n = _A_M / w                                # prime vertical radius
-        return m, n * math.cos(math.radians(self.lat0_deg))
+    def _basis(self):
+        la, lo = math.radians(self.lat0_deg), math.radians(self.lon0_deg)
+        sla, cla, slo, clo = math.sin(la), math.cos(la), math.sin(lo), math.cos(lo)
+        east = (-slo, clo, 0.0)
+        north = (-sla * clo, -sla * slo, cla)
+        up = (cla * clo, cla * slo, sla)
+        return _ecef(self.lat0_deg, self.lon0_deg), east, north, up
 
     def to_ne(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        """(north_m, east_m) of a WGS 84 point."""
-        m, p = self._radii()
-        dlon = (lon_deg - self.lon0_deg + 180.0) % 360.0 - 180.0
-        return math.radians(lat_deg - self.lat0_deg) * m, math.radians(dlon) * p
+        """(north_m, east_m) of a WGS 84 point (on the ellipsoid)."""
+        o, east, north, _ = self._basis()
+        x, y, z = _ecef(lat_deg, lon_deg)
+        d = (x - o[0], y - o[1], z - o[2])
+        return (d[0] * north[0] + d[1] * north[1] + d[2] * north[2],
+                d[0] * east[0] + d[1] * east[1] + d[2] * east[2])
 
     def to_latlon(self, north_m: float, east_m: float) -> tuple[float, float]:
-        """(lat_deg, lon_deg) of a point given in metres north/east of the origin."""
-        m, p = self._radii()
-        lon = self.lon0_deg + math.degrees(east_m / p)
-        return self.lat0_deg + math.degrees(north_m / m), (lon + 180.0) % 360.0 - 180.0
+        """(lat_deg, lon_deg) of the ellipsoid point whose tangent-plane position is (north_m, east_m)."""
+        o, east, north, up = self._basis()
+        u = 0.0
+        for _ in range(4):
+            p = [o[i] + north_m * north[i] + east_m * east[i] + u * up[i] for i in range(3)]
+            lat, lon, h = _geodetic(*p)
+            if abs(h) < 1e-9:
+                break
+            u -= h
+        return lat, (lon + 180.0) % 360.0 - 180.0
 
 
 @dataclass(frozen=True, slots=True)
