@@ -49,6 +49,8 @@ COMP_AUTOPILOT = 1
 COMP_ONBOARD = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER      # 191
 MSG_GLOBAL_POSITION_INT = 33
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+#: message ids accepted unsigned on a signed team link
+_TEAM_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_AIS_VESSEL, mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
 
 
 class EventFormatter(logging.Formatter):
@@ -112,6 +114,10 @@ class DaemonSettings:
     signing_key: bytes | None = None
 
 
+#: tracking response time of the law (see DecisionConfig.law_tau_s)
+_LAW_TAU_S = 0.5
+
+
 def decision_config(team, boat) -> DecisionConfig:
     """The decision step's configuration from a loaded team file (``mav_bridge.config``)."""
     t, th, site = team.team, team.threat, team.site
@@ -119,7 +125,7 @@ def decision_config(team, boat) -> DecisionConfig:
     speeds, patrol, margin, team_fn = law_functions(t.law, site.region, float(t.v_r_m_s), float(th.v_i_m_s),
                                            delta_m=float(getattr(t, "delta_m", 0.0)),
                                            min_spacing_m=float(getattr(t, "min_spacing_m", 0.0)),
-                                           dt_s=1.0 / rate)
+                                           dt_s=_LAW_TAU_S)
     return DecisionConfig(
         region=site.region, frame=site.frame, own_sysid=int(boat.sysid),
         v_r_m_s=float(t.v_r_m_s), v_i_m_s=float(th.v_i_m_s),
@@ -127,7 +133,7 @@ def decision_config(team, boat) -> DecisionConfig:
         period_s=1.0 / rate, own_timeout_s=float(t.own_timeout_s), mate_timeout_s=float(t.mate_timeout_s),
         track_timeout_s=float(th.track_timeout_s),
         cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),
-        hold_with_position=(boat.flavour != "px4"))
+        law_tau_s=_LAW_TAU_S, hold_with_position=(boat.flavour != "px4"))
 
 
 def settings_from_team(team, boat) -> DaemonSettings:
@@ -475,8 +481,13 @@ class Daemon:
         self.team = MavLink(parse_connection(self.s.team_link, key="boat.team_link"), self.s.sysid, COMP_ONBOARD,
                             name="team", on_message=self._on_team)
         if self.s.signing_key is not None:
-            self.ap.setup_signing(self.s.signing_key, link_id=0)
-            self.team.setup_signing(self.s.signing_key, link_id=1)
+            # Autopilot link: everything signed (a SiK radio's RADIO_STATUS is injected unsigned).
+            # Team link: team-mates' positions must be signed; AIS_VESSEL may come unsigned, as AIS
+            # itself is unauthenticated radio (a signature would only say which node relayed it).
+            self.ap.setup_signing(self.s.signing_key, link_id=0,
+                                  accept_unsigned=lambda mid: mid == mavlink2.MAVLINK_MSG_ID_RADIO_STATUS)
+            self.team.setup_signing(self.s.signing_key, link_id=1,
+                                    accept_unsigned=lambda mid: mid in _TEAM_UNSIGNED_OK)
         try:
             await self.ap.open()
             await self.team.open()

@@ -77,8 +77,13 @@ class DecisionConfig:
     mate_timeout_s: float = 3.0
     track_timeout_s: float = 5.0
     cross_track_gain_per_s: float = 0.5
-    patrol_gain_per_s: float = 1.0      # along-track speed toward a patrol point per metre of error
-    hold_speed_m_s: float = 0.1         # below this total speed the boat holds with a position target
+    #: tracking response time: the law's control step (certified: u = (c* - c) / tau) and the patrol
+    #: gain 1/tau. NOT the setpoint period: a hull cannot close a gap in 0.1 s, and asking it to
+    #: (gain 10/s) makes a boat that never reverses (ArduPilot Rover) overshoot and turn round.
+    law_tau_s: float = 0.5
+    #: the boat holds (position target at F(c + u tau)) when that point is closer than this along S
+    hold_band_m: float = 1.0
+    hold_speed_m_s: float = 0.05        # a final command slower than this becomes a hold
     max_extrapolation_s: float = 1.0    # fixes and tracks are dead-reckoned at most this far
     hold_with_position: bool = True     # ArduPilot: True (zero velocity = "face north"); PX4: False
 
@@ -222,7 +227,8 @@ def rank_boats(boundary, own_sysid: int, positions_xy: Mapping[int, np.ndarray])
     return order, np.asarray([float(s[k]) for k in idx]), order.index(own_sysid)
 
 
-def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s_m: float | None = None):
+def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s_m: float | None = None,
+                  force_hold: bool = False):
     """The velocity vector in the local grid for along-track speed ``u_m_s`` at ``s_m``.
 
     v = u T(s) + k_x (F(s) - p), with T the unit tangent of S, F(s) the foot of
@@ -231,8 +237,9 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
     is scaled down to at most v_r; if the boat is in R and the segment it would
     travel in one period leaves R, the command is replaced by a straight run to
     the point of S it should reach, F(s + u dt) (a chord of S, inside R near S); if
-    that also leaves R, hold. Below ``hold_speed_m_s`` the boat holds at
-    F(hold_s_m) (default F(s)).
+    that also leaves R, hold. Below ``hold_speed_m_s`` (or with ``force_hold``)
+    the boat holds at F(hold_s_m) (default F(s)): a position target on
+    ArduPilot (``hold_with_position``), a velocity toward that point on PX4.
 
     Returns
     -------
@@ -270,16 +277,26 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
         v = chord if _ok(chord) else np.zeros(2)
         speed = float(np.hypot(*v))
     hold_xy = b.point_at(s if hold_s_m is None else float(np.clip(hold_s_m, 0.0, L)))
-    if speed < cfg.hold_speed_m_s:
+    if speed < cfg.hold_speed_m_s or force_hold:
         if cfg.hold_with_position:
             return "position", np.zeros(2), hold_xy, 0.0
         # PX4 holds on a zero velocity: keep only the pull toward the hold point
-        pull = cfg.cross_track_gain_per_s * (hold_xy - p)
+        pull = (hold_xy - p) / cfg.law_tau_s
         ps = float(np.hypot(*pull))
         if ps > cfg.v_r_m_s:
             pull = pull * (cfg.v_r_m_s / ps)
         return "velocity", pull, None, 0.0
     return "velocity", v, None, u
+
+
+def _setpoint_or_hold(cfg: DecisionConfig, p, s_m: float, u_m_s: float):
+    """Hold at F(s + u tau) when that point is within ``hold_band_m`` of s; else a velocity."""
+    L = cfg.region.boundary.length_m
+    goal = float(np.clip(s_m + u_m_s * cfg.law_tau_s, 0.0, L))
+    if abs(goal - s_m) < cfg.hold_band_m:
+        kind, v, hold_xy, _ = make_setpoint(cfg, p, s_m, 0.0, hold_s_m=goal, force_hold=True)
+        return kind, v, hold_xy, 0.0
+    return make_setpoint(cfg, p, s_m, u_m_s, hold_s_m=goal)
 
 
 def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = None) -> Decision:
@@ -334,7 +351,7 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         target = fresh[k][0] if k >= 0 else None
         x = xs[k] if k >= 0 else None
         u = float(np.asarray(u_all, dtype=float).reshape(-1)[rank])
-        kind, v, hold_xy, u = make_setpoint(cfg, p, float(c[rank]), u, hold_s_m=float(c[rank]) + u * cfg.period_s)
+        kind, v, hold_xy, u = _setpoint_or_hold(cfg, p, float(c[rank]), u)
         posture = "intercept"
         if cfg.margin_fn is not None and x is not None and inputs.want_margin:
             margin_m, worst_s = (float(v_) for v_ in cfg.margin_fn(c, x))
@@ -342,8 +359,8 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         targets = np.asarray(cfg.patrol_fn(n), dtype=float).reshape(-1)
         goal = float(targets[rank])
         err = goal - float(c[rank])
-        u = float(np.clip(cfg.patrol_gain_per_s * err, -cfg.v_r_m_s, cfg.v_r_m_s))
-        kind, v, hold_xy, u = make_setpoint(cfg, p, float(c[rank]), u, hold_s_m=goal)
+        u = float(np.clip(err / cfg.law_tau_s, -cfg.v_r_m_s, cfg.v_r_m_s))
+        kind, v, hold_xy, u = _setpoint_or_hold(cfg, p, float(c[rank]), u)
         posture = "patrol"
 
     if target != prev.target_mmsi:
