@@ -626,21 +626,40 @@ def _projected_polygon(rings_ll: list[np.ndarray], frame: LocalFrame, *, file: P
 
 # -- S onto R's boundary -------------------------------------------------------
 
-def _dense(line: LineString, n: int = 400) -> np.ndarray:
-    step = max(line.length / n, 0.05)
-    return np.asarray(shapely.segmentize(line, step).coords)[:, :2]
+def _dense(line, step_m: float) -> np.ndarray:
+    """Points along a (Multi)LineString at most ``step_m`` apart, its vertices included."""
+    parts = getattr(line, "geoms", [line])
+    pts = [np.asarray(shapely.segmentize(g, step_m).coords)[:, :2] for g in parts if not g.is_empty]
+    return np.concatenate(pts) if pts else np.zeros((0, 2))
 
 
-def _worst_gap(a: LineString, b: LineString) -> tuple[float, np.ndarray]:
-    """max over both lines of the distance to the other (the Hausdorff distance) and where."""
-    pa = _dense(a)
-    pb = _dense(b)
-    da = shapely.distance(b, shapely.points(pa))
-    db = shapely.distance(a, shapely.points(pb))
-    ia, ib = int(np.argmax(da)), int(np.argmax(db))
-    if da[ia] >= db[ib]:
-        return float(da[ia]), pa[ia]
-    return float(db[ib]), pb[ib]
+def _beyond(a, b, tol_m: float, *, where: bool = True) -> tuple[float, np.ndarray | None] | None:
+    """None if every point of line ``a`` lies within ``tol_m`` of line ``b``; else how far and where.
+
+    The decision is exact (``a`` covered by ``b`` grown by tol_m; the round
+    joins of the buffer are 64-gons, so at most 0.03 % of tol_m is lost); only
+    the reported distance is sampled (about 2000 points, at least every 5 cm
+    on short pieces) along the parts of ``a`` that stick out.
+    """
+    zone = b.buffer(tol_m, quad_segs=16)
+    if zone.covers(a):
+        return None
+    if not where:
+        return math.inf, None
+    out = a.difference(zone)
+    if out.is_empty:          # numerically on the buffer's edge
+        out = a
+    pts = _dense(out, max(out.length / 2000.0, 0.05))
+    d = shapely.distance(b, shapely.points(pts))
+    i = int(np.argmax(d))
+    return max(float(d[i]), tol_m), pts[i]
+
+
+def _gap_m(a: LineString, b: LineString) -> float:
+    """Hausdorff distance of two nearly coincident polylines (vertices of each to the other)."""
+    va = np.asarray(a.coords)[:, :2]
+    vb = np.asarray(b.coords)[:, :2]
+    return float(max(shapely.distance(b, shapely.points(va)).max(), shapely.distance(a, shapely.points(vb)).max()))
 
 
 def _ring_portion(ring: np.ndarray, t1: float, t2: float, forward: bool) -> np.ndarray:
@@ -681,15 +700,17 @@ def _snap_guarded(s_m: np.ndarray, region: Polygon, frame: LocalFrame, *, file: 
     """S (metres) -> the stretch of R's boundary it follows, and how far it was moved."""
     s_line = LineString(s_m)
     rings = [np.asarray(region.exterior.coords)] + [np.asarray(h.coords) for h in region.interiors]
-    pts = _dense(s_line)
-    best = None
-    for r in rings:
-        d = shapely.distance(LineString(r), shapely.points(pts))
-        i = int(np.argmax(d))
-        if best is None or d[i] < best[0]:
-            best = (float(d[i]), pts[i], r)
-    d_max, where, ring = best
-    if d_max > tol_m:
+    # the ring S follows: the one it lies within tol_m of (else the nearest, for the message)
+    ring, worst = None, None
+    for r in sorted(rings, key=lambda r: LineString(r).distance(Point(s_m[0]))):
+        off = _beyond(s_line, LineString(r), tol_m)
+        if off is None:
+            ring = r
+            break
+        if worst is None:
+            worst = off
+    if ring is None:
+        d_max, where = worst
         # Far outside the water: most likely swapped coordinates or the wrong file.
         gap = float(shapely.distance(water, s_line))
         size = float(np.hypot(*(np.asarray(water.bounds[2:]) - np.asarray(water.bounds[:2]))))
@@ -711,21 +732,23 @@ def _snap_guarded(s_m: np.ndarray, region: Polygon, frame: LocalFrame, *, file: 
     if abs(t1 - t2) < 1e-6:
         raise ConfigError("the guarded line starts and ends at the same point of the water's boundary",
                           file=file, key=feat.label)
-    cands = []
+    fails = []
     for forward in (True, False):
         portion = _ring_portion(ring, t1, t2, forward)
         if portion.shape[0] < 2:
             continue
-        gap, at = _worst_gap(s_line, LineString(portion))
-        cands.append((gap, at, portion))
-    gap, at, portion = min(cands, key=lambda c: c[0])
-    if gap > tol_m:
-        lon, lat = frame.to_lonlat(at[0], at[1])
-        raise ConfigError(
-            f"the guarded line leaves the water polygon's boundary between P1 and P2: {gap:.2f} m off at "
-            f"{_fmt_ll(float(lon), float(lat))} (snapping tolerance {tol_m} m)",
-            file=file, key=feat.label)
-    return portion, gap
+        p_line = LineString(portion)
+        # S along the boundary, and the boundary between P1 and P2 along S (S must not cut a bay)
+        off = _beyond(p_line, s_line, tol_m) or _beyond(s_line, p_line, tol_m)
+        if off is None:
+            return portion, _gap_m(s_line, p_line)
+        fails.append(off)
+    gap, at = min(fails, key=lambda f: f[0])
+    lon, lat = frame.to_lonlat(at[0], at[1])
+    raise ConfigError(
+        f"the guarded line leaves the water polygon's boundary between P1 and P2: the boundary is "
+        f"{gap:.2f} m from S at {_fmt_ll(float(lon), float(lat))} (snapping tolerance {tol_m} m)",
+        file=file, key=feat.label)
 
 
 # -- the site ----------------------------------------------------------------------
@@ -897,10 +920,11 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
     if not region_poly.interiors and not keep_polys_ll:
         hull = region_poly.convex_hull
         if hull.area - region_poly.area > 1e-9 * hull.area:
-            gap, _ = _worst_gap(LineString(hull.exterior.coords), LineString(region_poly.exterior.coords))
-            if gap <= CONVEX_TOLERANCE_M:
+            ring_l = LineString(region_poly.exterior.coords)
+            hull_l = LineString(hull.exterior.coords)
+            if _beyond(ring_l, hull_l, CONVEX_TOLERANCE_M, where=False) is None:
                 region_poly = Polygon(hull.exterior.coords)
-                convexified_m = gap
+                convexified_m = _gap_m(ring_l, hull_l)
     snapped, snap_m = _snap_guarded(s_m, region_poly, frame, file=gj_path, feat=guard_f, water=water,
                                     tol_m=SNAP_TOLERANCE_M)
     try:

@@ -437,3 +437,21 @@ def test_nearly_convex_water_taken_as_convex(tmp_path, inward_m, convex):
         assert 0 < site.convexified_m <= 0.1
     else:
         assert site.convexified_m == 0.0 and "outline is not convex" in site.nonconvex_reason
+
+
+def test_guarded_skipping_a_narrow_inlet_is_rejected(tmp_path):
+    """S passes within 0.2 m of both sides of a 0.4 m wide, 50 m deep inlet of R's boundary:
+    every point of S is near the boundary, but the boundary between P1 and P2 is not near S."""
+    az, _, dist = GEOD.inv(A[0], A[1], B[0], B[1])
+
+    def on_s(frac, side_m=0.0):
+        lon, lat, _ = GEOD.fwd(A[0], A[1], az, frac * dist)
+        if side_m:
+            lon, lat, _ = GEOD.fwd(lon, lat, az - 90.0, side_m)      # west of S: outside R (land)
+        return [float(lon), float(lat)]
+
+    w = 0.2 / dist
+    inlet = [on_s(0.5 - w), on_s(0.5 - w, 50.0), on_s(0.5 + w, 50.0), on_s(0.5 + w)]
+    with pytest.raises(ConfigError, match=r"leaves the water polygon's boundary between P1 and P2: "
+                                          r"the boundary is 5\d\.\d\d m from S"):
+        load_site(make_site(tmp_path, water=[[A] + inlet + [B, C, D, A]]))
