@@ -230,6 +230,7 @@ def plot_site(site: Site, cfg: TeamConfig | None, out: Path) -> None:
     ax.set_xlim(minx - pad, maxx + pad)
     ax.set_ylim(miny - pad, maxy + pad)
     ax.set_aspect("equal")
+    ax.ticklabel_format(useOffset=False, style="plain")
     # scale bar, bottom left
     bar = _nice_length(maxx - minx)
     x0, y0 = minx - pad + 0.04 * span, miny - pad + 0.04 * span
@@ -252,7 +253,7 @@ def plot_site(site: Site, cfg: TeamConfig | None, out: Path) -> None:
     conv = float(fr.meridian_convergence_deg(lon_c, lat_c))
     ax.text(ax0[0] + u[0] * alen, ax0[1] + u[1] * alen + off * 0.6, "N", ha="center", va="bottom",
             fontsize=12, weight="bold", zorder=7)
-    ax.text(ax0[0], ax0[1] - off * 0.4, f"true north\n(grid {conv:+.2f}°)", ha="center", va="top",
+    ax.text(ax0[0], ax0[1] - off * 0.4, f"true north\n(grid north at {conv:+.2f}°)", ha="center", va="top",
             fontsize=7, zorder=7)
     name = site.folder.name
     kind = "convex" if site.is_convex else "non-convex"
