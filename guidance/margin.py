@@ -203,6 +203,118 @@ def _edges(boundary):
 _SIGN = np.array([-1.0, 1.0])[:, None]      # family 0: minus sides, family 1: plus sides
 
 
+_SGN_CACHE: dict[int, np.ndarray] = {}
+
+
+def _side_signs(n: int) -> np.ndarray:
+    """-1, +1, -1, +1, ... (2n): the sign of (s - c_i) in beta on side j."""
+    sg = _SGN_CACHE.get(n)
+    if sg is None:
+        sg = _SGN_CACHE[n] = np.tile([-1.0, 1.0], n)
+    return sg
+
+
+def _one_convex(boundary, c: np.ndarray, x0: float, x1: float, k: float, want_worst: bool):
+    """``_sides`` for one scenario on a convex R, written with as few numpy calls as possible.
+
+    Same algorithm and the same floating-point operations per value as the batch
+    path (the tests compare them), on 1-D arrays. Side j = [bp[j], bp[j + 1]].
+    """
+    vx, vy, ux, uy, lengths, vs0, vs = _edges(boundary)
+    n_edges = vs0.size
+    n = c.size
+    bp = np.empty(2 * n + 1)
+    bp[0] = 0.0
+    bp[-1] = boundary.length_m
+    bp[1::2] = c
+    bp[2:-1:2] = 0.5 * (c[:-1] + c[1:])
+    e = vs.searchsorted(bp, side="right")
+    e -= 1
+    np.minimum(e, n_edges - 1, out=e)
+    tb = bp - vs0[e]
+    px = tb * ux[e]
+    px += vx[e]
+    px -= x0
+    py = tb * uy[e]
+    py += vy[e]
+    py -= x1
+    px *= px
+    py *= py
+    px += py
+    k_a = np.sqrt(px, out=px)
+    k_a *= k
+    sgn = _side_signs(n)
+    cj = np.repeat(c, 2)
+    g_start = bp[:-1] - cj
+    g_start *= sgn
+    g_start -= k_a[:-1]
+    g_end = bp[1:] - cj
+    g_end *= sgn
+    g_end -= k_a[1:]
+    best = np.maximum(g_start, g_end)
+    fam = None
+    if k > 1.0 and k * k - 1.0 > 0.0:
+        dx = x0 - vx
+        dy = x1 - vy
+        along = dx * ux
+        along += dy * uy
+        h = dx * uy
+        h -= dy * ux
+        h2 = h * h
+        d = np.abs(h)
+        d *= 1.0 / math.sqrt(k * k - 1.0)
+        # q holds both families, each followed by a -inf pad: [minus (E), -inf, plus (E), -inf]
+        q = np.empty(2 * n_edges + 2)
+        s_t = np.empty(2 * n_edges + 2)
+        for f, sign in ((0, -1.0), (1, 1.0)):
+            lo_q = f * (n_edges + 1)
+            t = along - d if f == 0 else along + d
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, lengths, out=t)
+            r = t - along
+            r *= r
+            r += h2
+            np.sqrt(r, out=r)
+            r *= k
+            t += vs0
+            s_t[lo_q : lo_q + n_edges] = t
+            if f == 0:
+                np.negative(t, out=t)
+            t -= r
+            q[lo_q : lo_q + n_edges] = t
+        q[n_edges] = q[-1] = -np.inf
+        s_t[n_edges] = s_t[-1] = np.inf
+        # rank of each side end among its family's edge-ordered candidates
+        fam_off = np.tile([0, n_edges + 1], n)                   # side j's family block
+        e_lo = e[:-1] + fam_off
+        e_hi = e[1:] + fam_off
+        lo = e_lo + (s_t[e_lo] < bp[:-1])
+        hi = e_hi + (s_t[e_hi] <= bp[1:])
+        idx = np.empty(4 * n, dtype=np.intp)
+        idx[0::2] = lo
+        idx[1::2] = hi
+        seg = np.maximum.reduceat(q, idx)[0::2]
+        seg[lo >= hi] = -np.inf
+        seg -= sgn * cj
+        np.maximum(best, seg, out=best)
+        fam = (s_t, q, lo, hi)
+    j = int(best.argmax())
+    w = float(best[j])
+    if not want_worst:
+        return best[0::2], best[1::2], w, None
+    s_worst = float(bp[j]) if g_start[j] == w else math.inf
+    if fam is not None and s_worst == math.inf:
+        s_t, q, lo, hi = fam
+        a, b = int(lo[j]), int(hi[j])
+        if b > a:
+            hit = np.flatnonzero(q[a:b] - sgn[j] * cj[j] == w)
+            if hit.size:
+                s_worst = float(s_t[a + hit[0]])
+    if s_worst == math.inf:
+        s_worst = float(bp[j + 1])
+    return best[0::2], best[1::2], w, s_worst
+
+
 def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int, want_worst: bool):
     """Side maxima for rows of teams c (B, n) and intruders x (B, 2).
 
@@ -325,6 +437,20 @@ def _worst_point(best, w, g_start, g_end, starts, ends, c, fam) -> np.ndarray:
     return np.minimum(s, s_end)
 
 
+def _side_maxima_one(region, c, x, v_r, v_i, dense_samples):
+    """Validated (c as a 1-D array clamped to [0, L], m_minus, m_plus) for one scenario."""
+    _check_region(region)
+    k = _speed_ratio(v_r, v_i)
+    cc = _team(region, c, batch=False)
+    xx = _intruder(x, batch=False)
+    samples = _dense_samples(dense_samples)
+    if region.is_convex:
+        mm, mp, _, _ = _one_convex(region.boundary, cc[0], xx[0, 0], xx[0, 1], k, False)
+        return cc[0], mm, mp
+    mm, mp, _, _ = _sides(region, cc, xx, k, samples, False)
+    return cc[0], mm[0], mp[0]
+
+
 # -- public API -----------------------------------------------------------------
 def side_maxima(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
     """M_i^- and M_i^+ of eq. 6: the largest danger on each side of each boat.
@@ -367,12 +493,8 @@ def side_maxima(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SA
     >>> m_minus.tolist(), m_plus.round(4).tolist()
     ([-2.0], [4.6148])
     """
-    _check_region(region)
-    k = _speed_ratio(v_r, v_i)
-    cc = _team(region, c, batch=False)
-    xx = _intruder(x, batch=False)
-    mm, mp, _, _ = _sides(region, cc, xx, k, _dense_samples(dense_samples), False)
-    return mm[0], mp[0]
+    _, m_minus, m_plus = _side_maxima_one(region, c, x, v_r, v_i, dense_samples)
+    return m_minus, m_plus
 
 
 def escape_margin(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
@@ -408,7 +530,11 @@ def escape_margin(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_
     k = _speed_ratio(v_r, v_i)
     cc = _team(region, c, batch=False)
     xx = _intruder(x, batch=False)
-    _, _, w, s = _sides(region, cc, xx, k, _dense_samples(dense_samples), True)
+    samples = _dense_samples(dense_samples)
+    if region.is_convex:
+        _, _, w, s = _one_convex(region.boundary, cc[0], xx[0, 0], xx[0, 1], k, True)
+        return w, s
+    _, _, w, s = _sides(region, cc, xx, k, samples, True)
     return float(w[0]), float(s[0])
 
 

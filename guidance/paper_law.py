@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from .errors import GuidanceError
-from .margin import DEFAULT_DENSE_SAMPLES, side_maxima, side_maxima_batch
+from .margin import DEFAULT_DENSE_SAMPLES, _side_maxima_one, side_maxima_batch
 
 __all__ = ["paper_law", "paper_law_batch", "static_barrier", "TIE_TOL_M"]
 
@@ -53,23 +53,26 @@ def _nonneg(value, name: str) -> float:
 
 def _law(c: np.ndarray, m_minus: np.ndarray, m_plus: np.ndarray, v_r: float,
          delta_m: float, min_spacing_m: float, length_m: float) -> np.ndarray:
-    """Eq. 7 with tie tolerance, boundary layer and order constraint; rows of (B, n)."""
+    """Eq. 7 with tie tolerance, boundary layer and order constraint; arrays (..., n)."""
     diff = m_plus - m_minus
     if delta_m > 0.0:
         with np.errstate(over="ignore"):                 # a tiny delta_m: the ratio may be +-inf
-            u = v_r * np.clip(diff / delta_m, -1.0, 1.0)
+            u = np.clip(diff / delta_m, -1.0, 1.0)
+        u *= v_r
     else:
-        u = v_r * np.sign(diff)
+        u = np.sign(diff)
+        u *= v_r
     u[np.abs(diff) <= TIE_TOL_M] = 0.0
-    # order constraint (eq. 2) and the ends of S
-    room_ahead = np.empty_like(c)
-    room_ahead[:, :-1] = np.diff(c, axis=1) - min_spacing_m
-    room_ahead[:, -1] = length_m - c[:, -1]
-    room_behind = np.empty_like(c)
-    room_behind[:, 1:] = np.diff(c, axis=1) - min_spacing_m
-    room_behind[:, 0] = c[:, 0]
-    u[(u > 0.0) & (room_ahead <= TIE_TOL_M)] = 0.0
-    u[(u < 0.0) & (room_behind <= TIE_TOL_M)] = 0.0
+    # order constraint (eq. 2) and the ends of S: free[..., i] = room to move that way
+    gap_free = np.diff(c, axis=-1) > min_spacing_m + TIE_TOL_M
+    ahead = np.empty(c.shape, dtype=bool)
+    ahead[..., :-1] = gap_free
+    ahead[..., -1] = c[..., -1] < length_m - TIE_TOL_M
+    behind = np.empty(c.shape, dtype=bool)
+    behind[..., 1:] = gap_free
+    behind[..., 0] = c[..., 0] > TIE_TOL_M
+    u[(u > 0.0) & ~ahead] = 0.0
+    u[(u < 0.0) & ~behind] = 0.0
     return u
 
 
@@ -113,10 +116,8 @@ def paper_law(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: fl
     """
     delta = _nonneg(delta_m, "delta_m")
     spacing = _nonneg(min_spacing_m, "min_spacing_m")
-    m_minus, m_plus = side_maxima(region, c, x, v_r, v_i, dense_samples=dense_samples)
-    cc = np.clip(np.asarray(c, dtype=float), 0.0, region.boundary.length_m).reshape(1, -1)
-    u = _law(cc, m_minus[None], m_plus[None], float(v_r), delta, spacing, region.boundary.length_m)
-    return u[0]
+    cc, m_minus, m_plus = _side_maxima_one(region, c, x, v_r, v_i, dense_samples)
+    return _law(cc, m_minus, m_plus, float(v_r), delta, spacing, region.boundary.length_m)
 
 
 def paper_law_batch(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: float = 0.0,
