@@ -907,6 +907,8 @@ class AutopilotEndpoint(asyncio.DatagramProtocol):
         if self.link_up is not None and not self.link_up():
             self.dropped_link_cut += len(datagrams)
             return
+        if self.peer is None and self.udpout is None:
+            return                      # nobody to send to (not logged: nothing was sent)
         t = self.autopilot.clock.now_s()
         for d in datagrams:
             if self.tlog is not None:

@@ -40,7 +40,11 @@ class BackgroundWorld:
                 self._ready.set()
                 return
             self._ready.set()
-            await self.world.run(self._stop)
+            try:
+                await self.world.run(self._stop)
+            except BaseException as exc:      # keep it for call()/stop() to re-raise
+                self._error = exc
+                raise
         try:
             asyncio.run(body())
         except BaseException as exc:
@@ -62,6 +66,8 @@ class BackgroundWorld:
         self._thread.join(self._timeout)
         if self._thread.is_alive():
             raise TimeoutError("mock world did not stop in time")
+        if self._error is not None:
+            raise RuntimeError("the mock world crashed") from self._error
 
     def __enter__(self) -> "BackgroundWorld":
         return self.start()
@@ -73,8 +79,15 @@ class BackgroundWorld:
         """Run ``fn(world)`` on the world's loop; return its result."""
         async def run():
             return fn(self.world)
+        if self._error is not None:
+            raise RuntimeError("the mock world crashed") from self._error
         fut = asyncio.run_coroutine_threadsafe(run(), self._loop)
-        return fut.result(timeout_s)
+        try:
+            return fut.result(timeout_s)
+        except BaseException:
+            if self._error is not None:
+                raise RuntimeError("the mock world crashed") from self._error
+            raise
 
     def autopilot_port(self, boat_id: str) -> int:
         return self.call(lambda w: w.autopilot_port(boat_id))

@@ -114,6 +114,7 @@ class IntruderActor:
         self._t_s = 0.0
         self._acc_s = 0.0
         self._next_ais_s = 0.0
+        self._moving = False
         self.intruders: list[_Intruder] = []
         for spec in specs:
             x = np.asarray(to_local(*spec.start_lonlat), dtype=float).reshape(2)
@@ -147,14 +148,25 @@ class IntruderActor:
         xy = np.column_stack(self.to_local(ll[:, 0], ll[:, 1]))
         return ids, np.asarray(self.boundary.arclength_of(xy), dtype=float).reshape(-1)
 
-    def update(self, t_s: float, dt_s: float) -> list[dict]:
-        """Advance to simulated time ``t_s``; return the outcomes decided during this call."""
+    def update(self, t_s: float, dt_s: float, *, moving: bool = True) -> list[dict]:
+        """Advance to simulated time ``t_s``; return the outcomes decided during this call.
+
+        With ``moving=False`` the intruders wait where they are (still broadcast on AIS).
+        """
         decided = []
-        self._acc_s += dt_s
-        while self._acc_s >= self.step_s - 1e-12:
-            self._acc_s -= self.step_s
-            self._t_s += self.step_s
-            decided += self._step()
+        if moving:
+            if not self._moving:
+                self._moving = True
+                self._t_s = t_s - dt_s
+                self._acc_s = 0.0
+                if self.on_event is not None:
+                    self.on_event(f"intruders set off ({len(self.intruders)}: "
+                                  + ", ".join(f"{it.spec.mmsi} {it.spec.attacker}" for it in self.intruders) + ")")
+            self._acc_s += dt_s
+            while self._acc_s >= self.step_s - 1e-12 and self._t_s + self.step_s <= self.t_max_s + 1e-9:
+                self._acc_s -= self.step_s
+                self._t_s += self.step_s
+                decided += self._step()
         self._t_s = max(self._t_s, t_s - self._acc_s)
         if t_s >= self.t_max_s:
             for it in self.intruders:

@@ -62,6 +62,7 @@ class BoatSpec:
     offboard_loss_timeout_s: float = 1.0
     ekf_origin_auto: bool = True
     link_cuts: tuple[tuple[float, float], ...] = ()   # autopilot link down in [t0, t1) simulated s
+    team_peer: tuple[str, int] | None = None  # the daemon listens (udpin): the hub sends to it from team_port
 
 
 @dataclass
@@ -93,9 +94,12 @@ class WorldConfig:
     results_path: Path | None = None
     trace_path: Path | None = None
     tlog_dir: Path | None = None
-    t_max_s: float = math.inf
+    t_max_s: float = math.inf               # simulated seconds after the intruders set off
     exit_when_done: bool = False
     trace_period_s: float = 0.2
+    intruder_go: str = "engaged"            # "engaged": once every boat is armed in GUIDED/OFFBOARD
+    intruder_delay_s: float = 0.0           # further wait after the go condition
+    intruder_wait_max_s: float = 120.0      # set off by then at the latest
 
     def __post_init__(self):
         if not self.boats:
@@ -109,6 +113,8 @@ class WorldConfig:
             raise ValueError(f"duplicate system ids {sysids}")
         if not (math.isfinite(self.speedup) and self.speedup > 0):
             raise ValueError(f"speedup must be a finite number > 0 (got {self.speedup!r})")
+        if self.intruder_go not in ("engaged", "immediate"):
+            raise ValueError(f"intruder_go must be 'engaged' or 'immediate' (got {self.intruder_go!r})")
 
 
 class World:
@@ -154,7 +160,8 @@ class World:
                 v_i_m_s=s.v_i_m_s, v_r_m_s=s.v_r_m_s, eps_m=s.eps_m, true_boats=self.true_positions,
                 boat_sysids={b.sysid: b.id for b in config.boats}, knows=s.knows,
                 send=lambda data: self.hub.submit("intruder", data), on_event=self._event_fn("intruders"),
-                t_max_s=config.t_max_s)
+                t_max_s=math.inf)
+        self._go_at_s: float | None = None
         self._trace = None
         self._next_trace_s = 0.0
         self._started = False
@@ -197,7 +204,7 @@ class World:
                               f", also sending to {b.udpout[0]}:{b.udpout[1]}" if b.udpout else "")
                 if b.team_port is not None:
                     try:
-                        port = await self.hub.open_link(b.id, b.team_port)
+                        port = await self.hub.open_link(b.id, b.team_port, peer=b.team_peer)
                     except OSError as exc:
                         raise OSError(exc.errno, f"boat {b.id!r}: cannot listen on team link port "
                                                  f"{c.host}:{b.team_port}: {exc.strerror}") from None
@@ -264,7 +271,7 @@ class World:
                     link_up()          # logs link transitions even when nothing is sent
                 ep.send_all(out)
         if self.actor is not None:
-            decided = self.actor.update(now, dt_s)
+            decided = self.actor.update(now, dt_s, moving=self._intruders_go(now))
             if decided:
                 self.write_results()
         if self._trace is not None and now + 1e-9 >= self._next_trace_s:
@@ -272,12 +279,23 @@ class World:
             self._trace.write(json.dumps(self.snapshot()) + "\n")
             self._trace.flush()
 
+    def _intruders_go(self, now: float) -> bool:
+        c = self.config
+        if self._go_at_s is None:
+            engaged = all(ap.armed and ap.mode in ("GUIDED", "OFFBOARD") for ap in self.autopilots.values())
+            if c.intruder_go == "immediate" or engaged or now >= c.intruder_wait_max_s:
+                why = ("immediately" if c.intruder_go == "immediate" else
+                       "every boat is engaged" if engaged else f"waited {c.intruder_wait_max_s:g} s")
+                self._go_at_s = now + c.intruder_delay_s
+                self.actor.t_max_s = self._go_at_s + c.t_max_s
+                self.log.info("t=%8.2f world: intruders set off at t=%.2f (%s)", now, self._go_at_s, why)
+        return self._go_at_s is not None and now >= self._go_at_s
+
     def _finished(self) -> bool:
         now = self.clock.now_s()
-        if now >= self.config.t_max_s and (self.actor is None or self.actor.done):
-            if self.config.exit_when_done or self.actor is None:
-                self.log.info("t=%8.2f world: t_max %.1f s reached", now, self.config.t_max_s)
-                return True
+        if self.actor is None and now >= self.config.t_max_s:
+            self.log.info("t=%8.2f world: t_max %.1f s reached", now, self.config.t_max_s)
+            return True
         if self.config.exit_when_done and self.actor is not None and self.actor.done:
             if self._done_at_s is None:
                 self._done_at_s = now

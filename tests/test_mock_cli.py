@@ -1,0 +1,141 @@
+"""`usv-intercept mock`: bad arguments exit 2 with one line; SIGINT/SIGTERM exit 0 with the ports freed;
+--exit-when-done writes results, trace and tlogs."""
+
+import json
+import re
+import selectors
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+DEMO = Path(__file__).resolve().parent / "data" / "demo-site"
+
+
+def _free_ports(n):
+    socks = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+@pytest.fixture
+def team(tmp_path):
+    shutil.copy(DEMO / "site.geojson", tmp_path / "site.geojson")
+    text = (DEMO / "team.toml").read_text()
+    old = re.findall(r'"udpout:127\.0\.0\.1:(\d+)"', text)
+    for o, p in zip(old, _free_ports(len(old))):
+        text = text.replace(f"127.0.0.1:{o}\"", f"127.0.0.1:{p}\"")
+    path = tmp_path / "team.toml"
+    path.write_text(text)
+    ports = [int(p) for p in re.findall(r'"udpout:127\.0\.0\.1:(\d+)"', text)]
+    return path, ports
+
+
+def _mock(*args):
+    return [sys.executable, "-m", "mav_bridge", "mock", *map(str, args)]
+
+
+@pytest.mark.parametrize("extra,needle", [
+    (["--attacker", "bogus"], "--attacker 'bogus' is not a policy"),
+    (["--speedup", "-1"], "--speedup"),
+    (["--partition", "zz@1-2"], "unknown links ['zz']"),
+    (["--link-cut", "b1@5-1"], "T0 <= T1"),
+    (["--t-max", "0"], "--t-max"),
+])
+def test_bad_arguments_exit_2_with_one_line(team, extra, needle):
+    path, _ = team
+    p = subprocess.run(_mock(path, *extra), capture_output=True, text=True, timeout=60)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
+
+
+def test_missing_team_file_and_bad_faults_key(team, tmp_path):
+    p = subprocess.run(_mock(tmp_path / "nope.toml"), capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+    faults = tmp_path / "faults.toml"
+    faults.write_text("[radio]\nlos = 0.1\n")
+    p = subprocess.run(_mock(team[0], "--faults", faults), capture_output=True, text=True, timeout=60)
+    line = p.stderr.strip()
+    assert p.returncode == 2 and "radio.los" in line and str(faults) in line and "\n" not in line
+
+
+def _wait_line(proc, needle, timeout_s=30):
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stderr, selectors.EVENT_READ)
+    seen = []
+    t_end = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < t_end:
+            if not sel.select(0.2):
+                continue
+            line = proc.stderr.readline()
+            if not line:
+                break
+            seen.append(line)
+            if needle in line:
+                return seen
+    finally:
+        sel.close()
+    raise AssertionError(f"no {needle!r} in the mock's log within {timeout_s} s: {''.join(seen)[-2000:]}")
+
+
+def _port_free(port):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", port))          # no SO_REUSEADDR: fails if anything still holds it
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_exits_0_and_frees_every_port(team, sig):
+    path, ports = team
+    proc = subprocess.Popen(_mock(path, "--speedup", 5, "--gps-lock", 1), stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True)
+    try:
+        _wait_line(proc, "SIGINT/SIGTERM to stop")
+        assert not any(_port_free(p) for p in ports), "the mock should hold every port while running"
+        proc.send_signal(sig)
+        rc = proc.wait(20)
+        rest = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        proc.stderr.close()
+    assert rc == 0, rest
+    assert "world: stopped (signal)" in rest
+    assert all(_port_free(p) for p in ports)
+
+
+def test_exit_when_done_writes_results_trace_and_tlogs(team, tmp_path):
+    path, _ = team
+    out = tmp_path / "out"
+    p = subprocess.run(_mock(path, "--speedup", 20, "--gps-lock", 1, "--intruder-go", "immediate",
+                             "--attacker", "straight", "--results", out / "results.json", "--trace",
+                             out / "trace.jsonl", "--tlog-dir", out / "tlogs", "--exit-when-done", "--t-max", 200),
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    res = json.loads((out / "results.json").read_text())
+    rec = res["intruders"][0]
+    assert rec["outcome"] in ("intercepted", "escaped") and rec["miss_m"] >= 0
+    assert set(res["boats"]) == {"b1", "b2", "b3"} and set(res["radio"]) >= {"b1", "b2", "b3", "intruder"}
+    trace = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines()]
+    assert trace[-1]["t_s"] >= rec["t_cross_s"]
+    assert sorted(trace[0]["boats"]) == ["b1", "b2", "b3"]
+    assert sorted(f.name for f in (out / "tlogs").iterdir()) == ["b1.tlog", "b2.tlog", "b3.tlog"]
+    assert "reached S" in p.stderr and "every intruder decided" in p.stderr
