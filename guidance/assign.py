@@ -1,0 +1,776 @@
+"""Several intruders at once: which intruder each boat answers (paper eq. 21-22, and ours).
+
+Two rules, both decentralised: every boat computes the WHOLE assignment from
+the same shared inputs (all boats' arc lengths, every intruder track, the
+previous assignment) with deterministic tie-breaks, so all boats agree
+without talking about it. Each rule then gives every boat an along-S
+velocity (``team_velocity``).
+
+``assign_paper22`` -- the paper's decision rule (sec. 4.4, eq. 21-22)
+    d_j = |x_j - P1| (intruders), l_i = |F(c_i) - P1| (boats; eq. 21).
+    Boat 1 answers the intruder nearest P1, boat n the one farthest from P1,
+    any other boat the intruder whose d_j is nearest its l_i (eq. 22); each
+    boat then runs law (17) against its intruder.
+
+    What the paper leaves open, and what we chose:
+
+    * the distance in eq. 21: straight-line Euclidean distance to P1 for
+      both intruders and boats (not the arc length of the boat, not the
+      shortest path in R) -- DESIGN sec. 2;
+    * ties (two intruders at the same distance, a boat equidistant from two
+      d_j): the intruder with the smallest id wins;
+    * n = 1: the single boat follows the "boat 1" rule;
+    * which neighbours enter law (17): the sets H^j of the paper hold the
+      H_i^{j-+} of the boats answering j, so we compute each boat's sides
+      among the boats of ITS group only (the group guards all of S against
+      its intruder; the group's first side starts at P1, its last ends at
+      P2), with the paper's law (eq. 7/17, exact side maxima, optional
+      boundary layer delta);
+    * the order constraint (eq. 2) still binds the WHOLE team: a boat never
+      moves into any neighbour closer than ``min_spacing_m`` whichever group
+      that neighbour is in;
+    * an intruder that has crossed S (intercepted or escaped) is dropped; with
+      no live intruder every boat returns to the static barrier;
+    * the rule can leave an intruder with no boat at all (a middle intruder
+      when m >= 3 and no l_i is nearest its d_j): we keep that, it is the
+      paper's rule.
+
+``assign_ours`` -- contiguous groups on threat-point stretches
+    Live intruders are ordered by their threat point a_j = a(x_j) along S
+    (DESIGN sec. 3; ``guidance.certified.threat_point``). Intruder j (in that
+    order) gets a contiguous group of n_j >= 1 boats and a stretch
+    [t_{j-1}, t_j] of S (t_0 = 0, t_m = L). Inside its stretch the group runs
+    the certified law on a sub-segment: boat r of the group (r = 1..n_j)
+    holds
+
+        c* = k a_j + (1 - k) b_r,   b_r = t_{j-1} + (2 r - 1) (t_j - t_{j-1}) / (2 n_j).
+
+    For a point P of stretch j and ANY intruder j' this gives (DESIGN sec. 3
+    algebra, |c(P) - a_j'| <= alpha(x_j', P))
+
+        beta(P) - k alpha(x_j', P) <= B_j,
+        B_j = (1 - k) l_j / (2 n_j) + k max(g_j(t_{j-1}), g_j(t_j)) + E_j + curv,
+
+    where l_j = t_j - t_{j-1}; g_j(s) = |s - a_j| - min_j' |s - a_j'| >= 0
+    measures how far a stretch reaches past the points that are nearer to
+    another intruder's threat point (g_j is non-increasing then
+    non-decreasing along S, so its max over a stretch is at an end);
+    E_j = max over the group of |c_i - c_i*| is the group's formation
+    error; curv is the curvature term of ``certificate`` (0 on a straight S).
+    So the whole team's escape margin against every intruder at once is at
+    most max_j B_j: that is the plan's certificate, ``bound_m``.
+
+    The plan (group sizes and split points) minimises max_j B_j (planning
+    with E_j reduced by k h_j, h_j the distance of intruder j to S: what the
+    group closes while that intruder rushes straight at S; ``lookahead``): a small
+    dynamic programme over the contiguous split of the sorted boats
+    (O(m n^2) per split family), for three families of split points:
+    "held" (the previous plan's splits: targets then move at most
+    k |da/dt| <= V_R and the boats keep up), "voronoi" (midpoints between
+    neighbouring threat points: g_j = 0) and "proportional" (t_j = L times
+    the share of boats before it). Ties: smaller max, then smaller sum of
+    B_j, then the family order above, then the smaller left group.
+
+    Hysteresis: the previous plan (same set of answered intruders) is kept
+    unless the best plan's certificate is lower by more than
+    ``hysteresis_m``; so boats do not flap between groups. Groups are
+    attached to slots in threat-point order, not to intruder identities: when
+    two threat points cross, the two groups swap intruders but every target
+    moves continuously.
+
+    A captured or escaped intruder (``live`` False) frees its group: the
+    next plan is made for the intruders left. With more live intruders than
+    boats, the n intruders nearest S (smallest distance to S, then smallest
+    id) get one boat each and the rest are unanswered (no boat is free).
+    With one live intruder the plan is one group on [0, L]: exactly
+    ``certified_law``. With none, the boats hold the certified patrol
+    formation about L / 2.
+
+Everything here is pure numpy. The ``*_batch`` functions run B independent
+scenarios at once (leading axis B) for Monte Carlo studies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from .certified import curvature_term, threat_point
+from .errors import GuidanceError
+from .geometry import Region
+
+__all__ = [
+    "Assignment",
+    "assign_paper22",
+    "assign_ours",
+    "assign_paper22_batch",
+    "assign_ours_batch",
+    "team_velocity",
+    "team_velocity_batch",
+    "boat_velocity",
+    "RULES",
+]
+
+#: assignment rules by name
+RULES = ("paper22", "ours")
+
+_TIE_M = 1e-9         # metres: equal distances / certificates within this are ties
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """Who answers whom, and (for ours) where each boat should be.
+
+    Arrays have a leading batch axis B when made by a ``*_batch`` function,
+    none otherwise. Boats are in rank order (the order of ``c``); intruders in
+    the order given.
+
+    Attributes
+    ----------
+    rule : str
+        ``"paper22"`` or ``"ours"``.
+    intruder : ndarray of int, (n,)
+        Index (into the intruder array) of the intruder each boat answers;
+        -1: none (no live intruder left for it).
+    target_s_m : ndarray (n,)
+        Ours: each boat's target arc length c* (metres). Paper-22: NaN.
+    stretch_lo_m, stretch_hi_m : ndarray (n,)
+        The stretch of S the boat's group guards (ours), or [0, L] for a
+        paper-22 group (it guards all of S against its intruder); NaN for a
+        boat with no intruder.
+    group_size : ndarray of int, (m,)
+        Boats answering each intruder (0 for a dead or unanswered one).
+    bound_m : ndarray (m,)
+        Ours: B_j, the certificate of intruder j's group (see the module
+        notes; the team's certificate is the max). Paper-22: NaN.
+    live : ndarray of bool, (m,)
+        The live mask the assignment was made for.
+    ids : ndarray of int, (m,)
+        Intruder ids used for tie-breaks (default 0..m-1).
+    """
+
+    rule: str
+    intruder: np.ndarray
+    target_s_m: np.ndarray
+    stretch_lo_m: np.ndarray
+    stretch_hi_m: np.ndarray
+    group_size: np.ndarray
+    bound_m: np.ndarray
+    live: np.ndarray
+    ids: np.ndarray
+    # plan state for the hysteresis of ``assign_ours`` (slot order = threat-point order)
+    slot_intruder: np.ndarray = field(repr=False, default=None)   # (m,) intruder per slot, -1 unused
+    slot_size: np.ndarray = field(repr=False, default=None)       # (m,) boats per slot
+    slot_split_m: np.ndarray = field(repr=False, default=None)    # (m + 1,) t_0..t_q, NaN after q
+
+    @property
+    def team_bound_m(self):
+        """max_j B_j (ours): the team's escape-margin certificate against all live intruders."""
+        b = np.where(np.isnan(self.bound_m), -np.inf, self.bound_m)
+        out = np.max(b, axis=-1) if b.shape[-1] else np.full(b.shape[:-1], -np.inf)
+        return np.where(np.isfinite(out), out, np.nan)
+
+    def row(self, b: int) -> "Assignment":
+        """Scenario b of a batch assignment, as a single-scenario one."""
+        def pick(a):
+            return None if a is None else a[b]
+        return Assignment(
+            self.rule, self.intruder[b], self.target_s_m[b], self.stretch_lo_m[b],
+            self.stretch_hi_m[b], self.group_size[b], self.bound_m[b], self.live[b], self.ids,
+            pick(self.slot_intruder), pick(self.slot_size), pick(self.slot_split_m),
+        )
+
+
+# -- input checks -----------------------------------------------------------------
+def _k(v_r, v_i) -> float:
+    try:
+        vr, vi = float(v_r), float(v_i)
+    except (TypeError, ValueError):
+        raise GuidanceError(f"speeds: v_r={v_r!r}, v_i={v_i!r} must be numbers") from None
+    if not (math.isfinite(vr) and vr > 0):
+        raise GuidanceError(f"speeds: v_r must be finite and > 0, got {v_r!r}")
+    if not (math.isfinite(vi) and vi > 0):
+        raise GuidanceError(f"speeds: v_i must be finite and > 0, got {v_i!r}")
+    return min(vr / vi, 1.0)
+
+
+def _inputs(region, c, xy, live, ids, *, batch: bool):
+    if not isinstance(region, Region):
+        raise GuidanceError(f"region: expected a guidance.Region, got {type(region).__name__}")
+    C = np.asarray(c, dtype=float)
+    X = np.asarray(xy, dtype=float)
+    if not batch:
+        C = C[None] if C.ndim == 1 else C
+        X = X[None] if X.ndim == 2 else X
+    if C.ndim != 2 or C.shape[1] < 1:
+        raise GuidanceError(f"team: boat arc lengths must have shape {'(B, n)' if batch else '(n,)'}, got {np.shape(c)}")
+    if X.ndim != 3 or X.shape[2] != 2 or X.shape[0] != C.shape[0]:
+        raise GuidanceError(
+            f"intruders: positions must have shape {'(B, m, 2)' if batch else '(m, 2)'} "
+            f"matching the team, got {np.shape(xy)}"
+        )
+    if not np.isfinite(C).all():
+        b, i = np.argwhere(~np.isfinite(C))[0]
+        raise GuidanceError(f"team: arc length of boat {i} is not finite: {C[b, i]}")
+    if np.any(np.diff(C, axis=1) < 0):
+        b, i = np.argwhere(np.diff(C, axis=1) < 0)[0]
+        raise GuidanceError(
+            f"team: arc lengths must be sorted (eq. 2): boat {i + 1} at {C[b, i + 1]} m is before boat {i} at {C[b, i]} m"
+        )
+    L = region.boundary.length_m
+    C = np.clip(C, 0.0, L)
+    m = X.shape[1]
+    if live is None:
+        LV = np.isfinite(X).all(axis=2)
+    else:
+        LV = np.asarray(live, dtype=bool)
+        LV = LV[None] if (not batch and LV.ndim == 1) else LV
+        if LV.shape != X.shape[:2]:
+            raise GuidanceError(f"live: mask must have shape {X.shape[:2] if batch else (m,)}, got {np.shape(live)}")
+        LV = LV.copy()
+    bad = LV & ~np.isfinite(X).all(axis=2)
+    if bad.any():
+        b, j = np.argwhere(bad)[0]
+        raise GuidanceError(f"intruders: live intruder {j} has a non-finite position {X[b, j].tolist()}")
+    if ids is None:
+        I = np.arange(m)
+    else:
+        I = np.asarray(ids)
+        if I.shape != (m,) or len(set(I.tolist())) != m:
+            raise GuidanceError(f"ids: need {m} distinct intruder ids, got {ids!r}")
+    X = np.where(LV[..., None], X, 0.0)
+    return C, X, LV, I
+
+
+# -- the paper's rule (eq. 21-22) -----------------------------------------------------
+def _paper22_core(region, C, X, LV, ids):
+    B, n = C.shape
+    m = X.shape[1]
+    p1 = region.boundary.p1
+    d = np.hypot(X[..., 0] - p1[0], X[..., 1] - p1[1])                  # (B, m) eq. 21
+    boats_xy = region.boundary.point_at(C)
+    l = np.hypot(boats_xy[..., 0] - p1[0], boats_xy[..., 1] - p1[1])   # (B, n) eq. 21
+    by_id = np.argsort(ids, kind="stable")                              # ties -> smallest id
+    d_id = d[:, by_id]
+    live_id = LV[:, by_id]
+    near = np.where(live_id, d_id, np.inf)
+    far = np.where(live_id, d_id, -np.inf)
+    diff = np.abs(l[:, :, None] - d_id[:, None, :])                    # (B, n, m)
+    diff = np.where(live_id[:, None, :], diff, np.inf)
+    # exact-tie tolerance: quantise so near-equal distances fall to the smaller id
+    pick = np.argmin(_quantise(diff), axis=2)                           # 1 < i < n
+    pick[:, 0] = np.argmin(_quantise(near), axis=1)                     # boat 1
+    if n > 1:
+        pick[:, -1] = np.argmax(-_quantise(-far), axis=1)               # boat n
+    intr = by_id[pick]
+    anyl = LV.any(axis=1)
+    intr = np.where(anyl[:, None], intr, -1)
+    return intr
+
+
+def _quantise(a):
+    """Round to the tie tolerance so distances equal within _TIE_M compare equal."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(a), np.round(a / _TIE_M) * _TIE_M, a)
+
+
+def assign_paper22_batch(region, c, intruder_xy, *, live=None, ids=None) -> Assignment:
+    """``assign_paper22`` for B scenarios: c (B, n), intruder_xy (B, m, 2), live (B, m)."""
+    C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=True)
+    return _paper22_assignment(region, C, LV, I, _paper22_core(region, C, X, LV, I))
+
+
+def _paper22_assignment(region, C, LV, I, intr):
+    B, n = C.shape
+    m = LV.shape[1]
+    L = region.boundary.length_m
+    has = intr >= 0
+    sizes = np.zeros((B, m), dtype=int)
+    for j in range(m):
+        sizes[:, j] = np.sum(intr == j, axis=1)
+    nan = np.full((B, n), np.nan)
+    return Assignment(
+        "paper22", intr, nan, np.where(has, 0.0, np.nan), np.where(has, L, np.nan),
+        sizes, np.full((B, m), np.nan), LV, I,
+    )
+
+
+def assign_paper22(region, c, intruder_xy, *, live=None, ids=None) -> Assignment:
+    """The paper's decision rule (eq. 21-22): which intruder each boat answers.
+
+    Parameters
+    ----------
+    region : Region
+    c : array_like (n,)
+        Boats' arc lengths (m), sorted (boat 1 nearest P1).
+    intruder_xy : array_like (m, 2)
+        Intruder positions (local metres); rows of a dead intruder may be NaN.
+    live : array_like of bool (m,), optional
+        Intruders still to be answered (default: the rows with finite
+        positions). An intercepted or escaped intruder is not live.
+    ids : array_like of int (m,), optional
+        Stable intruder ids (e.g. MMSI) for tie-breaks, so boats that list the
+        tracks in different orders still agree. Default 0..m-1.
+
+    Returns
+    -------
+    Assignment
+        ``rule="paper22"``; ``intruder[i]`` per boat; targets NaN. See the
+        module notes for what the paper leaves open and what we chose.
+
+    Examples
+    --------
+    Boat 1 takes the intruder nearest P1 even when another is nearer its own
+    distance (eq. 22, i = 1):
+
+    >>> from guidance import Region
+    >>> r = Region([[0, 0], [100, 0], [100, 80], [0, 80]], [[0, 0], [100, 0]])
+    >>> a = assign_paper22(r, [10, 30, 50, 70, 90], [[20, 60], [60, 10]])
+    >>> a.intruder.tolist()
+    [1, 1, 1, 0, 0]
+    """
+    C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=False)
+    return _paper22_assignment(region, C, LV, I, _paper22_core(region, C, X, LV, I)).row(0)
+
+
+# -- ours --------------------------------------------------------------------------------
+@lru_cache(maxsize=64)
+def _pairs(n: int):
+    """All contiguous boat ranges [s, e), 0 <= s < e <= n, with each boat's rank in them."""
+    s_idx, e_idx = np.triu_indices(n + 1, k=1)
+    size = (e_idx - s_idx).astype(float)
+    i = np.arange(n)
+    rank = i[None, :] - s_idx[:, None] + 1                              # (P, n)
+    mask = (i[None, :] >= s_idx[:, None]) & (i[None, :] < e_idx[:, None])
+    return s_idx, e_idx, size, rank.astype(float), mask
+
+
+def _g(s, A):
+    """g_j(s) = |s - a_j| - min_j' |s - a_j'| (>= 0) for s (R, q, P) and sorted A (R, q)."""
+    own = np.abs(s - A[:, :, None])
+    near = np.min(np.abs(s[..., None] - A[:, None, None, :]), axis=-1)
+    return np.maximum(own - near, 0.0)
+
+
+def _costs(C, A, lo, hi, k, curv, reach=None):
+    """Certificate B_j of every (slot j, boat range) for one split family.
+
+    C (R, n) boats; A (R, q) sorted threat points; lo, hi broadcastable to
+    (R, q, P): the stretch of slot j when it takes pair p. Returns
+    (cost (R, q, P), targets (R, q, P, n)).
+    """
+    R, n = C.shape
+    q = A.shape[1]
+    _, _, size, rank, mask = _pairs(n)
+    P = size.size
+    width = hi - lo
+    b = lo[..., None] + (2.0 * rank - 1.0) * (width / (2.0 * size))[..., None]   # (R, q, P, n)
+    T = np.broadcast_to(k * A[:, :, None, None] + (1.0 - k) * b, (R, q, P, n))
+    err = np.where(mask, np.abs(C[:, None, None, :] - T), 0.0).max(axis=-1)    # E_j
+    if reach is not None:
+        err = np.maximum(err - reach[:, :, None], 0.0)
+    pen = k * np.maximum(_g(np.broadcast_to(lo, (R, q, lo.shape[2])), A),
+                         _g(np.broadcast_to(hi, (R, q, hi.shape[2])), A))
+    cost = (1.0 - k) * width / (2.0 * size) + pen + err + curv
+    return np.broadcast_to(cost, (R, q, P)), T
+
+
+def _dp(cost, n):
+    """min over contiguous splits of max_j cost[j, pair]; ties -> smaller sum, smaller left group.
+
+    cost (R, q, P). Returns (value (R,), key (R,), ends (R, q) : e_j of each slot).
+    """
+    R, q, P = cost.shape
+    s_idx, e_idx, _, _, _ = _pairs(n)
+    full = np.full((R, q, n + 1, n + 1), np.inf)
+    full[:, :, s_idx, e_idx] = cost
+    fmax = full[:, 0, 0, :]                                               # (R, n+1)
+    fsum = np.where(np.isfinite(fmax), fmax, np.inf)
+    back = []
+    for j in range(1, q):
+        mx = np.maximum(fmax[:, :, None], full[:, j])                      # (R, s, e)
+        sm = fsum[:, :, None] + full[:, j]
+        key = _quantise(mx) + 1e-6 * np.where(np.isfinite(sm), sm, 0.0)
+        key = np.where(np.isfinite(mx), key, np.inf)
+        arg = np.argmin(key, axis=1)                                       # (R, e): first = smaller s
+        fmax = np.take_along_axis(mx, arg[:, None, :], axis=1)[:, 0]
+        fsum = np.take_along_axis(sm, arg[:, None, :], axis=1)[:, 0]
+        back.append(arg)
+    ends = np.empty((R, q), dtype=int)
+    e = np.full(R, n)
+    ends[:, q - 1] = e
+    rows = np.arange(R)
+    for j in range(q - 1, 0, -1):
+        e = back[j - 1][rows, e]
+        ends[:, j - 1] = e
+    return fmax[:, n], fsum[:, n], ends
+
+
+def _pair_index(n, s, e):
+    """Index into _pairs(n) of the range [s, e)."""
+    # triu_indices(n+1, 1) enumerates rows s in order; row s holds e = s+1..n
+    return s * (n + 1) - s * (s + 1) // 2 + (e - s - 1)
+
+
+def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead=True):
+    B, n = C.shape
+    m = X.shape[1]
+    L = region.boundary.length_m
+    A_all = np.where(LV, threat_point(region, X), np.nan)             # (B, m)
+    # more live intruders than boats: answer the n nearest S (then smallest id)
+    answered = LV.copy()
+    cnt = LV.sum(axis=1)
+    over = cnt > n
+    if over.any():
+        dist = region.boundary.project(X)[1]
+        by_id = np.argsort(ids, kind="stable")
+        for b in np.flatnonzero(over):
+            live_j = [j for j in by_id if LV[b, j]]
+            live_j.sort(key=lambda j: (_quantise(dist[b, j]), int(np.flatnonzero(by_id == j)[0])))
+            answered[b] = False
+            answered[b, live_j[:n]] = True
+    q_row = answered.sum(axis=1)
+    intr = np.full((B, n), -1)
+    target = np.full((B, n), np.nan)
+    lo_b = np.full((B, n), np.nan)
+    hi_b = np.full((B, n), np.nan)
+    bound = np.full((B, m), np.nan)
+    sizes = np.zeros((B, m), dtype=int)
+    slot_intr = np.full((B, m), -1)
+    slot_size = np.zeros((B, m), dtype=int)
+    slot_split = np.full((B, m + 1), np.nan)
+    # no live intruder: certified patrol formation about L / 2
+    none = q_row == 0
+    if none.any():
+        bpts = (2.0 * np.arange(1, n + 1) - 1.0) * L / (2.0 * n)
+        target[none] = k * 0.5 * L + (1.0 - k) * bpts
+    rank_id = np.empty(m, dtype=int)
+    rank_id[np.argsort(ids, kind="stable")] = np.arange(m)
+    for q in range(1, min(m, n) + 1):
+        rows = np.flatnonzero(q_row == q)
+        if rows.size == 0:
+            continue
+        R = rows.size
+        # slot order: threat point, then id
+        key_a = np.where(answered[rows], _quantise(A_all[rows]), np.inf)
+        order = np.lexsort((np.broadcast_to(rank_id, key_a.shape), key_a), axis=1)[:, :q]   # (R, q)
+        A = np.take_along_axis(A_all[rows], order, axis=1)
+        reach = None
+        if lookahead:
+            hgt = region.boundary.project(np.take_along_axis(X[rows], order[..., None], axis=1))[1]
+            reach = k * hgt
+        Cr = C[rows]
+        s_idx, e_idx, size, _, _ = _pairs(n)
+        P = s_idx.size
+        families = []
+        # held: previous splits, valid where the answered set is unchanged
+        prev_ok = np.zeros(R, dtype=bool)
+        if previous is not None and previous.slot_split_m is not None:
+            ps = np.asarray(previous.slot_split_m).reshape(-1, m + 1)
+            pi = np.asarray(previous.slot_intruder).reshape(-1, m)
+            pz = np.asarray(previous.slot_size).reshape(-1, m)
+            if ps.shape[0] == 1 and B > 1:
+                ps, pi, pz = (np.repeat(v, B, axis=0) for v in (ps, pi, pz))
+            if ps.shape[0] == B:
+                ps, pi, pz = ps[rows], pi[rows], pz[rows]
+                same = np.sort(np.where(pi >= 0, pi, m), axis=1)[:, :q]
+                now = np.sort(order, axis=1)
+                prev_ok = (np.sum(pi >= 0, axis=1) == q) & np.all(same == now, axis=1)
+                held_split = np.where(prev_ok[:, None], ps[:, : q + 1], np.nan)
+                families.append((held_split[:, :q, None], held_split[:, 1:, None]))
+        mid = 0.5 * (A[:, :-1] + A[:, 1:])
+        vsplit = np.concatenate([np.zeros((R, 1)), mid, np.full((R, 1), L)], axis=1)
+        families.append((vsplit[:, :q, None], vsplit[:, 1:, None]))
+        families.append(((L * s_idx / n)[None, None, :], (L * e_idx / n)[None, None, :]))
+        best = None
+        held_cost = None
+        for fam, (lo, hi) in enumerate(families):
+            cost, T = _costs(Cr, A, lo, hi, k, curv, reach)
+            cost = np.where(np.isnan(cost), np.inf, cost)
+            lo = np.broadcast_to(lo, (R, q, P))
+            hi = np.broadcast_to(hi, (R, q, P))
+            if fam == 0 and len(families) == 3:
+                held_cost = (cost, T, lo, hi)
+            val, tot, ends = _dp(cost, n)
+            cand = (val, tot, ends, cost, T, lo, hi)
+            if best is None:
+                best = cand
+                continue
+            better = (_quantise(val) < _quantise(best[0])) | (
+                (_quantise(val) == _quantise(best[0])) & (tot < best[1] - 1e-6))
+            best = tuple(np.where(better.reshape((-1,) + (1,) * (bv.ndim - 1)), cv, bv)
+                         for cv, bv in zip(cand, best))
+        val, tot, ends, cost, T, lo, hi = best
+        if prev_ok.any():
+            # hysteresis: keep the previous sizes on held splits unless the best is clearly better
+            hcost, hT, hlo, hhi = held_cost
+            pz_q = pz[:, :q]
+            pends = np.cumsum(pz_q, axis=1)
+            pstarts = pends - pz_q
+            ok_sizes = prev_ok & (pends[:, -1] == n) & np.all(pz_q >= 1, axis=1)
+            pends_c = np.where(ok_sizes[:, None], pends, np.arange(1, q + 1)[None, :])
+            pstarts_c = np.where(ok_sizes[:, None], pstarts, np.arange(q)[None, :])
+            pidx = _pair_index(n, pstarts_c, pends_c)                        # (R, q)
+            pval = np.max(np.take_along_axis(hcost, pidx[:, :, None], axis=2)[:, :, 0], axis=1)
+            keep = ok_sizes & ~(val < pval - hysteresis_m)
+            if keep.any():
+                ends = np.where(keep[:, None], pends_c, ends)
+                cost = np.where(keep[:, None, None], hcost, cost)
+                T = np.where(keep[:, None, None, None], hT, T)
+                lo = np.where(keep[:, None, None], hlo, lo)
+                hi = np.where(keep[:, None, None], hhi, hi)
+        starts = np.concatenate([np.zeros((R, 1), dtype=int), ends[:, :-1]], axis=1)
+        pidx = _pair_index(n, starts, ends)                                 # (R, q)
+        rr = np.arange(R)[:, None]
+        jj = np.arange(q)[None, :]
+        slot_lo = lo[rr, jj, pidx]
+        slot_hi = hi[rr, jj, pidx]
+        slot_T = T[rr, jj, pidx]                                            # (R, q, n)
+        boat = np.arange(n)[None, None, :]
+        member = (boat >= starts[:, :, None]) & (boat < ends[:, :, None])   # (R, q, n)
+        # the certificate of the chosen plan, without the planning look-ahead
+        err = np.where(member, np.abs(Cr[:, None, :] - slot_T), 0.0).max(axis=-1)
+        pen = k * np.maximum(_g(slot_lo[..., None], A)[..., 0], _g(slot_hi[..., None], A)[..., 0])
+        slot_cost = (1.0 - k) * (slot_hi - slot_lo) / (2.0 * (ends - starts)) + pen + err + curv
+        slot_of_boat = np.argmax(member, axis=1)                            # (R, n)
+        ri = np.arange(R)[:, None]
+        intr[rows] = order[ri, slot_of_boat]
+        target[rows] = slot_T[ri, slot_of_boat, np.arange(n)[None, :]]
+        lo_b[rows] = slot_lo[ri, slot_of_boat]
+        hi_b[rows] = slot_hi[ri, slot_of_boat]
+        bsub = np.full((R, m), np.nan)
+        zsub = np.zeros((R, m), dtype=int)
+        np.put_along_axis(bsub, order, slot_cost, axis=1)
+        np.put_along_axis(zsub, order, ends - starts, axis=1)
+        bound[rows] = bsub
+        sizes[rows] = zsub
+        slot_intr[rows, :q] = order
+        slot_size[rows, :q] = ends - starts
+        split = np.concatenate([slot_lo, slot_hi[:, -1:]], axis=1)           # (R, q + 1)
+        slot_split[rows, : q + 1] = split
+    return Assignment("ours", intr, target, lo_b, hi_b, sizes, bound, LV, ids,
+                      slot_intr, slot_size, slot_split)
+
+
+def _hysteresis(region, n, k, hysteresis_m):
+    if hysteresis_m is None:
+        return 0.05 * (1.0 - k) * region.boundary.length_m / (2.0 * n) + 1e-6
+    h = float(hysteresis_m)
+    if not (math.isfinite(h) and h >= 0):
+        raise GuidanceError(f"hysteresis_m: must be finite and >= 0, got {hysteresis_m!r}")
+    return h
+
+
+def assign_ours_batch(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
+                      previous=None, hysteresis_m=None, lookahead=True) -> Assignment:
+    """``assign_ours`` for B scenarios: c (B, n), intruder_xy (B, m, 2), live (B, m)."""
+    k = _k(v_r, v_i)
+    C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=True)
+    h = _hysteresis(region, C.shape[1], k, hysteresis_m)
+    return _ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h, lookahead)
+
+
+def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
+                previous=None, hysteresis_m=None, lookahead=True) -> Assignment:
+    """Our assignment: contiguous groups on threat-point stretches (module notes).
+
+    Parameters
+    ----------
+    region : Region
+    c : array_like (n,)
+        Boats' arc lengths (m), sorted.
+    intruder_xy : array_like (m, 2)
+        Intruder positions (local metres); rows of a dead intruder may be NaN.
+    v_r, v_i : float
+        Maximum speeds (m/s); k = min(v_r / v_i, 1).
+    live : array_like of bool (m,), optional
+        Intruders still to be answered (default: rows with finite positions).
+    ids : array_like of int (m,), optional
+        Stable intruder ids for tie-breaks (default 0..m-1).
+    previous : Assignment, optional
+        What this function returned at the last step (for the hysteresis).
+    hysteresis_m : float, optional
+        Keep the previous plan unless the best one's certificate is lower by
+        more than this (metres). Default 5 % of (1 - k) L / (2 n).
+    lookahead : bool
+        Plan with each group's formation error E_j reduced by k h_j (h_j:
+        intruder j's distance to S), what the group closes while intruder j
+        rushes straight at S; ``bound_m`` never uses it. Default True.
+
+    Returns
+    -------
+    Assignment
+        ``rule="ours"``: per boat its intruder, target c* and stretch; per
+        intruder its group size and certificate B_j.
+
+    Examples
+    --------
+    One intruder: one group on [0, L], the certified formation.
+
+    >>> from guidance import Region
+    >>> r = Region([[0, 0], [100, 0], [100, 80], [0, 80]], [[0, 0], [100, 0]])
+    >>> a = assign_ours(r, [10, 30, 50, 70, 90], [[50, 40]], 3.0, 6.0)
+    >>> a.target_s_m.tolist(), a.intruder.tolist()
+    ([30.0, 40.0, 50.0, 60.0, 70.0], [0, 0, 0, 0, 0])
+    """
+    k = _k(v_r, v_i)
+    C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=False)
+    h = _hysteresis(region, C.shape[1], k, hysteresis_m)
+    return _ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h,
+                      lookahead).row(0)
+
+
+# -- velocities ---------------------------------------------------------------------------
+def _group_sides(region, C, X, intr, k):
+    """H_i^- and H_i^+ (eq. 16) of each boat among the boats of its own group (k <= 1)."""
+    B, n = C.shape
+    L = region.boundary.length_m
+    idx = np.arange(n)
+    lo = np.zeros((B, n))
+    hi = np.full((B, n), L)
+    for j in np.unique(intr[intr >= 0]):
+        mem = intr == j
+        prev = np.maximum.accumulate(np.where(mem, idx, -1), axis=1)
+        prev = np.concatenate([np.full((B, 1), -1), prev[:, :-1]], axis=1)
+        nxt = np.minimum.accumulate(np.where(mem, idx, n)[:, ::-1], axis=1)[:, ::-1]
+        nxt = np.concatenate([nxt[:, 1:], np.full((B, 1), n)], axis=1)
+        c_prev = np.take_along_axis(C, np.clip(prev, 0, n - 1), axis=1)
+        c_next = np.take_along_axis(C, np.clip(nxt, 0, n - 1), axis=1)
+        lo = np.where(mem, np.where(prev >= 0, 0.5 * (c_prev + C), 0.0), lo)
+        hi = np.where(mem, np.where(nxt < n, 0.5 * (c_next + C), L), hi)
+    xj = np.take_along_axis(X, np.clip(intr, 0, None)[..., None], axis=1)   # (B, n, 2)
+    pts = region.boundary.point_at(np.stack([lo, hi], axis=-1))             # (B, n, 2, 2)
+    if region.is_convex:
+        al = np.hypot(pts[..., 0] - xj[:, :, None, 0], pts[..., 1] - xj[:, :, None, 1])
+    else:
+        al = np.stack([
+            np.stack([region.path_length(xj[b, i], pts[b, i]) for i in range(n)]) for b in range(B)
+        ])
+    h_minus = (C - lo) - k * al[..., 0]
+    h_plus = (hi - C) - k * al[..., 1]
+    return h_minus, h_plus
+
+
+def _paper_group_velocity(region, C, X, intr, v_r, v_i, delta_m):
+    k = v_r / v_i
+    B, n = C.shape
+    if k <= 1.0:
+        h_minus, h_plus = _group_sides(region, C, X, intr, k)
+    else:   # exact side maxima of the paper's own code, group by group (slow path)
+        from .margin import side_maxima
+        h_minus = np.zeros((B, n))
+        h_plus = np.zeros((B, n))
+        for b in range(B):
+            for j in np.unique(intr[b][intr[b] >= 0]):
+                mem = np.flatnonzero(intr[b] == j)
+                mm, mp = side_maxima(region, C[b, mem], X[b, j], v_r, v_i)
+                h_minus[b, mem] = mm
+                h_plus[b, mem] = mp
+    diff = h_plus - h_minus
+    if delta_m > 0:
+        u = v_r * np.clip(diff / delta_m, -1.0, 1.0)
+    else:
+        u = np.where(diff > _TIE_M, v_r, np.where(diff < -_TIE_M, -v_r, 0.0))
+    return u
+
+
+def _keep_order(C, u, dt, min_spacing_m, L):
+    """Eq. 2 for the whole team: no boat moves into a neighbour closer than the spacing.
+
+    A boat moving toward a neighbour stops where the gap would fall below
+    min(min_spacing_m, current gap), assuming the neighbour keeps its
+    command; the result is then re-checked against the neighbour's limited
+    command (two passes), so no two boats ever cross within a step.
+    """
+    n = C.shape[1]
+    u = np.clip(u, -np.inf, np.inf)
+    if n > 1:
+        gap = np.diff(C, axis=1)
+        need = np.minimum(min_spacing_m, gap)
+        for _ in range(2):
+            # right-moving boat i against boat i+1
+            room = (gap - need) / dt + u[:, 1:]
+            u[:, :-1] = np.where(u[:, :-1] > 0, np.minimum(u[:, :-1], np.maximum(room, 0.0)), u[:, :-1])
+            room = -(gap - need) / dt + u[:, :-1]
+            u[:, 1:] = np.where(u[:, 1:] < 0, np.maximum(u[:, 1:], np.minimum(room, 0.0)), u[:, 1:])
+    # stay on S
+    u = np.where((C <= 0.0) & (u < 0), 0.0, u)
+    u = np.where((C >= L) & (u > 0), 0.0, u)
+    return u
+
+
+def team_velocity_batch(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
+                        delta_m=0.0, min_spacing_m=0.0):
+    """``team_velocity`` for B scenarios at once: c (B, n), intruder_xy (B, m, 2) -> (B, n)."""
+    vr = float(v_r)
+    k = _k(v_r, v_i)
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise GuidanceError(f"dt: the control step must be > 0 s, got {dt!r}")
+    C = np.asarray(c, dtype=float)
+    X = np.nan_to_num(np.asarray(intruder_xy, dtype=float))
+    L = region.boundary.length_m
+    n = C.shape[1]
+    intr = np.asarray(assignment.intruder).reshape(C.shape)
+    if assignment.rule == "ours":
+        T = np.asarray(assignment.target_s_m).reshape(C.shape)
+        u = np.clip((T - C) / dt, -vr, vr)
+    elif assignment.rule == "paper22":
+        u = _paper_group_velocity(region, C, X, intr, vr, float(v_i), float(delta_m))
+        # no intruder: back to the static barrier (the paper law's patrol posture)
+        bpts = (2.0 * np.arange(1, n + 1) - 1.0) * L / (2.0 * n)
+        u = np.where(intr >= 0, u, np.clip((bpts - C) / dt, -vr, vr))
+    else:
+        raise GuidanceError(f"assignment.rule: unknown rule {assignment.rule!r} (choose from {', '.join(RULES)})")
+    return _keep_order(C, u, dt, float(min_spacing_m), L)
+
+
+def team_velocity(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
+                  delta_m=0.0, min_spacing_m=0.0):
+    """Along-S velocity (m/s) of every boat under an assignment.
+
+    Ours: each boat moves toward its target c* at most V_R, reaching it within
+    the step when it can (the certified law on its group's stretch). Paper-22:
+    law (17) against the boat's intruder with sides among its group (boundary
+    layer ``delta_m``, 0 = the paper's sign law); a boat with no intruder
+    returns to the static barrier. Both: the order constraint (eq. 2) for the
+    whole team with ``min_spacing_m``.
+
+    Parameters
+    ----------
+    region : Region
+    c : array_like (n,)
+    intruder_xy : array_like (m, 2)
+    v_r, v_i : float
+    assignment : Assignment
+        From ``assign_ours`` or ``assign_paper22`` for the same inputs.
+    dt : float
+        Control step (s).
+
+    Returns
+    -------
+    ndarray (n,), |u_i| <= v_r.
+    """
+    C = np.asarray(c, dtype=float)[None]
+    X = np.asarray(intruder_xy, dtype=float)[None]
+    a = assignment
+    one = Assignment(a.rule, np.asarray(a.intruder)[None], np.asarray(a.target_s_m)[None],
+                     a.stretch_lo_m, a.stretch_hi_m, a.group_size, a.bound_m, a.live, a.ids)
+    return team_velocity_batch(region, C, X, v_r, v_i, one, dt=dt, delta_m=delta_m,
+                               min_spacing_m=min_spacing_m)[0]
+
+
+def boat_velocity(region, c, intruder_xy, v_r, v_i, assignment, rank, *, dt,
+                  delta_m=0.0, min_spacing_m=0.0) -> float:
+    """One boat's along-S velocity (for the per-boat daemon): ``team_velocity(...)[rank]``.
+
+    ``rank`` is the boat's 0-based index in the sorted ``c``.
+    """
+    n = np.asarray(c).shape[0]
+    if not (0 <= int(rank) < n):
+        raise GuidanceError(f"rank: must be in 0..{n - 1}, got {rank!r}")
+    return float(team_velocity(region, c, intruder_xy, v_r, v_i, assignment, dt=dt,
+                               delta_m=delta_m, min_spacing_m=min_spacing_m)[int(rank)])
