@@ -7,8 +7,10 @@ Convex R throughout: S is a circular arc of radius 50 m sampled by K vertices
 water side. n boats at the static barrier; the intruder cycles through 16
 fixed random points inside R (seed 0). Two speed ratios: the paper's
 k = 3 / 4.2 < 1 (side ends only, eq. 16) and k = 6 / 4.2 > 1 (closed-form
-interior candidates). Figures are the best of R repeats of N calls each
-(timeit's convention: the least disturbed run), in microseconds per call.
+interior candidates). Figures are process CPU time (time.process_time, so
+time spent descheduled on a shared machine is not counted), the best of R
+repeats of N calls each (timeit's convention: the least disturbed run), in
+microseconds per call; the batch columns are microseconds per row.
 The target in issue 2 is <= 50 us for n = 20, K = 1000.
 """
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import platform
+import time
 import timeit
 
 import numpy as np
@@ -52,7 +55,7 @@ def intruders(region: Region, count: int = 16) -> np.ndarray:
 
 
 def per_call_us(fn, number: int, repeat: int) -> float:
-    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+    return min(timeit.repeat(fn, number=number, repeat=repeat, timer=time.process_time)) / number * 1e6
 
 
 def main(argv=None) -> int:
@@ -62,7 +65,7 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=1000, help="rows for the batch variants (default 1000)")
     args = ap.parse_args(argv)
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}; "
-          f"best of {args.repeat} x {args.number} calls, us per call")
+          f"CPU time, best of {args.repeat} x {args.number} calls, us per call")
     print(f"{'K':>5} {'n':>4} | {'escape k<1':>10} {'law k<1':>9} | {'escape k>1':>10} {'law k>1':>9} | "
           f"{'batch esc k>1':>13} {'batch law k>1':>13}  (us per row, B={args.batch})")
     for k_vertices in (2, 100, 1000):

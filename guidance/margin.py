@@ -195,6 +195,7 @@ def _edges(boundary):
             np.ascontiguousarray(v[:-1, 0]), np.ascontiguousarray(v[:-1, 1]),
             np.ascontiguousarray(u[:, 0]), np.ascontiguousarray(u[:, 1]),
             boundary.edge_lengths_m, boundary.vertex_s_m[:-1].copy(), boundary.vertex_s_m,
+            np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]),
         )
         _EDGE_CACHE[boundary] = arrs
     return arrs
@@ -215,12 +216,16 @@ def _side_signs(n: int) -> np.ndarray:
 
 
 def _one_convex(boundary, c: np.ndarray, x0: float, x1: float, k: float, want_worst: bool):
-    """``_sides`` for one scenario on a convex R, written with as few numpy calls as possible.
+    """``_sides`` for one scenario on a convex R, with as few numpy calls as possible.
 
-    Same algorithm and the same floating-point operations per value as the batch
-    path (the tests compare them), on 1-D arrays. Side j = [bp[j], bp[j + 1]].
+    The same candidates as the batch path, organised differently for speed on
+    1-D arrays: the vertices of S (shared by both side families, so alpha is
+    computed once per vertex) plus the stationary points that fall strictly
+    inside their edge (usually few). A stationary point clipped to its edge is
+    a vertex, so the candidate set is the same; the tests compare both paths
+    and both against a brute force. Side j = [bp[j], bp[j + 1]].
     """
-    vx, vy, ux, uy, lengths, vs0, vs = _edges(boundary)
+    vx, vy, ux, uy, lengths, vs0, vs, vxa, vya = _edges(boundary)
     n_edges = vs0.size
     n = c.size
     bp = np.empty(2 * n + 1)
@@ -228,8 +233,8 @@ def _one_convex(boundary, c: np.ndarray, x0: float, x1: float, k: float, want_wo
     bp[-1] = boundary.length_m
     bp[1::2] = c
     bp[2:-1:2] = 0.5 * (c[:-1] + c[1:])
-    e = vs.searchsorted(bp, side="right")
-    e -= 1
+    e_right = vs.searchsorted(bp, side="right")
+    e = e_right - 1
     np.minimum(e, n_edges - 1, out=e)
     tb = bp - vs0[e]
     px = tb * ux[e]
@@ -252,67 +257,92 @@ def _one_convex(boundary, c: np.ndarray, x0: float, x1: float, k: float, want_wo
     g_end *= sgn
     g_end -= k_a[1:]
     best = np.maximum(g_start, g_end)
-    fam = None
+    q = None
     if k > 1.0 and k * k - 1.0 > 0.0:
-        dx = x0 - vx
-        dy = x1 - vy
-        along = dx * ux
-        along += dy * uy
-        h = dx * uy
-        h -= dy * ux
-        h2 = h * h
-        d = np.abs(h)
-        d *= 1.0 / math.sqrt(k * k - 1.0)
-        # q holds both families, each followed by a -inf pad: [minus (E), -inf, plus (E), -inf]
-        q = np.empty(2 * n_edges + 2)
-        s_t = np.empty(2 * n_edges + 2)
-        for f, sign in ((0, -1.0), (1, 1.0)):
-            lo_q = f * (n_edges + 1)
-            t = along - d if f == 0 else along + d
-            np.maximum(t, 0.0, out=t)
-            np.minimum(t, lengths, out=t)
-            r = t - along
-            r *= r
-            r += h2
-            np.sqrt(r, out=r)
-            r *= k
-            t += vs0
-            s_t[lo_q : lo_q + n_edges] = t
-            if f == 0:
-                np.negative(t, out=t)
-            t -= r
-            q[lo_q : lo_q + n_edges] = t
-        q[n_edges] = q[-1] = -np.inf
-        s_t[n_edges] = s_t[-1] = np.inf
-        # rank of each side end among its family's edge-ordered candidates
-        fam_off = np.tile([0, n_edges + 1], n)                   # side j's family block
-        e_lo = e[:-1] + fam_off
-        e_hi = e[1:] + fam_off
-        lo = e_lo + (s_t[e_lo] < bp[:-1])
-        hi = e_hi + (s_t[e_hi] <= bp[1:])
+        n_v = n_edges + 1
+        dx = x0 - vxa
+        dy = x1 - vya
+        ka_v = dx * dx
+        ka_v += dy * dy
+        np.sqrt(ka_v, out=ka_v)
+        ka_v *= k
+        # vertex candidates, both families, each row padded: [minus (K), pad, plus (K), pad]
+        q = np.empty((2, n_v + 1))
+        qv = q[:, :n_v]
+        np.multiply(_SIGN, vs, out=qv)
+        qv -= ka_v
+        q[:, n_v] = -np.inf
+        q = q.ravel()
+        lo = vs.searchsorted(bp[:-1], side="left")
+        hi = e_right[1:]
+        fam_off = _fam_offsets(n, n_v + 1)
         idx = np.empty(4 * n, dtype=np.intp)
-        idx[0::2] = lo
-        idx[1::2] = hi
+        idx[0::2] = lo + fam_off
+        idx[1::2] = hi + fam_off
         seg = np.maximum.reduceat(q, idx)[0::2]
         seg[lo >= hi] = -np.inf
         seg -= sgn * cj
         np.maximum(best, seg, out=best)
-        fam = (s_t, q, lo, hi)
+        # stationary points s0 -+ h / sqrt(k^2 - 1) strictly inside their edge; there
+        # alpha = sqrt(d^2 + h^2) = k d exactly, with d = |h| / sqrt(k^2 - 1)
+        dxe = dx[:-1]
+        dye = dy[:-1]
+        along = dxe * ux
+        along += dye * uy
+        h = dxe * uy
+        h -= dye * ux
+        d = np.abs(h, out=h)
+        d *= 1.0 / math.sqrt(k * k - 1.0)
+        t2 = _SIGN * d
+        t2 += along                                   # (2, E): minus and plus families
+        pos = np.flatnonzero((t2 > 0.0) & (t2 < lengths))
+        s_c = side = g_c = None
+        if pos.size:
+            e_c = pos % n_edges
+            s_c = t2.ravel()[pos]
+            s_c += vs0[e_c]
+            side = bp.searchsorted(s_c, side="right")
+            side -= 1
+            np.minimum(side, 2 * n - 1, out=side)
+            g_c = s_c - cj[side]
+            g_c *= sgn[side]
+            g_c -= (k * k) * d[e_c]
+            np.maximum.at(best, side, g_c)   # any point of S, valued in its own side
+        q = (q, lo, hi, fam_off, s_c, side, g_c)
     j = int(best.argmax())
     w = float(best[j])
     if not want_worst:
         return best[0::2], best[1::2], w, None
     s_worst = float(bp[j]) if g_start[j] == w else math.inf
-    if fam is not None and s_worst == math.inf:
-        s_t, q, lo, hi = fam
+    if q is not None:
+        qq, lo, hi, fam_off, s_c, side, g_c = q
         a, b = int(lo[j]), int(hi[j])
         if b > a:
-            hit = np.flatnonzero(q[a:b] - sgn[j] * cj[j] == w)
+            off = int(fam_off[j])
+            hit = np.flatnonzero(qq[off + a : off + b] - sgn[j] * cj[j] == w)
             if hit.size:
-                s_worst = float(s_t[a + hit[0]])
+                s_worst = min(s_worst, float(vs[a + hit[0]]))
+        if s_c is not None:
+            hit = (side == j) & (g_c == w)
+            if hit.any():
+                s_worst = min(s_worst, float(s_c[hit].min()))
     if s_worst == math.inf:
         s_worst = float(bp[j + 1])
     return best[0::2], best[1::2], w, s_worst
+
+
+_FAM_CACHE: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _fam_offsets(n: int, stride: int) -> np.ndarray:
+    """0, stride, 0, stride, ... (2n): where side j's family row starts in a flattened (2, stride)."""
+    key = (n, stride)
+    off = _FAM_CACHE.get(key)
+    if off is None:
+        if len(_FAM_CACHE) > 256:
+            _FAM_CACHE.clear()
+        off = _FAM_CACHE[key] = np.tile(np.array([0, stride], dtype=np.intp), n)
+    return off
 
 
 def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int, want_worst: bool):
@@ -323,7 +353,7 @@ def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
     m_{n-1}, cn, L; even j are minus sides, odd j plus sides, of boat j // 2.
     """
     boundary = region.boundary
-    vx, vy, ux, uy, lengths, vs0, vs = _edges(boundary)
+    vx, vy, ux, uy, lengths, vs0, vs, _, _ = _edges(boundary)
     n_edges = vs0.size
     rows, n = c.shape
     bp = np.empty((rows, 2 * n + 1))
@@ -437,6 +467,26 @@ def _worst_point(best, w, g_start, g_end, starts, ends, c, fam) -> np.ndarray:
     return np.minimum(s, s_end)
 
 
+_CHUNK_ELEMENTS = 1 << 15      # batch rows are processed in chunks of about this many candidates
+
+
+def _sides_chunked(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
+                   want_worst: bool):
+    """``_sides`` over row chunks small enough for the temporaries to stay in cache."""
+    rows = c.shape[0]
+    per_row = 2 * region.boundary.vertex_s_m.size + 2 * c.shape[1] + 2
+    chunk = max(1, _CHUNK_ELEMENTS // per_row)
+    if rows <= chunk:
+        return _sides(region, c, x, k, samples, want_worst)
+    parts = [_sides(region, c[i : i + chunk], x[i : i + chunk], k, samples, want_worst)
+             for i in range(0, rows, chunk)]
+    mm = np.concatenate([p[0] for p in parts])
+    mp = np.concatenate([p[1] for p in parts])
+    w = np.concatenate([p[2] for p in parts])
+    s_worst = np.concatenate([p[3] for p in parts]) if want_worst else None
+    return mm, mp, w, s_worst
+
+
 def _side_maxima_one(region, c, x, v_r, v_i, dense_samples):
     """Validated (c as a 1-D array clamped to [0, L], m_minus, m_plus) for one scenario."""
     _check_region(region)
@@ -548,7 +598,7 @@ def side_maxima_batch(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DE
     k = _speed_ratio(v_r, v_i)
     cc = _team(region, c, batch=True)
     xx = _intruder(x, batch=True, rows=cc.shape[0])
-    mm, mp, _, _ = _sides(region, cc, xx, k, _dense_samples(dense_samples), False)
+    mm, mp, _, _ = _sides_chunked(region, cc, xx, k, _dense_samples(dense_samples), False)
     return mm, mp
 
 
@@ -562,7 +612,7 @@ def escape_margin_batch(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_
     k = _speed_ratio(v_r, v_i)
     cc = _team(region, c, batch=True)
     xx = _intruder(x, batch=True, rows=cc.shape[0])
-    _, _, w, s = _sides(region, cc, xx, k, _dense_samples(dense_samples), True)
+    _, _, w, s = _sides_chunked(region, cc, xx, k, _dense_samples(dense_samples), True)
     return w, s
 
 

@@ -63,16 +63,15 @@ def _law(c: np.ndarray, m_minus: np.ndarray, m_plus: np.ndarray, v_r: float,
         u = np.sign(diff)
         u *= v_r
     u[np.abs(diff) <= TIE_TOL_M] = 0.0
-    # order constraint (eq. 2) and the ends of S: free[..., i] = room to move that way
-    gap_free = np.diff(c, axis=-1) > min_spacing_m + TIE_TOL_M
-    ahead = np.empty(c.shape, dtype=bool)
-    ahead[..., :-1] = gap_free
-    ahead[..., -1] = c[..., -1] < length_m - TIE_TOL_M
-    behind = np.empty(c.shape, dtype=bool)
-    behind[..., 1:] = gap_free
-    behind[..., 0] = c[..., 0] > TIE_TOL_M
-    u[(u > 0.0) & ~ahead] = 0.0
-    u[(u < 0.0) & ~behind] = 0.0
+    # order constraint (eq. 2) and the ends of S. stuck[..., i] is True when there is
+    # no room between place i - 1 and place i (place -1 = P1, place n = P2), so boat
+    # i may not move up if stuck[..., i + 1] and may not move down if stuck[..., i].
+    shape = c.shape[:-1] + (c.shape[-1] + 1,)
+    stuck = np.empty(shape, dtype=bool)
+    stuck[..., 0] = c[..., 0] <= TIE_TOL_M
+    np.less_equal(np.diff(c, axis=-1), min_spacing_m + TIE_TOL_M, out=stuck[..., 1:-1])
+    stuck[..., -1] = c[..., -1] >= length_m - TIE_TOL_M
+    u[np.where(u > 0.0, stuck[..., 1:], stuck[..., :-1])] = 0.0
     return u
 
 

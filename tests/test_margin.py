@@ -78,10 +78,11 @@ def test_batch_equals_one_at_a_time(data):
     for i in range(rows):
         w, s = escape_margin(region, cs[i], xs[i], k, 1.0)
         mm, mp = side_maxima(region, cs[i], xs[i], k, 1.0)
-        assert w_b[i] == pytest.approx(w, abs=1e-12)
-        assert s_b[i] == pytest.approx(s, abs=1e-9)
-        np.testing.assert_allclose(mm_b[i], mm, atol=1e-12)
-        np.testing.assert_allclose(mp_b[i], mp, atol=1e-12)
+        assert w_b[i] == pytest.approx(w, abs=1e-11)
+        # both paths return a true worst point (they may break a near-tie differently)
+        assert danger(region, cs[i], xs[i], k, s_b[i]) == pytest.approx(w, abs=1e-9 * max(1.0, abs(w)))
+        np.testing.assert_allclose(mm_b[i], mm, atol=1e-11)
+        np.testing.assert_allclose(mp_b[i], mp, atol=1e-11)
 
 
 # -- explicit cases ------------------------------------------------------------------
@@ -233,3 +234,26 @@ def test_positions_within_rounding_of_the_ends_are_clamped():
 def test_docstring_examples():
     failed, tried = doctest.testmod(guidance.margin)
     assert tried >= 3 and failed == 0
+
+
+def test_large_batch_is_processed_in_chunks_with_the_same_results():
+    """Many rows on a 300-vertex arc: the batch is split into row chunks; results are unchanged."""
+    th = np.linspace(np.pi * 1.1, np.pi * 1.9, 300)
+    s_pts = np.column_stack([50 * np.cos(th), 50 * np.sin(th)])
+    region = Region(np.vstack([s_pts, [[s_pts[-1, 0], 10.0], [s_pts[0, 0], 10.0]]]), s_pts)
+    rng = np.random.default_rng(7)
+    rows, n = 400, 6
+    assert rows > guidance.margin._CHUNK_ELEMENTS // (2 * 300 + 2 * n + 2)      # really chunked
+    cs = np.sort(rng.uniform(0, region.boundary.length_m, (rows, n)), axis=1)
+    xs = np.column_stack([rng.uniform(-30, 30, rows), rng.uniform(-40, 5, rows)])
+    assert region.contains(xs).all()
+    for k in (0.7, 1.8):
+        w_b, s_b = escape_margin_batch(region, cs, xs, k, 1.0)
+        mm_b, mp_b = side_maxima_batch(region, cs, xs, k, 1.0)
+        for i in range(0, rows, 37):
+            w, s = escape_margin(region, cs[i], xs[i], k, 1.0)
+            mm, mp = side_maxima(region, cs[i], xs[i], k, 1.0)
+            assert w_b[i] == pytest.approx(w, abs=1e-11)
+            assert danger(region, cs[i], xs[i], k, s_b[i]) == pytest.approx(w, abs=1e-9)
+            np.testing.assert_allclose(mm_b[i], mm, atol=1e-11)
+            np.testing.assert_allclose(mp_b[i], mp, atol=1e-11)
