@@ -42,14 +42,14 @@ def check_against_brute(region, c, x, k):
     assert danger(region, c, x, k, s_worst) == pytest.approx(w, abs=1e-9 * max(1.0, abs(w)))
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(convex_scenario(0.2, 1.0))
 def test_exact_equals_dense_brute_force_k_at_most_1(scn):
     """DESIGN sec. 2, eq. 16: for k <= 1 the side ends give the exact side maxima."""
     check_against_brute(*scn)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(convex_scenario(1.0001, 3.0))
 def test_exact_equals_dense_brute_force_k_above_1(scn):
     """DESIGN sec. 2: for k > 1 the closed-form interior candidates make the maxima exact."""
@@ -181,6 +181,26 @@ def test_nonconvex_margin_within_its_stated_bound(c, x, k):
     sides = np.ravel(np.column_stack([m_minus, m_plus]))
     assert np.all(sides >= sides_b - ours - tol) and np.all(sides <= sides_b + bound + tol)
     assert danger(L_SHAPE, c, x, k, s) == pytest.approx(w, abs=1e-9)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(st.floats(0.05, 9.95), st.floats(0.05, 9.95),
+       st.lists(st.floats(0.0, 20.0), min_size=1, max_size=5), st.floats(0.2, 3.0))
+def test_nonconvex_random_within_bound(x0, x1, cs, k):
+    """Random intruders in the L-shaped R (reflex corner): exact for k <= 1 (eq. 16 holds since
+    the geodesic alpha is 1-Lipschitz along S), within margin_error_bound_m for k > 1."""
+    x = (x0, x1)
+    if not (x0 <= 4.0 or x1 <= 4.0):
+        x = (x1 * 0.4, x0)                 # fold the missing square into the upper arm
+    c = np.sort(cs)
+    w, s = escape_margin(L_SHAPE, c, x, k, 1.0, dense_samples=2001)
+    w_b, sides_b, bound = brute(L_SHAPE, c, x, k)
+    ours = margin_error_bound_m(L_SHAPE, k, 1.0, dense_samples=2001)
+    tol = REL * max(1.0, abs(w_b))
+    assert w_b - ours - tol <= w <= w_b + bound + tol
+    m_minus, m_plus = side_maxima(L_SHAPE, c, x, k, 1.0, dense_samples=2001)
+    sides = np.ravel(np.column_stack([m_minus, m_plus]))
+    assert np.all(sides >= sides_b - ours - tol) and np.all(sides <= sides_b + bound + tol)
 
 
 def test_error_bound_formula():
