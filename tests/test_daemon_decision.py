@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from guidance import Region
 from mav_bridge.daemon.decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track,
-                                        decide, law_functions, make_setpoint, rank_boats)
+                                        decide, law_functions, make_setpoint, rank_boats, track_target)
 from mav_bridge.geo import GEOD, LocalFrame
 
 V_R = 10.0
@@ -43,12 +43,14 @@ def polar():
 
 
 def _cfg(frame, region, *, u=0.0, sysid=1, law=None, **kw):
-    speeds = (lambda c, x: np.full(len(c), u)) if law is None else law[0]
-    patrol = (lambda n: (2 * np.arange(1, n + 1) - 1) * region.boundary.length_m / (2 * n)) if law is None else law[1]
-    margin = None if law is None else law[2]
-    team_fn = None if law is None or len(law) < 4 else law[3]
-    return DecisionConfig(region=region, frame=frame, own_sysid=sysid, v_r_m_s=V_R, v_i_m_s=V_I,
-                          speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, team_fn=team_fn, **kw)
+    if law is None:
+        law = dict(speeds_fn=lambda c, x: np.full(len(c), u),
+                   patrol_fn=lambda n: (2 * np.arange(1, n + 1) - 1) * region.boundary.length_m / (2 * n))
+    elif isinstance(law, tuple) and not hasattr(law, "_asdict"):
+        law = dict(speeds_fn=law[0], patrol_fn=law[1], margin_fn=law[2])
+    else:
+        law = law._asdict()
+    return DecisionConfig(region=region, frame=frame, own_sysid=sysid, v_r_m_s=V_R, v_i_m_s=V_I, **law, **kw)
 
 
 def _fix(frame, xy, t, vn=0.0, ve=0.0):
@@ -332,3 +334,35 @@ def test_certified_law_through_decide_moves_toward_its_formation_target(polar):
     assert d.command.u_m_s == pytest.approx(V_R)
     assert math.isfinite(d.command.margin_m)
     assert d.state == DecisionState(own_fresh=True, posture="intercept", target_mmsi=5, ranked=(1,), rank=1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(d=st.floats(-400.0, 400.0), v0=st.floats(0.0, V_R))
+def test_braking_profile_stops_a_slew_limited_hull_at_its_target(d, v0):
+    """track_target: a hull whose speed slews at brake_accel_m_s2 toward the commanded along-track
+    speed (10 Hz, as the streamer) reaches a fixed target at distance d and stops there. Starting
+    toward the target at a speed it can still stop from, it never overshoots by more than the hold
+    band plus 1 m (a plain |e|/tau law overshoots by about v^2/2a and has to turn round)."""
+    frame, region = _TENT
+    cfg = _cfg(frame, region, brake_accel_m_s2=1.0, law_tau_s=0.5, hold_band_m=1.0)
+    dt, a = 0.1, 1.0
+    s, v = 500.0, math.copysign(min(v0, math.sqrt(2 * a * abs(d))), d)
+    goal = 500.0 + d
+    worst = 0.0
+    for _ in range(int((abs(d) / 1.0 + 20) / dt)):
+        u, hold = track_target(cfg, s, goal)
+        cmd = 0.0 if hold is not None else u
+        v += float(np.clip(cmd - v, -a * dt, a * dt))
+        s += v * dt
+        worst = max(worst, (s - goal) * math.copysign(1.0, d))
+    assert worst <= cfg.hold_band_m + 1.0
+    assert abs(s - goal) < 2.0
+
+
+def test_track_target_feeds_forward_the_target_speed(polar):
+    frame, region, _ = polar
+    cfg = _cfg(frame, region)
+    u, hold = track_target(cfg, 300.0, 300.0, 2.5)
+    assert u == pytest.approx(2.5) and hold is None
+    u, hold = track_target(cfg, 300.0, 300.4, 0.0)
+    assert hold == pytest.approx(300.4)

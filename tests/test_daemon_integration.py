@@ -31,6 +31,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -50,9 +51,13 @@ LON0, LAT0 = 151.20, -33.90          # a patch of sea; S runs 600 m east from he
 L_M, DEPTH_M = 600.0, 500.0
 V_R, V_I = 5.0, 7.5                  # k = 2/3; the mock hull's top speed is 5 m/s
 KEY = "intercept-test-passphrase"
-#: stated overhead on the certificate for the hull (1 m/s^2, 45 deg/s, never reverses) and latency
-#: (AIS at 2 Hz dead-reckoned, 10 Hz setpoints); the measured value is printed
-OVERHEAD_M = 10.0
+#: The mock hull (sitl_mock BoatParams defaults): 1 m/s^2, 45 deg/s, never reverses. The certificate
+#: assumes boats that reverse along S at once; this hull needs a U-turn (pi / omega = 4 s) and
+#: v_r / a = 5 s to get back to speed, so each reversal the intruder forces leaves the boats up to
+#: v_r (pi / omega + v_r / 2a) behind targets that move at up to v_r: they cannot catch up. Plus
+#: latency (AIS at 2 Hz, dead-reckoned; setpoints at 10 Hz): 0.3 s at v_r. Stated overhead:
+HULL = BoatParams(max_speed_m_s=V_R)
+OVERHEAD_M = V_R * (math.pi / math.radians(HULL.max_turn_rate_deg_s) + V_R / (2 * HULL.max_accel_m_s2) + 0.3)
 ARRIVE_M = 1.5
 
 
@@ -97,6 +102,7 @@ class Run:
                  link_cuts=None, ground_station=True):
         self.tmp = tmp
         self.speedup = speedup
+        self._closed = False
         folder = _write_site(tmp / "site", signing=signing)
         ids = [f"b{i + 1}" for i in range(len(boat_s_m))]
         # a provisional team file gives the site (frame, region) before the ports are known
@@ -110,7 +116,7 @@ class Run:
             lon, lat = (float(v) for v in self.site.lonlat_at(s))
             specs.append(BoatSpec(id=bid, sysid=i + 1, autopilot_port=0, team_port=0, lon_deg=lon, lat_deg=lat,
                                   heading_deg=90.0, signing_key=key, gps_lock_s=1.0,
-                                  boat=BoatParams(max_speed_m_s=V_R), link_cuts=tuple((link_cuts or {}).get(bid, ()))))
+                                  boat=HULL, link_cuts=tuple((link_cuts or {}).get(bid, ()))))
         intruders = None
         if intruder_lonlat is not None:
             lon, lat = intruder_lonlat
@@ -123,10 +129,14 @@ class Run:
         if ground_station:
             self.gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.gcs_sock.bind(("127.0.0.1", 0))
-            self.gcs_sock.settimeout(0.0)
+            self.gcs_sock.settimeout(0.2)
             gs = self.gcs_sock.getsockname()
+            self._gcs_data: list[bytes] = []
+            self._gcs_reader = threading.Thread(target=self._read_gcs, daemon=True)
+            self._gcs_reader.start()
         self.world = BackgroundWorld(WorldConfig(boats=specs, speedup=speedup, intruders=intruders, seed=1,
-                                                 ground_station=gs, tlog_dir=tmp / "tlog", t_max_s=600.0))
+                                                 ground_station=gs, tlog_dir=tmp / "tlog", t_max_s=600.0,
+                                                 trace_path=tmp / "trace.jsonl"))
         self.world.start()
         ports = {b: (self.world.autopilot_port(b), self.world.team_port(b)) for b in ids}
         self.team_path = _write_team(folder, ports, signing=signing)
@@ -177,16 +187,23 @@ class Run:
         return self.world.call(lambda w: float(np.hypot(*w.autopilots[bid].state.velocity_ne(
             w.autopilots[bid].config.boat))))
 
+    def _read_gcs(self):
+        """Drain the ground-station socket all along (a full buffer would drop the late messages)."""
+        while not self._closed:
+            try:
+                self._gcs_data.append(self.gcs_sock.recv(65535))
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+
     def gcs_messages(self):
         mav = mav2.MAVLink(None)
         mav.robust_parsing = True
         out = []
-        while True:
-            try:
-                data = self.gcs_sock.recv(65535)
-            except (BlockingIOError, socket.timeout):
-                return out
+        for data in list(self._gcs_data):
             out += [m for m in (mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        return out
 
     def close(self):
         for p in self.procs.values():
@@ -199,7 +216,9 @@ class Run:
                 pass
         if self.world.alive:
             self.world.stop()
+        self._closed = True
         if getattr(self, "gcs_sock", None) is not None:
+            self._gcs_reader.join(2.0)
             self.gcs_sock.close()
 
 
@@ -267,7 +286,7 @@ def test_team_intercepts_within_certificate_with_signed_links(run_factory):
     res = r.world.call(lambda w: w.actor.results())[0]
     miss = res["miss_m"]
     print(f"\nintercept: TRUE miss {miss:.2f} m, certificate {bound:.2f} m + formation error {e0:.2f} m, "
-          f"overhead used {miss - bound - e0:+.2f} m of {OVERHEAD_M} m; outcome {res['outcome']}, "
+          f"overhead used {miss - bound - e0:+.2f} m of {OVERHEAD_M:.1f} m; outcome {res['outcome']}, "
           f"t_cross {res['t_cross_s']} s")
     assert miss is not None and miss <= bound + e0 + OVERHEAD_M
     for b in ("b1", "b2", "b3"):
@@ -280,3 +299,104 @@ def _local_of(site, x_m, y_m):
     p = b.point_at(x_m)
     t = b.tangent_at(x_m)
     return tuple(p + y_m * np.array([-t[1], t[0]]))
+
+
+def _trace(path: pathlib.Path):
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _speeds(trace, bid, t0, t1):
+    return [math.hypot(r["boats"][bid][2], r["boats"][bid][3]) for r in trace if t0 <= r["t_s"] < t1]
+
+
+def test_link_cut_override_lost_boat_and_sigterm(run_factory):
+    """No intruder (patrol). b1 travels to its patrol point; its autopilot link is cut for 5 s:
+    the autopilot's guided timeout slows it, the daemon recovers when the link returns. The operator
+    switches b2 to HOLD: its daemon stops within 0.2 s (simulated) and says so, and never re-engages.
+    b3's daemon is killed: b1 and b2 re-rank (n = 2) and b1 re-forms. SIGTERM: exit 0 within 2 s,
+    b1 (engaged by itself) is switched to HOLD."""
+    speedup = 2.5
+    cut0, cut1 = 22.0, 27.0
+    t_override, t_kill, t_end = 31.0, 34.0, 64.0
+    nominal = Region([[0, 0], [L_M, 0], [L_M, DEPTH_M], [0, DEPTH_M]], [[0, 0], [L_M, 0]])
+    form3 = certified_patrol_targets(nominal, 3, V_R, V_I)
+    form2 = certified_patrol_targets(nominal, 2, V_R, V_I)
+    r = run_factory(speedup=speedup, signing=False, boat_s_m=[10.0, float(form3[1]), float(form3[2])],
+                    link_cuts={"b1": ((cut0, cut1),)})
+    r.world.world.config.trace_path = None          # (trace written below from snapshots instead)
+    snaps = []
+
+    def sample_until(t_s):
+        while r.now() < t_s:
+            snaps.append(r.world.call(lambda w: w.snapshot()))
+            r.wait_sim(min(t_s, r.now() + 0.2))
+
+    sample_until(t_override)
+    # operator override on b2, as a ground station would do it
+    gcs = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
+    cmd = gcs.command_long_encode(2, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0).pack(gcs)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.sendto(cmd, ("127.0.0.1", r.world.autopilot_port("b2")))
+    sample_until(t_kill)
+    r.procs["b3"].kill()
+    sample_until(t_end)
+    s_true = r.true_s()
+    gcs_msgs = r.gcs_messages()
+    texts = [m.text for m in gcs_msgs if m.get_type() == "STATUSTEXT"]
+    # SIGTERM: exit 0 within 2 s; b1 engaged by itself -> HOLD
+    t0 = time.monotonic()
+    for b in ("b1", "b2"):
+        r.procs[b].send_signal(signal.SIGTERM)
+    rcs = {b: r.procs[b].wait(10) for b in ("b1", "b2")}
+    exit_s = time.monotonic() - t0
+    r.wait_sim(r.now() + 1.0)
+    mode_b1, mode_b2 = r.ap("b1")[0], r.ap("b2")[0]
+    r.world.stop()
+    b1_log, b2_log = _tlog(r.tmp / "tlog" / "b1.tlog"), _tlog(r.tmp / "tlog" / "b2.tlog")
+    t_origin = r.world.world.epoch_s
+
+    def sim_t(entries):
+        return [(t - t_origin, m) for t, m in entries]
+
+    b1_log, b2_log = sim_t(b1_log), sim_t(b2_log)
+    print(f"\nfaults: SIGTERM exit {exit_s:.2f} s (rc {rcs}); b1 s = {s_true['b1']:.1f} m "
+          f"(2-boat formation {form2[0]:.1f} m); modes b1 {mode_b1} b2 {mode_b2}")
+
+    # link cut: b1 under way before the cut, slowed by the autopilot's guided timeout, recovered after
+    v_before = max(_speeds(snaps, "b1", cut0 - 1.0, cut0))
+    v_late_cut = min(_speeds(snaps, "b1", cut1 - 0.6, cut1))
+    sp_b1 = [t for t, m in b1_log if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"]
+    assert v_before > 3.0, f"b1 not under way before the cut ({v_before:.2f} m/s)"
+    assert v_late_cut < v_before - 1.0, f"b1 did not slow during the cut ({v_before:.2f} -> {v_late_cut:.2f})"
+    assert not [t for t in sp_b1 if cut0 + 0.05 < t < cut1 - 0.05]
+    assert len([t for t in sp_b1 if cut1 < t < cut1 + 5.0]) > 20, "b1's daemon did not recover"
+    assert max(_speeds(snaps, "b1", cut1 + 3.0, cut1 + 10.0)) > 3.0
+
+    # override: b2's daemon stops within 0.2 s of the mode switch, says so, never switches back
+    t_cmd = [t for t, m in b2_log if m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255][0]
+    after = [t for t, m in b2_log if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" and t > t_cmd]
+    last = max(after) if after else t_cmd
+    print(f"override: last setpoint {last - t_cmd:.3f} s (simulated) after the mode switch")
+    assert last - t_cmd <= 0.2
+    assert any(t.startswith("b2: operator override") for t in texts)
+    assert not [m for t, m in b2_log if m.get_type() == "COMMAND_LONG" and m.get_srcComponent() == 191
+                and t > t_cmd and m.command == 176 and m.param2 == 15]
+    assert mode_b2 == "HOLD"
+    # the others kept going: b1 got setpoints after the override
+    assert len([t for t in sp_b1 if t_override < t < t_kill]) > 20
+
+    track = [(r_["t_s"], round(float(r.site.s_of_lonlat(*r_["boats"]["b1"][:2])), 1)) for r_ in snaps[::20]]
+    print("b1 (t_s, s_m):", track)
+    # lost boat: b1 and b2 re-rank to n = 2 and b1 holds the 2-boat formation point
+    assert any(t.startswith("b1: rank 1/2") and "lost 3" in t for t in texts)
+    assert any(t.startswith("b2: rank 2/2") and "lost 3" in t for t in texts)
+    assert abs(s_true["b1"] - float(form2[0])) < 3.0
+
+    # SIGTERM
+    assert rcs == {"b1": 0, "b2": 0}
+    assert exit_s < 2.0
+    assert mode_b1 == "HOLD"
+    assert [m for t, m in b1_log if m.get_type() == "COMMAND_LONG" and m.command == 176 and m.param2 == 4]
+    for b in ("b1", "b2"):
+        log = r.logs[b].read_text()
+        assert "level=ERROR" not in log and "Traceback" not in log

@@ -122,14 +122,14 @@ def decision_config(team, boat) -> DecisionConfig:
     """The decision step's configuration from a loaded team file (``mav_bridge.config``)."""
     t, th, site = team.team, team.threat, team.site
     rate = float(t.setpoint_rate_hz)
-    speeds, patrol, margin, team_fn = law_functions(t.law, site.region, float(t.v_r_m_s), float(th.v_i_m_s),
+    law = law_functions(t.law, site.region, float(t.v_r_m_s), float(th.v_i_m_s),
                                            delta_m=float(getattr(t, "delta_m", 0.0)),
                                            min_spacing_m=float(getattr(t, "min_spacing_m", 0.0)),
                                            dt_s=_LAW_TAU_S)
     return DecisionConfig(
         region=site.region, frame=site.frame, own_sysid=int(boat.sysid),
         v_r_m_s=float(t.v_r_m_s), v_i_m_s=float(th.v_i_m_s),
-        speeds_fn=speeds, patrol_fn=patrol, margin_fn=margin, team_fn=team_fn, law=t.law,
+        **law._asdict(), law=t.law,
         period_s=1.0 / rate, own_timeout_s=float(t.own_timeout_s), mate_timeout_s=float(t.mate_timeout_s),
         track_timeout_s=float(th.track_timeout_s),
         cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),

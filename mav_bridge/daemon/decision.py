@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
 
 __all__ = [
     "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
-    "Decision", "decide", "rank_boats", "make_setpoint", "law_functions",
+    "Decision", "decide", "rank_boats", "make_setpoint", "track_target", "law_functions", "LawFunctions",
 ]
 
 #: c (n,), x (2,) -> u (n,): along-track speeds of all ranked boats against intruder x
@@ -84,6 +84,13 @@ class DecisionConfig:
     #: the boat holds (position target at F(c + u tau)) when that point is closer than this along S
     hold_band_m: float = 1.0
     hold_speed_m_s: float = 0.05        # a final command slower than this becomes a hold
+    #: deceleration the hull can be relied on for (m/s^2): along-track speed toward a target follows
+    #: the braking profile sqrt(2 a e) so the boat stops at it (the mock's hull: 1 m/s^2)
+    brake_accel_m_s2: float = 1.0
+    #: c (n,), x (2,) -> the law's targets c_i* (n,), when the law has them (certified); tracked with
+    #: feed-forward of their motion (targets at the track dead-reckoned ``lookahead_s`` ahead)
+    targets_fn: Callable | None = None
+    lookahead_s: float = 0.5
     max_extrapolation_s: float = 1.0    # fixes and tracks are dead-reckoned at most this far
     hold_with_position: bool = True     # ArduPilot: True (zero velocity = "face north"); PX4: False
 
@@ -289,14 +296,44 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
     return "velocity", v, None, u
 
 
-def _setpoint_or_hold(cfg: DecisionConfig, p, s_m: float, u_m_s: float):
-    """Hold at F(s + u tau) when that point is within ``hold_band_m`` of s; else a velocity."""
+def track_target(cfg: DecisionConfig, s_m: float, target_s_m: float, feedforward_m_s: float = 0.0):
+    """Along-track speed that brings a boat at ``s_m`` to a (moving) target on S without overshoot.
+
+    u = clip(u_ff + sign(e) min(|e| / tau, sqrt(2 a |e|)), -v_r, v_r), e = target - s:
+    feed-forward of the target's own speed, a proportional term with the
+    tracking response time tau, limited by the braking profile of a hull that
+    decelerates at ``brake_accel_m_s2`` (so it stops at the target instead of
+    overshooting by v^2 / 2a and turning round).
+
+    Returns
+    -------
+    (u_m_s, hold_s_m or None)
+        ``hold_s_m`` is the target when the boat should hold there (within
+        ``hold_band_m`` of a target that moves slower than ``hold_speed_m_s``).
+    """
+    e = float(target_s_m) - float(s_m)
+    fb = math.copysign(min(abs(e) / cfg.law_tau_s, math.sqrt(2.0 * cfg.brake_accel_m_s2 * abs(e))), e)
+    u = float(np.clip(feedforward_m_s + fb, -cfg.v_r_m_s, cfg.v_r_m_s))
+    if abs(e) < cfg.hold_band_m and abs(feedforward_m_s) < cfg.hold_speed_m_s * 4:
+        return u, float(target_s_m)
+    return u, None
+
+
+def _setpoint_or_hold(cfg: DecisionConfig, p, s_m: float, u_m_s: float, hold_s_m=None):
+    """A hold (position target at F(hold_s_m)) or a velocity command.
+
+    Without a hold point from target tracking (the paper law's speeds), hold
+    at F(s + u tau) when that point is within ``hold_band_m`` of s.
+    """
     L = cfg.region.boundary.length_m
-    goal = float(np.clip(s_m + u_m_s * cfg.law_tau_s, 0.0, L))
-    if abs(goal - s_m) < cfg.hold_band_m:
-        kind, v, hold_xy, _ = make_setpoint(cfg, p, s_m, 0.0, hold_s_m=goal, force_hold=True)
+    if hold_s_m is None:
+        goal = float(np.clip(s_m + u_m_s * cfg.law_tau_s, 0.0, L))
+        if abs(goal - s_m) < cfg.hold_band_m:
+            hold_s_m = goal
+    if hold_s_m is not None:
+        kind, v, hold_xy, _ = make_setpoint(cfg, p, s_m, 0.0, hold_s_m=hold_s_m, force_hold=True)
         return kind, v, hold_xy, 0.0
-    return make_setpoint(cfg, p, s_m, u_m_s, hold_s_m=goal)
+    return make_setpoint(cfg, p, s_m, u_m_s)
 
 
 def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = None) -> Decision:
@@ -342,25 +379,40 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         xs = np.array([_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg)
                        for _, t in fresh])
         ids = np.array([mmsi for mmsi, _ in fresh], dtype=np.int64)
+        cr = float(c[rank])
+        hold_s = None
         if len(fresh) == 1 or cfg.team_fn is None:
             k = 0
-            u_all = np.asarray(cfg.speeds_fn(c, xs[0]), dtype=float).reshape(-1)
+            if cfg.targets_fn is not None:
+                # the law's own target c_i*, tracked with feed-forward of its motion: the target at
+                # the track dead-reckoned ahead by lookahead_s gives dc*/dt
+                t = fresh[0][1]
+                ve_g, vn_g = true_to_grid(cfg.frame, t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s)
+                tgt = float(np.asarray(cfg.targets_fn(c, xs[0])).reshape(-1)[rank])
+                ahead = xs[0] + cfg.lookahead_s * np.array([ve_g, vn_g])
+                tgt2 = float(np.asarray(cfg.targets_fn(c, ahead)).reshape(-1)[rank])
+                u, hold_s = track_target(cfg, cr, tgt, (tgt2 - tgt) / cfg.lookahead_s)
+            else:
+                u = float(np.asarray(cfg.speeds_fn(c, xs[0]), dtype=float).reshape(-1)[rank])
         else:
             u_all, which, plan = cfg.team_fn(c, xs, ids, prev.plan)
             k = int(np.asarray(which).reshape(-1)[rank])
+            tgt_all = getattr(plan, "target_s_m", None)
+            tgt = float(np.asarray(tgt_all).reshape(-1)[rank]) if tgt_all is not None else math.nan
+            if math.isfinite(tgt):
+                u, hold_s = track_target(cfg, cr, tgt)
+            else:
+                u = float(np.asarray(u_all, dtype=float).reshape(-1)[rank])
         target = fresh[k][0] if k >= 0 else None
         x = xs[k] if k >= 0 else None
-        u = float(np.asarray(u_all, dtype=float).reshape(-1)[rank])
-        kind, v, hold_xy, u = _setpoint_or_hold(cfg, p, float(c[rank]), u)
+        kind, v, hold_xy, u = _setpoint_or_hold(cfg, p, cr, u, hold_s)
         posture = "intercept"
         if cfg.margin_fn is not None and x is not None and inputs.want_margin:
             margin_m, worst_s = (float(v_) for v_ in cfg.margin_fn(c, x))
     else:
         targets = np.asarray(cfg.patrol_fn(n), dtype=float).reshape(-1)
-        goal = float(targets[rank])
-        err = goal - float(c[rank])
-        u = float(np.clip(err / cfg.law_tau_s, -cfg.v_r_m_s, cfg.v_r_m_s))
-        kind, v, hold_xy, u = _setpoint_or_hold(cfg, p, float(c[rank]), u)
+        u, hold_s = track_target(cfg, float(c[rank]), float(targets[rank]))
+        kind, v, hold_xy, u = _setpoint_or_hold(cfg, p, float(c[rank]), u, hold_s)
         posture = "patrol"
 
     if target != prev.target_mmsi:
@@ -386,6 +438,14 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     return Decision(cmd, state, tuple(events))
 
 
+class LawFunctions(NamedTuple):
+    speeds_fn: SpeedsFn
+    patrol_fn: PatrolFn
+    margin_fn: MarginFn
+    team_fn: TeamFn
+    targets_fn: Callable | None
+
+
 def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m: float = 0.0,
                   min_spacing_m: float = 0.0, dt_s: float = 0.1):
     """(speeds_fn, patrol_fn, margin_fn) for the law named in the team file.
@@ -400,7 +460,9 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
 
     Returns
     -------
-    (speeds_fn, patrol_fn, margin_fn, team_fn)
+    LawFunctions
+        ``(speeds_fn, patrol_fn, margin_fn, team_fn, targets_fn)``; pass as
+        ``DecisionConfig(**law._asdict(), ...)``.
     """
     from guidance import assign as _assign
     from guidance.margin import escape_margin
@@ -418,14 +480,19 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
 
         def patrol_fn(n):
             return static_barrier(L, n)
+
+        targets_fn = None
     elif kind == "certified":
-        from guidance.certified import certified_law, certified_patrol_targets
+        from guidance.certified import certified_law, certified_patrol_targets, certified_targets
 
         def speeds_fn(c, x):
             return certified_law(region, c, x, v_r_m_s, v_i_m_s, dt=dt_s)
 
         def patrol_fn(n):
             return certified_patrol_targets(region, n, v_r_m_s, v_i_m_s)
+
+        def targets_fn(c, x):
+            return certified_targets(region, len(c), x, v_r_m_s, v_i_m_s)
     else:
         raise ValueError(f"team.law: unknown law {kind!r} (certified | paper)")
 
@@ -439,4 +506,4 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
                                   min_spacing_m=min_spacing_m)
         return u, plan.intruder, plan
 
-    return speeds_fn, patrol_fn, margin_fn, team_fn
+    return LawFunctions(speeds_fn, patrol_fn, margin_fn, team_fn, targets_fn)
