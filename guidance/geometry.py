@@ -120,15 +120,23 @@ class Boundary:
         p = np.asarray(points, dtype=float)
         flat = p.reshape(-1, 2)
         a = self.vertices[:-1]
-        rel = flat[:, None, :] - a[None, :, :]                      # (N, E, 2)
-        t = np.einsum("nek,ek->ne", rel, self.edge_units)
-        t = np.clip(t, 0.0, self.edge_lengths_m[None, :])
-        foot = a[None] + t[..., None] * self.edge_units[None]
-        d = np.hypot(flat[:, None, 0] - foot[..., 0], flat[:, None, 1] - foot[..., 1])
-        e = np.argmin(d, axis=1)
-        rows = np.arange(flat.shape[0])
-        s = self.vertex_s_m[e] + t[rows, e]
-        return s.reshape(p.shape[:-1]), d[rows, e].reshape(p.shape[:-1])
+        s = np.empty(flat.shape[0])
+        dist = np.empty(flat.shape[0])
+        # rows in chunks so the (rows, edges) temporaries stay small (a dense sampling
+        # of a long S would otherwise allocate N * E * 16 bytes at once)
+        step = max(1, (1 << 18) // a.shape[0])
+        for lo in range(0, flat.shape[0], step):
+            part = flat[lo : lo + step]
+            rel = part[:, None, :] - a[None, :, :]                  # (N, E, 2)
+            t = np.einsum("nek,ek->ne", rel, self.edge_units)
+            t = np.clip(t, 0.0, self.edge_lengths_m[None, :])
+            foot = a[None] + t[..., None] * self.edge_units[None]
+            d = np.hypot(part[:, None, 0] - foot[..., 0], part[:, None, 1] - foot[..., 1])
+            e = np.argmin(d, axis=1)
+            rows = np.arange(part.shape[0])
+            s[lo : lo + step] = self.vertex_s_m[e] + t[rows, e]
+            dist[lo : lo + step] = d[rows, e]
+        return s.reshape(p.shape[:-1]), dist.reshape(p.shape[:-1])
 
     def arclength_of(self, points):
         """c(P): arc length of the projection of each point onto S; vectorised."""

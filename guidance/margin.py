@@ -40,9 +40,15 @@ k > 1, non-convex R (geodesic alpha, no closed form here).
 
         (1 + k) * L / (2 * (dense_samples - 1))     (see ``margin_error_bound_m``).
 
-Cost: convex R costs O(K + n) numpy work per call (K vertices of S, n boats),
-no Python loop over boats or vertices. The ``*_batch`` variants take B
-intruders and B teams at once (convex R).
+Cost: on a convex R one call is O(K + n) numpy work (K vertices of S, n
+boats), with no Python loop over boats or vertices. The single-scenario
+functions take the vertices of S plus the stationary points that fall
+strictly inside their edge; the ``*_batch`` variants (B intruders and B
+teams at once, in row chunks that fit the cache) take, per edge and side
+family, the stationary point clipped to its edge. Both candidate sets give
+the same maxima (a clipped stationary point is a vertex) and the tests check
+them against each other and against a brute force. Measured figures:
+``benchmarks/bench_core.py``.
 
 Validation: ``c`` must be finite, sorted, of length >= 1 and inside [0, L]
 (values within 1e-9 L of the ends are clamped); ``x`` finite of shape (2,);

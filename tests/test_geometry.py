@@ -175,3 +175,17 @@ def test_geodesic_alpha_is_1_lipschitz_along_s(which):
         a = r.alpha(x, s)
         assert np.all(np.isfinite(a))
         assert np.all(np.abs(np.diff(a)) <= np.diff(s) + 1e-9)
+
+
+def test_projection_of_many_points_on_a_long_polyline_is_chunked_and_exact():
+    """20,001 points on a 1,000-vertex S (would be 320 MB of temporaries at once)."""
+    th = np.linspace(0.0, 3.0, 1000)
+    b = Boundary(np.column_stack([100 * np.cos(th), 100 * np.sin(th)]))
+    s = np.linspace(0.0, b.length_m, 20001)
+    s_back, d = b.project(b.point_at(s))
+    np.testing.assert_allclose(s_back, s, atol=1e-7)
+    assert np.all(d <= 1e-9)
+    # and a few points off S, checked one at a time
+    pts = np.array([[0.0, 0.0], [150.0, 20.0], [-120.0, 30.0]])
+    whole = b.arclength_of(pts)
+    assert whole.tolist() == [float(b.arclength_of(p)) for p in pts]
