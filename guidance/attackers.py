@@ -175,10 +175,14 @@ class Attacker:
 
     # -- helpers -----------------------------------------------------------
     def _toward(self, X, T, dt):
+        """Full speed toward T; a point inside R is reached exactly within the step (speed
+        capped), a point on S is driven through at full speed (the caller interpolates the
+        crossing inside the step, so arriving late would hand the boats free time)."""
         U, d = _unit(T - X)
         speed = np.full(d.shape, self.v_i)
         if dt is not None:
-            speed = np.minimum(speed, d / dt)
+            on_s = self.region.boundary.project(T)[1] <= self._tol_m
+            speed = np.where(on_s, speed, np.minimum(speed, d / dt))
         return U * speed[:, None]
 
     def _worst(self, X, C):
@@ -435,8 +439,10 @@ def make_attacker(name, region, v_i, eps_m=0.0, rng_seed=0, *, v_r, dt_s=None, *
     v_r : float
         The boats' maximum speed, m/s: the intruder's model of the team (g = beta - k alpha).
     dt_s : float, optional
-        Step of the caller. Given, the intruder lands exactly on its aim point
-        within a step; omitted, it is inferred from successive call times.
+        Step of the caller. Given, the intruder lands exactly on an aim point
+        inside R within a step (aim points on S are driven through at full
+        speed: the caller finds the crossing inside the step); omitted, it is
+        inferred from successive call times.
     **params
         Policy parameters; an unknown one raises GuidanceError naming it.
     """

@@ -1,7 +1,9 @@
 """A fast kinematic simulator for laws against intruder policies (DESIGN sec. 2-3).
 
 Model. Fixed step dt. Boats move only along S: c_i <- clip(c_i + u_i dt, 0, L)
-with |u_i| <= V_R from the law, evaluated at the start of the step. Each
+with |u_i| <= V_R from the law, evaluated at the start of the step (the laws
+keep the boats' order, eq. 2; a running maximum repairs rounding-level
+inversions of coincident boats). Each
 intruder moves x <- x + v dt with |v| <= V_I from its policy, also at the
 start of the step (both sides see the same state, act simultaneously). An
 intruder stops when its straight path within the step reaches S: the
@@ -453,7 +455,7 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
                     U[boats] = lawf.single(C[boats], X[j])
         ts.append(t); cs.append(C.copy()); us.append(U.copy()); xs.append(X.copy())
         Xn = X + V * dt_s
-        Cn = np.clip(C + U * dt_s, 0.0, L)
+        Cn = np.maximum.accumulate(np.clip(C + U * dt_s, 0.0, L), axis=-1)   # eq. 2 against rounding
         f = crossing_fraction(region, X[act], Xn[act])
         for jj, j in enumerate(act):
             if np.isfinite(f[jj]):
@@ -567,7 +569,7 @@ def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="gr
         V[done] = 0.0
         U[done] = 0.0
         Xn = X + V * dt_s
-        Cn = np.clip(C + U * dt_s, 0.0, L)
+        Cn = np.maximum.accumulate(np.clip(C + U * dt_s, 0.0, L), axis=-1)   # eq. 2 against rounding
         live = np.flatnonzero(~done)
         f = np.full(B, np.nan)
         f[live] = crossing_fraction(region, X[live], Xn[live])
