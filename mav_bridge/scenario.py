@@ -187,7 +187,10 @@ def load_scenario(path) -> Scenario:
         try:
             region = Region(ring, boundary)
         except GuidanceError as exc:
-            raise ConfigError(f"bad geometry: {exc}", file=path, key="geometry") from None
+            text = str(exc)
+            about_s = text.startswith("boundary") or " of S" in text
+            key = "geometry.boundary" if about_s else "geometry.region"
+            raise ConfigError(text, file=path, key=key, value=geo["boundary" if about_s else "region"]) from None
     L = region.boundary.length_m
 
     # -- team --------------------------------------------------------------------
