@@ -268,17 +268,15 @@ def _one_convex(boundary, c: np.ndarray, x0: float, x1: float, k: float, want_wo
         n_v = n_edges + 1
         dx = x0 - vxa
         dy = x1 - vya
-        ka_v = dx * dx
-        ka_v += dy * dy
-        np.sqrt(ka_v, out=ka_v)
-        ka_v *= k
-        # vertex candidates, both families, each row padded: [minus (K), pad, plus (K), pad]
-        q = np.empty((2, n_v + 1))
-        qv = q[:, :n_v]
-        np.multiply(_SIGN, vs, out=qv)
-        qv -= ka_v
-        q[:, n_v] = -np.inf
-        q = q.ravel()
+        ka_v = np.empty(n_v + 1)                      # k alpha at each vertex, then a 0 pad
+        ka_v[n_v] = 0.0
+        kv = ka_v[:n_v]
+        np.multiply(dx, dx, out=kv)
+        kv += dy * dy
+        np.sqrt(kv, out=kv)
+        kv *= k
+        # vertex candidates, both families, each row padded: [minus (K), -inf, plus (K), -inf]
+        q = np.subtract(_signed_vertex_s(boundary, vs), ka_v).ravel()
         lo = vs.searchsorted(bp[:-1], side="left")
         hi = e_right[1:]
         fam_off = _fam_offsets(n, n_v + 1)
@@ -335,6 +333,20 @@ def _one_convex(boundary, c: np.ndarray, x0: float, x1: float, k: float, want_wo
     if s_worst == math.inf:
         s_worst = float(bp[j + 1])
     return best[0::2], best[1::2], w, s_worst
+
+
+_SVS_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _signed_vertex_s(boundary, vs: np.ndarray) -> np.ndarray:
+    """(2, K + 1): [-s_0 .. -s_K, -inf], [s_0 .. s_K, -inf] for a Boundary (cached)."""
+    svs = _SVS_CACHE.get(boundary)
+    if svs is None:
+        svs = np.empty((2, vs.size + 1))
+        svs[:, : vs.size] = _SIGN * vs
+        svs[:, vs.size] = -np.inf
+        _SVS_CACHE[boundary] = svs
+    return svs
 
 
 _FAM_CACHE: dict[tuple[int, int], np.ndarray] = {}
@@ -473,7 +485,7 @@ def _worst_point(best, w, g_start, g_end, starts, ends, c, fam) -> np.ndarray:
     return np.minimum(s, s_end)
 
 
-_CHUNK_ELEMENTS = 1 << 15      # batch rows are processed in chunks of about this many candidates
+_CHUNK_ELEMENTS = 1 << 17      # batch rows are processed in chunks of about this many candidates
 
 
 def _sides_chunked(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
