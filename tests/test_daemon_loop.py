@@ -30,8 +30,26 @@ def team():
     return load_team(SITE)
 
 
+_OPEN: list = []
+
+
 def _run(coro):
-    return asyncio.run(asyncio.wait_for(coro, timeout=60))
+    """Run a test body; whatever happens, stop its daemons and close its sockets."""
+    async def guarded():
+        try:
+            return await coro
+        finally:
+            for d, ap, hub, task in _OPEN:
+                if not task.done():
+                    d.stop()
+                    try:
+                        await asyncio.wait_for(task, 10)
+                    except Exception:  # noqa: BLE001 - cleanup after a failure
+                        pass
+                ap.close()
+                hub.close()
+            _OPEN.clear()
+    return asyncio.run(asyncio.wait_for(guarded(), timeout=60))
 
 
 async def _sleep_sim(dt):
@@ -59,6 +77,7 @@ async def _start(team, *, auto=True, flavour="ardupilot", key=None, ap_kw=None, 
                             engage_auto=auto, flavour=flavour, signing_key=key)
     d = Daemon(s, decision_config(team, dataclasses.replace(b1, flavour=flavour)), clock_scale=SCALE, **fake_kw)
     task = asyncio.ensure_future(d.run(install_signals=False))
+    _OPEN.append((d, ap, hub, task))
     return d, ap, hub, task
 
 
@@ -168,7 +187,7 @@ def test_garbage_bytes_do_not_stop_the_setpoint_stream(team):
             if i % 20 == 0:
                 await asyncio.sleep(0)
         n = len(ap.setpoints)
-        assert await _until(lambda: len(ap.setpoints) > n + 10)
+        assert await _until(lambda: len(ap.setpoints) > n + 10), (d.engagement.state, d.state, d.stats.summary())
         assert d.ap.parse_errors > 0
         assert await _stop(d, ap, hub, task) == 0
     _run(body())
@@ -194,7 +213,9 @@ def test_dry_run_sends_no_setpoint_and_no_command(team):
         ap.armed = True
         ap.operator_mode(GUIDED)
         await _sleep_sim(3.0)
-        assert not [m for _, m in ap.received if m.get_type() in ("SET_POSITION_TARGET_GLOBAL_INT", "COMMAND_LONG")]
+        assert not [m for _, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"]
+        # only stream-rate requests (SET_MESSAGE_INTERVAL), never arm or mode
+        assert all(m.command == 511 for _, m in ap.commands)
         assert d.last_command.kind in ("velocity", "position")
         assert d.engagement.state == "engaged"
         assert await _stop(d, ap, hub, task) == 0
@@ -256,3 +277,19 @@ def test_serial_link_over_a_pty():
     tty_ok = hasattr(pty, "openpty")
     assert tty_ok
     asyncio.run(asyncio.wait_for(body(), 20))
+
+
+def test_a_truncated_datagram_cannot_swallow_the_next_one():
+    """UDP holds whole packets: the parser restarts at every datagram, so a forged v2 header that
+    announces 255 bytes does not eat the following good packets (they would be lost otherwise)."""
+    link = MavLink(parse_connection("udpout:127.0.0.1:9"), 1, 191)
+    peer = mavlink2.MAVLink(None, 1, 1)
+    good = peer.heartbeat_encode(11, 3, 129, 15, 4).pack(peer)
+    assert link.feed(b"\xfd\xff\x00\x00\x00", datagram=True) == []
+    got = link.feed(good, datagram=True)
+    assert [m.get_type() for m in got] == ["HEARTBEAT"]
+    assert link.parse_errors >= 1
+    # as a byte stream (serial, TCP) the same bytes are one stream and the header does swallow it
+    stream = MavLink(parse_connection("udpout:127.0.0.1:9"), 1, 191)
+    stream.feed(b"\xfd\xff\x00\x00\x00")
+    assert stream.feed(good) == []

@@ -176,16 +176,28 @@ class MavLink:
             s.allow_unsigned_callback = lambda _mav, msg_id: bool(accept_unsigned(msg_id))
 
     # -- receive ------------------------------------------------------------------
-    def feed(self, data: bytes) -> list:
-        """Parse ``data``; deliver and return the decoded messages. Never raises."""
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
+
+    def feed(self, data: bytes, *, datagram: bool = False) -> list:
+        """Parse ``data``; deliver and return the decoded messages. Never raises.
+
+        ``datagram``: ``data`` is one UDP datagram, which holds whole packets only, so the
+        parser starts clean (a truncated or forged header in an earlier datagram cannot swallow
+        the packets of the next one) and bytes left over at its end are dropped and counted.
+        """
         self.bytes_in += len(data)
+        if datagram and self.mav.buf_len():
+            self.parse_errors += 1
+            self._reset_parser()
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:        # noqa: BLE001 - a parser fault must not stop the daemon
             self.parse_errors += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
-            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            self._reset_parser()
             return []
         out = []
         for m in msgs:
@@ -324,7 +336,7 @@ class _Datagram(asyncio.DatagramProtocol):
     def datagram_received(self, data, addr):
         if self.link.endpoint.kind == "udpin":
             self.link._peer = addr
-        self.link.feed(data)
+        self.link.feed(data, datagram=True)
 
     def error_received(self, exc):          # e.g. ICMP port unreachable: peer not up yet
         self.link.write_errors += 1
