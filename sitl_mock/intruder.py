@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
+import shapely.ops
 from shapely.geometry import LineString
 
 from guidance.attackers import make_attacker
@@ -148,17 +149,19 @@ class IntruderActor:
         xy = np.column_stack(self.to_local(ll[:, 0], ll[:, 1]))
         return ids, np.asarray(self.boundary.arclength_of(xy), dtype=float).reshape(-1)
 
-    def update(self, t_s: float, dt_s: float, *, moving: bool = True) -> list[dict]:
+    def update(self, t_s: float, dt_s: float, *, moving: bool = True, since_s: float | None = None) -> list[dict]:
         """Advance to simulated time ``t_s``; return the outcomes decided during this call.
 
-        With ``moving=False`` the intruders wait where they are (still broadcast on AIS).
+        With ``moving=False`` the intruders wait where they are (still broadcast on AIS);
+        ``since_s`` is when they set off (default: the start of this step).
         """
         decided = []
         if moving:
             if not self._moving:
                 self._moving = True
-                self._t_s = t_s - dt_s
-                self._acc_s = 0.0
+                start = t_s - dt_s if since_s is None else min(max(since_s, t_s - dt_s), t_s)
+                self._t_s = start
+                self._acc_s = t_s - start - dt_s     # the += below brings it to t_s - start
                 if self.on_event is not None:
                     self.on_event(f"intruders set off ({len(self.intruders)}: "
                                   + ", ".join(f"{it.spec.mmsi} {it.spec.attacker}" for it in self.intruders) + ")")
@@ -213,21 +216,26 @@ class IntruderActor:
         return out
 
     def _crossing(self, a: np.ndarray, b: np.ndarray):
-        """First point of segment a->b on S, or None."""
+        """First point of the step a->b on S (within a tolerance of 1e-6 L), or None.
+
+        A step that grazes an end of S (the corner where S meets R's boundary) counts: the
+        intersection test alone misses it by rounding.
+        """
         s_b, d_b = self.boundary.project(b.reshape(1, 2))
         if float(d_b[0]) <= self._tol_m:
             return b.copy()
         if np.allclose(a, b):
             return None
         seg = LineString([a, b])
-        if not seg.intersects(self._line):
-            return None
-        inter = seg.intersection(self._line)
-        pts = np.asarray(shapely.get_coordinates(inter), dtype=float)
-        if pts.size == 0:
-            return None
-        j = int(np.argmin(np.hypot(pts[:, 0] - a[0], pts[:, 1] - a[1])))
-        return pts[j]
+        if seg.intersects(self._line):
+            pts = np.asarray(shapely.get_coordinates(seg.intersection(self._line)), dtype=float)
+            if pts.size:
+                j = int(np.argmin(np.hypot(pts[:, 0] - a[0], pts[:, 1] - a[1])))
+                return pts[j]
+        if shapely.distance(seg, self._line) <= self._tol_m:
+            p_seg, _ = shapely.ops.nearest_points(seg, self._line)
+            return np.asarray(p_seg.coords[0], dtype=float)
+        return None
 
     def _judge(self, it: _Intruder, cross: np.ndarray) -> dict:
         s_cross = float(np.asarray(self.boundary.arclength_of(cross.reshape(1, 2))).reshape(-1)[0])

@@ -271,7 +271,7 @@ class World:
                     link_up()          # logs link transitions even when nothing is sent
                 ep.send_all(out)
         if self.actor is not None:
-            decided = self.actor.update(now, dt_s, moving=self._intruders_go(now))
+            decided = self.actor.update(now, dt_s, moving=self._intruders_go(now), since_s=self._go_at_s)
             if decided:
                 self.write_results()
         if self._trace is not None and now + 1e-9 >= self._next_trace_s:

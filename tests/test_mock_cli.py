@@ -46,6 +46,13 @@ def _mock(*args):
     return [sys.executable, "-m", "mav_bridge", "mock", *map(str, args)]
 
 
+def _main_in_process(capsys, *args):
+    """Run the real dispatcher in this process (no interpreter start-up per case)."""
+    from mav_bridge.cli import main
+    rc = main(["mock", *map(str, args)])
+    return rc, capsys.readouterr().err
+
+
 @pytest.mark.parametrize("extra,needle", [
     (["--attacker", "bogus"], "--attacker 'bogus' is not a policy"),
     (["--speedup", "-1"], "--speedup"),
@@ -53,21 +60,26 @@ def _mock(*args):
     (["--link-cut", "b1@5-1"], "T0 <= T1"),
     (["--t-max", "0"], "--t-max"),
 ])
-def test_bad_arguments_exit_2_with_one_line(team, extra, needle):
-    path, _ = team
-    p = subprocess.run(_mock(path, *extra), capture_output=True, text=True, timeout=60)
-    lines = p.stderr.strip().splitlines()
-    assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
+def test_bad_arguments_exit_2_with_one_line(team, capsys, extra, needle):
+    rc, err = _main_in_process(capsys, team[0], *extra)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
 
 
-def test_missing_team_file_and_bad_faults_key(team, tmp_path):
-    p = subprocess.run(_mock(tmp_path / "nope.toml"), capture_output=True, text=True, timeout=60)
-    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+def test_missing_team_file_and_bad_faults_key(team, tmp_path, capsys):
+    rc, err = _main_in_process(capsys, tmp_path / "nope.toml")
+    assert rc == 2 and len(err.strip().splitlines()) == 1
     faults = tmp_path / "faults.toml"
     faults.write_text("[radio]\nlos = 0.1\n")
-    p = subprocess.run(_mock(team[0], "--faults", faults), capture_output=True, text=True, timeout=60)
-    line = p.stderr.strip()
-    assert p.returncode == 2 and "radio.los" in line and str(faults) in line and "\n" not in line
+    rc, err = _main_in_process(capsys, team[0], "--faults", faults)
+    line = err.strip()
+    assert rc == 2 and "radio.los" in line and str(faults) in line and "\n" not in line
+
+
+def test_bad_arguments_exit_2_from_the_console_script(team):
+    """The same through a real process (the installed entry point path)."""
+    p = subprocess.run(_mock(team[0], "--attacker", "bogus"), capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
 
 
 def _wait_line(proc, needle, timeout_s=30):
@@ -139,3 +151,32 @@ def test_exit_when_done_writes_results_trace_and_tlogs(team, tmp_path):
     assert sorted(trace[0]["boats"]) == ["b1", "b2", "b3"]
     assert sorted(f.name for f in (out / "tlogs").iterdir()) == ["b1.tlog", "b2.tlog", "b3.tlog"]
     assert "reached S" in p.stderr and "every intruder decided" in p.stderr
+
+
+def test_documented_faults_file_example_loads(team, tmp_path):
+    """The faults file example in docs/INTERFACES.md ("Mock") is valid and means what it says."""
+    import argparse
+    import math
+
+    from mav_bridge.config import load_team
+    from sitl_mock.cli import add_arguments, build_world_config, load_faults
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "INTERFACES.md").read_text()
+    section = doc[doc.index("## Mock"):]
+    example = section[section.index("```toml") + len("```toml"):]
+    example = example[:example.index("```")]
+    faults = tmp_path / "faults.toml"
+    faults.write_text(example)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, "mock")
+    args = parser.parse_args([str(team[0]), "--faults", str(faults), "--partition", "b1/b2@5-"])
+    cfg = build_world_config(load_team(team[0]), args, load_faults(faults))
+    assert cfg.radio_default.loss == 0.05 and cfg.radio_default.latency_s == 0.05
+    b2 = cfg.radio_links["b2"]
+    assert (b2.loss, b2.jitter_s, b2.start_s, b2.end_s) == (0.5, 0.02, 60.0, 90.0)
+    assert [p.groups for p in cfg.partitions] == [(("b1", "b2"), ("b3",)), (("b1",), ("b2",))]
+    assert cfg.partitions[1].end_s == math.inf
+    boats = {b.id: b for b in cfg.boats}
+    assert boats["b1"].gps_noise_m == 3.0 and boats["b2"].gps_noise_m == 0.0
+    assert boats["b3"].link_cuts == ((40.0, 45.0),)
+    assert boats["b1"].boat.max_speed_m_s == 10.0 and boats["b1"].boat.max_accel_m_s2 == 1.0

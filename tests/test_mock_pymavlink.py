@@ -13,6 +13,9 @@ os.environ.setdefault("MAVLINK20", "1")
 import pytest
 from pymavlink import mavutil
 
+# another module may have imported mavutil before MAVLINK20 was set: make sure we speak MAVLink 2
+mavutil.set_dialect("ardupilotmega")
+
 from sitl_mock.dynamics import BoatParams
 from sitl_mock.harness import BackgroundWorld
 from sitl_mock.world import BoatSpec, WorldConfig
@@ -186,3 +189,32 @@ def test_tlog_parses_and_holds_the_setpoints(tmp_path):
     assert all(s == (pytest.approx(1.5), pytest.approx(-0.5), VEL_ONLY) for s in setpoints)
     assert heartbeats >= 2
     assert stamps == sorted(stamps) and stamps[0] > 1.6e9    # UNIX seconds, simulated time line
+
+
+def test_signed_pymavlink_client_works_unsigned_setpoints_refused():
+    """With a signing key on the boat: a pymavlink client signing with it arms and drives the boat; an
+    unsigned client's setpoints are refused, counted, and do not move it."""
+    from sitl_mock.mav import signing_key
+    key = signing_key("harbour watch b1")
+    cfg = WorldConfig(boats=[BoatSpec("b1", 1, 0, LON0, LAT0, gps_lock_s=0.5, signing_key=key)], speedup=SPEEDUP)
+    with BackgroundWorld(cfg) as bw:
+        port = bw.autopilot_port("b1")
+        signed = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        unsigned = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190)
+        try:
+            signed.setup_signing(key, sign_outgoing=True)
+            signed.mav.heartbeat_send(6, 8, 0, 0, 0)
+            _arm_guided(bw, signed)
+            _stream(signed, 2.0, 0.0, 3.0)
+            assert _true(bw)[3] > 1.5
+            _wait(lambda: abs(_true(bw)[3]) < 1e-9, 20, "the guided timeout to stop the boat")
+            before = _true(bw)[-1]
+            _, n0, e0, *_ = _true(bw)
+            _stream(unsigned, 3.0, 0.0, 2.0)
+            _, n1, e1, speed, *_, after = _true(bw)
+        finally:
+            signed.close()
+            unsigned.close()
+    assert after["refused_unsigned"] - before["refused_unsigned"] == 20
+    assert after["setpoints_received"] == before["setpoints_received"]
+    assert speed == 0.0 and math.hypot(n1 - n0, e1 - e0) < 1e-6

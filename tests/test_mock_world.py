@@ -146,7 +146,8 @@ def test_ais_on_the_radio_and_the_radio_heard_picture():
 
 
 def test_autopilot_link_cut_window():
-    """During the cut nothing gets through in either direction; before and after it does."""
+    """During the cut nothing gets through in either direction; before and after it does. Send times are
+    read from GLOBAL_POSITION_INT.time_boot_ms (simulated), not from when the test got round to reading."""
     cfg = WorldConfig(boats=[BoatSpec("b1", 1, 0, LON0, LAT0, gps_lock_s=0.0, link_cuts=((2.0, 4.0),))],
                       speedup=10.0)
     with BackgroundWorld(cfg) as bw:
@@ -154,7 +155,8 @@ def test_autopilot_link_cut_window():
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.settimeout(0.02)
         gcs = Codec(255, 190)
-        got = []
+        sent_at = []
+        heard_at = []
         try:
             t_end = time.monotonic() + 15
             while time.monotonic() < t_end:
@@ -162,15 +164,30 @@ def test_autopilot_link_cut_window():
                 if t > 6.0:
                     break
                 sock.sendto(gcs.encode(ml.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)), ("127.0.0.1", port))
+                sent_at.append(t)
                 try:
-                    data, _ = sock.recvfrom(4096)
-                    got.append(bw.call(lambda w: w.clock.now_s()))
+                    while True:
+                        data, _ = sock.recvfrom(4096)
+                        heard_at += [m.time_boot_ms / 1000 for m in gcs.decode(data)
+                                     if m.get_type() == "GLOBAL_POSITION_INT"]
                 except socket.timeout:
                     pass
             dropped = bw.call(lambda w: w.endpoints["b1"].dropped_link_cut)
         finally:
             sock.close()
-    during = [t for t in got if 2.1 < t < 3.9]
-    assert not during, f"received at {during[:5]} during the cut"
-    assert any(t < 2.0 for t in got) and any(t > 4.1 for t in got)
-    assert dropped > 0
+    during = [t for t in heard_at if 2.0 <= t < 4.0]
+    assert not during, f"sent at {during[:5]} during the cut"
+    assert any(t < 2.0 for t in heard_at) and any(t >= 4.0 for t in heard_at)
+    assert dropped > 0 and any(2.0 < t < 4.0 for t in sent_at)
+
+
+def test_several_intruders_each_get_an_outcome():
+    """Two intruders from either side; the right one heads for the end of S at a corner of R (a step that
+    grazes the end of S counts as reaching it)."""
+    cfg = _world([50.0, 150.0], eps_m=60.0)
+    s = cfg.intruders
+    s.specs = [IntruderSpec(503000001 + k, lonlat(x, 120.0), "straight", seed=k) for k, x in enumerate((20.0, 180.0))]
+    with BackgroundWorld(cfg) as bw:
+        recs = _wait(lambda: bw.call(lambda w: w.actor.results() if w.actor.done else None), 30, "two outcomes")
+    assert [r["mmsi"] for r in recs] == [503000001, 503000002]
+    assert all(r["outcome"] == "intercepted" and r["miss_m"] <= 50.0 + 1e-6 for r in recs), recs
