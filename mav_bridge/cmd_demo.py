@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import signal
 import sys
@@ -32,6 +33,8 @@ REPO_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_SITE = "sydney-heads"
 DEFAULT_ATTACKS = ("greedy", "slide")
 LAWS = ("certified", "paper")
+#: the mock's cold start (a real ArduPilot SITL takes 42-45 s, DESIGN sec. 7) shortened for the demo
+GPS_LOCK_S = 5.0
 
 
 def add_arguments(parser, command):
@@ -171,7 +174,8 @@ def _run_one(spec: RunSpec, team_cfg, base: dict, speedup: float, t_max_s: float
             "mock world",
             python_cmd("mock", str(team_path), "--speedup", f"{speedup:g}", "--attacker", spec.attack,
                        "--results", str(results_path), "--trace", str(trace_path),
-                       "--tlog-dir", str(tlog_dir), "--exit-when-done", "--t-max", f"{t_max_s:g}"),
+                       "--tlog-dir", str(tlog_dir), "--exit-when-done", "--t-max", f"{t_max_s:g}",
+                       "--gps-lock", f"{GPS_LOCK_S:g}"),
             spec.folder / "mock.log",
             expect_exit=True,
         )
@@ -208,7 +212,41 @@ def _run_one(spec: RunSpec, team_cfg, base: dict, speedup: float, t_max_s: float
     if not results or not results.get("intruders"):
         raise ChildFailed(f"mock world wrote no results to {results_path}")
     return {"wall_s": time.monotonic() - started, "results": results, "team_path": team_path,
-            "trace_path": trace_path, "tlog_dir": tlog_dir}
+            "trace_path": trace_path, "tlog_dir": tlog_dir,
+            "t_go_s": _go_time(mock.log_path),
+            "daemon_stats": {b.id: _daemon_exit_stats(spec.folder / f"daemon-{b.id}.log")
+                             for b in team_cfg.boats}}
+
+
+_GO = re.compile(r"intruders set off at t=\s*([0-9.]+)")
+_KV = re.compile(r"(\w+)=(\S+)")
+
+
+def _go_time(mock_log: Path) -> float | None:
+    """Simulated time at which the intruders set off (t0), from the mock's event log."""
+    try:
+        m = _GO.search(mock_log.read_text(errors="replace"))
+    except OSError:
+        return None
+    return float(m.group(1)) if m else None
+
+
+def _daemon_exit_stats(log: Path) -> dict:
+    """Counters of a daemon's final ``event=exit`` log line (setpoints sent, missed periods...)."""
+    try:
+        lines = log.read_text(errors="replace").splitlines()
+    except OSError:
+        return {}
+    for line in reversed(lines):
+        if "event=exit" in line:
+            out = {}
+            for k, v in _KV.findall(line):
+                try:
+                    out[k] = float(v) if "." in v else int(v)
+                except ValueError:
+                    pass
+            return out
+    return {}
 
 
 def _load_trace(path: Path) -> list[dict]:
@@ -262,7 +300,8 @@ def run(args) -> int:
                 spec = RunSpec(attack, law, out / f"{attack}-{law}")
                 raw = _run_one(spec, team_cfg, base, speedup, t_max_s, status)
                 trace = _load_trace(raw["trace_path"])
-                row = report.summarise_run(team_cfg, spec.attack, spec.law, raw["results"], trace)
+                row = report.summarise_run(team_cfg, spec.attack, spec.law, raw["results"], trace,
+                                           t_go_s=raw["t_go_s"], daemon_stats=raw["daemon_stats"])
                 row["wall_s"] = round(raw["wall_s"], 2)
                 row["folder"] = str(spec.folder.relative_to(out))
                 runs.append((row, trace))

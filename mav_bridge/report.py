@@ -58,8 +58,13 @@ def _intruder_arrays(site, trace):
     return out
 
 
-def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[dict]) -> dict:
-    """One row of summary.json for one attack and law."""
+def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[dict], *,
+                  t_go_s: float | None = None, daemon_stats: dict | None = None) -> dict:
+    """One row of summary.json for one attack and law.
+
+    W(t0) is evaluated at t0 = ``t_go_s``, the instant the intruder set off
+    (the first traced instant at or after it), with the TRUE boat positions.
+    """
     from guidance import certificate, escape_margin
 
     site = team_cfg.site
@@ -68,17 +73,23 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
     cert_m = float(certificate(site.region, n, v_r, v_i))
     margin_t0_m = None
     if trace:
-        first = next((r for r in trace if r.get("intruders") and r.get("boats")), None)
+        first = next((r for r in trace if r.get("intruders") and r.get("boats")
+                      and (t_go_s is None or r["t_s"] >= t_go_s)), None)
         if first is not None:
             boats = _local(site, [b[:2] for b in first["boats"].values()])
             c0 = np.sort(site.boundary.arclength_of(boats))
             x0 = _local(site, [next(iter(first["intruders"].values()))[:2]])[0]
             margin_t0_m = float(escape_margin(site.region, c0, x0, v_r, v_i)[0])
     radio = results.get("radio", {}) or {}
-    lost = _sum_key(radio, ("dropped", "lost", "packets_dropped"))
+    lost = _sum_key(radio, ("lost_uplink",))
+    if lost is not None:
+        lost += _sum_key(radio, ("lost_downlink",)) or 0
     boats_stats = results.get("boats", {}) or {}
-    setpoints = _sum_key(boats_stats, ("setpoints_received", "setpoints"))
+    received = _sum_key(boats_stats, ("setpoints_received",))
     accepted = _sum_key(boats_stats, ("setpoints_accepted",))
+    dstats = daemon_stats or {}
+    sent = _sum_key(dstats, ("setpoints_sent",))
+    missed = _sum_key(dstats, ("missed_periods",))
     intruders = []
     for rec in results.get("intruders", []):
         intruders.append({
@@ -105,8 +116,11 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
         "cross_lon_deg": main.get("lon_deg"),
         "cross_lat_deg": main.get("lat_deg"),
         "nearest_boat": main.get("nearest_boat"),
-        "setpoints_sent": setpoints,
+        "t0_s": t_go_s,
+        "setpoints_sent": sent,
+        "setpoints_received": received,
         "setpoints_accepted": accepted,
+        "missed_periods": missed,
         "radio_packets_lost": lost,
         "intruders": intruders,
     }
