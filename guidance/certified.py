@@ -97,12 +97,7 @@ def threat_interval(region, x):
     X = np.asarray(x, dtype=float)
     flat = X.reshape(-1, 2)
     L = region.boundary.length_m
-    if region.is_convex:
-        a1, a2 = alpha_ends(region, flat)
-    else:
-        ends = region.boundary.vertices[[0, -1]]
-        pl = np.array([region.path_length(p, ends) for p in flat]).reshape(-1, 2)
-        a1, a2 = pl[:, 0], pl[:, 1]
+    a1, a2 = alpha_ends(region, flat)          # vectorised; exact shortest paths for a non-convex R
     shape = X.shape[:-1]
     return (L - a2).reshape(shape), a1.reshape(shape)
 

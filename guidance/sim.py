@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._kernels import alpha_ends, u01
+from ._kernels import u01
 from .attackers import ATTACKERS, make_attacker
 from .certified import barrier_points, certificate, formation_targets, threat_point
 from .errors import GuidanceError
@@ -264,13 +264,7 @@ def _boats_start(region, n, boats_start, v_r, v_i, X0):
 
 
 def _threat_batch(region, X):
-    bd = region.boundary
-    if bd.is_straight:
-        return bd.project(X)[0]
-    if region.is_convex:
-        a1, a2 = alpha_ends(region, X)
-        return np.clip(0.5 * (bd.length_m - a2 + a1), 0.0, bd.length_m)
-    return threat_point(region, X)
+    return threat_point(region, X)            # vectorised over rows, any R
 
 
 class _Law:
