@@ -11,6 +11,8 @@ Tasks (DESIGN sec. 4, 7):
   state change, NAMED_VALUE_FLOAT (margin, s_m, rank, target) at 1 Hz.
 - ``publish``: own GLOBAL_POSITION_INT (own system id) on the team link at 5 Hz.
 - ``streams``: asks the autopilot for GLOBAL_POSITION_INT when none arrives.
+- SIGUSR1 logs the counters (``event=stats``: periods, missed periods, latency,
+  tick jitter, CPU) and starts new ones.
 - ``stop``: waits for SIGINT/SIGTERM (or :meth:`Daemon.stop`), then the loop
   holds the boat (position target on ArduPilot, zero velocity on PX4), switches
   to HOLD if it engaged by itself, closes the links and returns 0.
@@ -30,6 +32,8 @@ import statistics
 import time
 from collections import deque
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from .decision import Command, DecisionConfig, DecisionState, Fix, Inputs, Track, decide, law_functions
 from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
@@ -114,6 +118,12 @@ class DaemonSettings:
     signing_key: bytes | None = None
 
 
+#: phase lock of the streamer onto the position stream: tick this fraction of a period after a fix,
+#: correct by this gain of the phase error per tick, never more than this fraction of a period
+_LOCK_OFFSET = 0.1
+_LOCK_GAIN = 0.2
+_LOCK_MAX_STEP = 0.05
+
 #: tracking response time of the law (see DecisionConfig.law_tau_s)
 _LAW_TAU_S = 0.5
 
@@ -172,6 +182,13 @@ class Stats:
             lat = sorted(self.latency_s)
             out["latency_median_ms"] = 1e3 * statistics.median(lat)
             out["latency_p99_ms"] = 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+        if len(self.tick_intervals_s) > 2:
+            iv = np.asarray(self.tick_intervals_s)
+            dev = np.abs(iv - np.median(iv))
+            out["tick_interval_ms_median"] = 1e3 * float(np.median(iv))
+            out["tick_jitter_ms_p99"] = 1e3 * float(np.quantile(dev, 0.99))
+            out["tick_jitter_ms_max"] = 1e3 * float(dev.max())
+        out["cpu_s"] = time.process_time()
         return out
 
 
@@ -218,6 +235,7 @@ class Daemon:
         self._unknown_mates: set[int] = set()
         self._last_fix_rx_s: float | None = None
         self._hb_times: deque = deque(maxlen=8)
+        self._fix_times: deque = deque(maxlen=8)
         self._running = False
         self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
 
@@ -245,6 +263,7 @@ class Daemon:
             self._own_rx_wall = time.perf_counter()
             self._own_used = False
             self._last_fix_rx_s = now
+            self._fix_times.append(now)
             self.stats.fixes_in += 1
         elif t == "HEARTBEAT":
             if msg.type in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER):
@@ -375,6 +394,15 @@ class Daemon:
                                f"(seen every {period:.2f} s)", logging.DEBUG)
 
     async def _control_task(self) -> None:
+        """The setpoint streamer: one tick per period, at a fixed rate.
+
+        Phase lock: when the autopilot's GLOBAL_POSITION_INT comes at the setpoint rate (or
+        an integer fraction of it), the tick's phase is pulled, a little each period, to just
+        after the fix arrives, so a setpoint leaves a few milliseconds after the position it
+        answers instead of up to one period later. The rate stays fixed: a correction is
+        at most ``_LOCK_MAX_STEP`` of a period per tick. A tick later than half a period is a
+        missed period (counted; the schedule skips ahead, it never bursts).
+        """
         period = 1.0 / self.s.setpoint_rate_hz
         tele_every = max(1, int(round(self.s.setpoint_rate_hz / self.s.telemetry_rate_hz)))
         next_t = self.clock.now()
@@ -382,6 +410,11 @@ class Daemon:
         k = 0
         while True:
             now = self.clock.now()
+            late = now - next_t
+            if late > 0.5 * period:
+                skipped = int(late / period + 0.5)
+                self.stats.missed_periods += max(skipped, 1)
+                next_t += skipped * period
             wall = time.perf_counter()
             if last_tick_wall is not None:
                 self.stats.tick_intervals_s.append(wall - last_tick_wall)
@@ -393,12 +426,21 @@ class Daemon:
             k += 1
             self.stats.periods += 1
             next_t += period
-            now = self.clock.now()
-            if now > next_t + period:          # fell behind: skip the missed ticks, keep the phase
-                missed = int((now - next_t) // period)
-                self.stats.missed_periods += missed
-                next_t += missed * period
-            await self.clock.sleep(next_t - now)
+            next_t -= self._phase_correction(next_t, period)
+            await self.clock.sleep(next_t - self.clock.now())
+
+    def _phase_correction(self, next_t: float, period: float) -> float:
+        """How much earlier (s, may be negative) the next tick should come to lock onto the fixes."""
+        times = self._fix_times
+        if len(times) < 4 or self.clock.now() - times[-1] > 2.0 * period * 5:
+            return 0.0
+        t_fix = (times[-1] - times[0]) / (len(times) - 1)
+        m = round(t_fix / period)
+        if not 1 <= m <= 5 or abs(t_fix - m * period) > 0.1 * period:
+            return 0.0
+        desired = times[-1] + _LOCK_OFFSET * period
+        e = ((next_t - desired + 0.5 * period) % period) - 0.5 * period
+        return float(np.clip(_LOCK_GAIN * e, -_LOCK_MAX_STEP * period, _LOCK_MAX_STEP * period))
 
     def _tick(self, now: float, *, telemetry: bool) -> None:
         """One control period: decide, engage, stream, report. Never raises."""
@@ -464,6 +506,13 @@ class Daemon:
         raise _Stop()
 
     # -- lifecycle ------------------------------------------------------------------
+    def dump_stats(self) -> None:
+        """Log the counters since the last dump (``event=stats``) and start new ones (SIGUSR1)."""
+        self.event("stats", "statistics since the last dump", logging.INFO, **self.stats.summary(),
+                   engagement=self.engagement.state, parse_errors_ap=self.ap.parse_errors if self.ap else 0,
+                   parse_errors_team=self.team.parse_errors if self.team else 0)
+        self.stats = Stats()
+
     def stop(self) -> None:
         """Ask the daemon to shut down (what SIGINT/SIGTERM do)."""
         if self._stop_event is not None:
@@ -476,6 +525,7 @@ class Daemon:
         if install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, self._stop_event.set)
+            loop.add_signal_handler(signal.SIGUSR1, self.dump_stats)
         self.ap = MavLink(parse_connection(self.s.autopilot, key="boat.autopilot"), self.s.sysid, COMP_ONBOARD,
                           name="autopilot", on_message=self._on_autopilot)
         self.team = MavLink(parse_connection(self.s.team_link, key="boat.team_link"), self.s.sysid, COMP_ONBOARD,
@@ -509,7 +559,7 @@ class Daemon:
             self._shutdown()
         finally:
             if install_signals:
-                for sig in (signal.SIGINT, signal.SIGTERM):
+                for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                     loop.remove_signal_handler(sig)
             for link in (self.ap, self.team):
                 if link is not None:
