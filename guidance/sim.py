@@ -56,6 +56,7 @@ __all__ = [
     "simulate_batch",
     "random_start",
     "crossing_fraction",
+    "initial_boats",
 ]
 
 #: laws the simulator knows
@@ -233,6 +234,11 @@ def _check_common(law, v_r, v_i, dt_s, t_max_s, eps_m):
             raise GuidanceError(f"{name}: must be a positive number (got {v!r})")
     if not (math.isfinite(eps_m) and eps_m >= 0):
         raise GuidanceError(f"eps: must be >= 0 m (got {eps_m!r})")
+
+
+def initial_boats(region, n, boats_start, v_r, v_i, x0):
+    """The boats' arc lengths (n,) at t0 for a named posture or given arc lengths (see ``simulate``)."""
+    return _boats_start(region, n, boats_start, v_r, v_i, np.asarray(x0, dtype=float).reshape(1, 2))[0]
 
 
 def _boats_start(region, n, boats_start, v_r, v_i, X0):

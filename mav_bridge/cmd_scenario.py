@@ -25,7 +25,7 @@ import numpy as np
 from guidance.attackers import ATTACKERS
 from guidance.certified import (certificate, team_size_certified, team_size_paper_claim,
                                 team_size_static)
-from guidance.sim import LAWS, simulate, simulate_batch
+from guidance.sim import LAWS, initial_boats, simulate, simulate_batch
 
 from .errors import UsageError
 from .scenario import load_scenario
@@ -81,8 +81,7 @@ def _num(v):
 
 def _start_c(sc):
     """Boats' arc lengths at t0 as the scenario places them."""
-    from guidance.sim import _boats_start
-    return _boats_start(sc.region, sc.n, sc.boats_start, sc.v_r, sc.v_i, sc.intruder_start[None])[0]
+    return initial_boats(sc.region, sc.n, sc.boats_start, sc.v_r, sc.v_i, sc.intruder_start)
 
 
 def check_report(sc) -> dict:
