@@ -176,7 +176,7 @@ def draw_site(ax, site) -> None:
     span = max(maxx - minx, maxy - miny)
     bar = 10 ** math.floor(math.log10(span / 4))
     bar *= 5 if span / bar > 20 else (2 if span / bar > 8 else 1)
-    x0, y0 = minx + 0.05 * (maxx - minx), miny + 0.05 * (maxy - miny)
+    x0, y0 = maxx - 0.05 * (maxx - minx) - bar, miny + 0.04 * (maxy - miny)
     ax.plot([x0, x0 + bar], [y0, y0], color="k", lw=3, zorder=5)
     ax.text(x0 + bar / 2, y0 + 0.015 * span, f"{bar:g} m", ha="center", va="bottom", fontsize=8, zorder=5)
     # true north at the site centre, from the frame (grid north may differ)
@@ -199,7 +199,7 @@ def _plot_map(ax, team_cfg, row, trace) -> None:
     boats = _boat_arrays(site, trace)
     colors = _colors(len(boats))
     for (bid, (_, xy, _)), col in zip(boats.items(), colors):
-        ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.2, label=f"boat {bid}")
+        ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.6, label=f"boat {bid}", zorder=3)
         ax.plot(*xy[0], "s", color=col, ms=4)
     for iid, (_, xy, _) in _intruder_arrays(site, trace).items():
         ax.plot(xy[:, 0], xy[:, 1], color="k", lw=1.2, ls="--", label=f"intruder {iid}")
@@ -217,7 +217,7 @@ def _plot_map(ax, team_cfg, row, trace) -> None:
             ax.plot(*xy[j], "o", mfc="none", mec="k", ms=12, mew=1.5, zorder=6,
                     label=f"nearest boat {nb} at crossing")
     ax.set_title(f"{row['attack']} vs {row['law']} law", fontsize=10)
-    ax.legend(fontsize=6, loc="lower left", bbox_to_anchor=(0.0, 0.08), framealpha=0.8)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 
 def _plot_timeline(ax, team_cfg, row, trace) -> None:
@@ -237,7 +237,7 @@ def _plot_timeline(ax, team_cfg, row, trace) -> None:
     ax.set_ylabel("arc length along S (m)")
     ax.set_title(f"{row['attack']} vs {row['law']} law: miss {_fmt(row['miss_m'])} m, "
                  f"certificate {_fmt(row['certificate_m'])} m", fontsize=9)
-    ax.legend(fontsize=6, loc="best")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 
 def _colors(n):
@@ -273,7 +273,7 @@ def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: fl
         "runs": rows,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    for name, fn, size in (("map.png", _plot_map, (7, 6)), ("timeline.png", _plot_timeline, (7, 4))):
+    for name, fn, size in (("map.png", _plot_map, (9, 6)), ("timeline.png", _plot_timeline, (9, 4))):
         r, c = _grid(len(runs))
         fig, axes = plt.subplots(r, c, figsize=(size[0] * c, size[1] * r), squeeze=False)
         for ax, (row, trace) in zip(axes.flat, runs):
@@ -281,7 +281,7 @@ def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: fl
         for ax in list(axes.flat)[len(runs):]:
             ax.set_visible(False)
         fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
+        fig.savefig(out / name, dpi=110, bbox_inches="tight")
         plt.close(fig)
     lines = [
         f"# usv-intercept demo: {site_dir.name}",
