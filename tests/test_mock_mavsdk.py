@@ -166,7 +166,8 @@ def test_mavsdk_offboard_moves_the_boat_then_stop_holds_then_loss_holds(px4):
     c.kill()
     t_kill = _true(bw)["t"]
     s3 = _wait(lambda: (lambda s: s if s["mode"] == "HOLD" else None)(_true(bw)), 20, "Hold after the client died")
-    assert 0.5 < s3["t"] - t_kill < 3.0, f"Hold {s3['t'] - t_kill:.2f} s after the kill (loss timeout 1 s)"
+    # the exact 1 s loss timeout is checked sans-IO (test_mock_autopilot); here: Hold comes, and soon
+    assert s3["t"] - t_kill < 3.0, f"Hold {s3['t'] - t_kill:.2f} s after the kill (loss timeout 1 s)"
     assert any("offboard signal lost" in t for t in s3["texts"])
 
 

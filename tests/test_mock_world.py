@@ -78,8 +78,9 @@ def test_escape_is_judged_on_true_positions_not_the_noisy_reports(tmp_path):
     assert rec["s_cross_m"] == pytest.approx(200.0, abs=0.5)        # worst point: the far end
     assert rec["miss_m"] == pytest.approx(abs(rec["s_cross_m"] - c_true), abs=1e-9)
     assert c_true == pytest.approx(50.0, abs=1e-6)
-    rep_x, _ = to_local(reported[1], reported[0])
-    assert abs(float(rep_x) - 50.0) > 1.0                            # the report is off; the judge is not
+    rep_x, rep_y = to_local(reported[1], reported[0])
+    # the report is off (P(error < 0.5 m) ~ 1e-4 at sigma 30 m); the judge is not
+    assert math.hypot(float(rep_x) - 50.0, float(rep_y)) > 0.5
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["intruders"][0]["outcome"] == "escaped"
     assert set(results) >= {"intruders", "radio", "boats"}
@@ -124,24 +125,25 @@ def test_ais_on_the_radio_and_the_radio_heard_picture():
             pos = ml.MAVLink_global_position_int_message(0, int(round(fake_lat * 1e7)), int(round(fake_lon * 1e7)),
                                                          0, 0, 0, 0, 0, 0)
             sock.sendto(daemon.encode(pos), ("127.0.0.1", port))
-            ais, t_end = [], time.monotonic() + 10
-            while len(ais) < 6 and time.monotonic() < t_end:
+            ais, t_end = [], time.monotonic() + 20
+            t0 = bw.call(lambda w: w.clock.now_s())
+            t_sim = t0
+            while t_sim < t0 + 10.0 and time.monotonic() < t_end:
                 try:
                     data, _ = sock.recvfrom(4096)
+                    ais += [m for m in daemon.decode(data) if m.get_type() == "AIS_VESSEL"]
                 except socket.timeout:
-                    continue
+                    pass
                 t_sim = bw.call(lambda w: w.clock.now_s())
-                ais += [(t_sim, m) for m in daemon.decode(data) if m.get_type() == "AIS_VESSEL"]
             heard = bw.call(lambda w: dict(w.actor.heard))
         finally:
             sock.close()
-    assert len(ais) >= 6
-    m = ais[-1][1]
+    m = ais[-1]
     assert (m.get_srcSystem(), m.get_srcComponent(), m.MMSI) == (250, 1, 503000001)
     lon, lat = lonlat(60.0, 100.0)
     assert m.lat == pytest.approx(lat * 1e7, abs=2) and m.lon == pytest.approx(lon * 1e7, abs=2)
-    rate_hz = (len(ais) - 1) / (ais[-1][0] - ais[0][0])
-    assert 1.5 < rate_hz < 2.5
+    rate_hz = len(ais) / (t_sim - t0)
+    assert 1.7 < rate_hz < 2.3, f"{len(ais)} AIS_VESSEL in {t_sim - t0:.2f} s simulated"
     assert heard["b1"][:2] == pytest.approx((fake_lon, fake_lat), abs=1e-7)
 
 
