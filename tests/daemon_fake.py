@@ -141,9 +141,12 @@ class FakeAutopilot(asyncio.DatagramProtocol):
             self.vn = self.ve = 0.0
             self._send_heartbeat()
 
-    def operator_mode(self, mode: int):
-        """What a pilot's mode switch on the RC or a GCS does."""
+    def operator_mode(self, mode: int) -> bool:
+        """What a pilot's mode switch on the RC or a GCS does (PX4: OFFBOARD needs a live stream)."""
+        if self.flavour == "px4" and (mode >> 16) & 0xFF == 6 and not self._recent_stream():
+            return False
         self._set_mode(mode, "operator")
+        return True
 
     def _send_heartbeat(self):
         base = mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)

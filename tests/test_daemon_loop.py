@@ -207,6 +207,24 @@ def test_px4_streams_first_then_switches_to_offboard(team):
     _run(body())
 
 
+def test_px4_manual_streams_proof_of_life_so_the_operator_can_engage(team):
+    """PX4, engage = manual: zero-velocity setpoints while waiting (PX4 refuses OFFBOARD without a
+    stream); no arm or mode command; the operator's OFFBOARD is accepted and guidance starts."""
+    async def body():
+        d, ap, hub, task = await _start(team, auto=False, flavour="px4", ap_kw={"custom_mode": 0x3040000})
+        assert await _until(lambda: d.stats.proof_of_life_sent >= 15)
+        sent = [m for _, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"]
+        assert sent and all(m.vx == 0.0 and m.vy == 0.0 and m.type_mask == VELOCITY_MASK for m in sent)
+        assert ap.setpoints == []                               # not armed / not OFFBOARD: not obeyed
+        ap.armed = True
+        assert ap.operator_mode(6 << 16)                        # refused without a stream
+        assert await _until(lambda: len(ap.setpoints) >= 10)
+        assert d.engagement.state == "engaged"
+        assert all(c.command == 511 for _, c in ap.commands)
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())
+
+
 def test_dry_run_sends_no_setpoint_and_no_command(team):
     async def body():
         d, ap, hub, task = await _start(team, auto=True, dry_run=True)

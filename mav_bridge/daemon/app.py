@@ -167,6 +167,7 @@ class Stats:
     setpoints_sent: int = 0
     positions_sent: int = 0
     suppressed_stale: int = 0
+    proof_of_life_sent: int = 0          # PX4, not engaged: zero-velocity setpoints
     fixes_in: int = 0
     mates_in: int = 0
     tracks_in: int = 0
@@ -177,7 +178,8 @@ class Stats:
 
     def summary(self) -> dict:
         out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoints_sent", "positions_sent",
-                                             "suppressed_stale", "fixes_in", "mates_in", "tracks_in")}
+                                             "proof_of_life_sent", "suppressed_stale", "fixes_in", "mates_in",
+                                             "tracks_in")}
         if self.latency_s:
             lat = sorted(self.latency_s)
             out["latency_median_ms"] = 1e3 * statistics.median(lat)
@@ -465,6 +467,9 @@ class Daemon:
             if not self._own_used and self._own_rx_wall is not None:
                 self.stats.latency_s.append(time.perf_counter() - self._own_rx_wall)
             self._own_used = True
+        elif self.engagement.proof_of_life and cmd.kind != "none" and not self.dry_run:
+            self._setpoint(Command("velocity", 0.0, 0.0))
+            self.stats.proof_of_life_sent += 1
         self.streaming_now = stream and not self.dry_run
         if telemetry:
             self._telemetry(cmd)

@@ -5,7 +5,8 @@ The daemon commands only while the autopilot is armed and in the guided mode
 ``engage = "auto"`` (simulation) it arms and switches the mode itself, PX4
 after streaming setpoints for ``prestream_s`` (PX4 refuses OFFBOARD without a
 setpoint stream). With ``engage = "manual"`` (the field default) it only waits
-for the operator.
+for the operator. On PX4, while not engaged, the daemon streams zero-velocity
+setpoints (:attr:`Engagement.proof_of_life`) so that OFFBOARD can be entered.
 
 An operator who switches the autopilot out of the guided mode (or disarms)
 while the daemon is streaming takes over: the daemon stops within one period,
@@ -113,8 +114,15 @@ class Engagement:
 
     @property
     def streaming(self) -> bool:
-        """May the streamer send setpoints now?"""
-        return self.state == "engaged" or (self.state == "engaging" and self.flavour == "px4")
+        """May the streamer send guidance setpoints now? Only while engaged."""
+        return self.state == "engaged"
+
+    @property
+    def proof_of_life(self) -> bool:
+        """PX4, not engaged: stream zero-velocity setpoints as the "proof of life" PX4 needs
+        before it accepts OFFBOARD (from the operator, or from us in auto mode). PX4 does not
+        act on setpoints outside OFFBOARD; if it did, zero velocity stops the boat."""
+        return self.flavour == "px4" and self.state in ("standby", "engaging", "override")
 
     def step(self, now_s: float, hb: Heartbeat | None, *, was_streaming: bool) -> tuple[list[Action], list[Event]]:
         """Advance to ``now_s``. ``was_streaming``: setpoints actually went out last period.
