@@ -348,34 +348,65 @@ def _pairs(n: int):
     return s_idx, e_idx, size, rank.astype(float), mask
 
 
-def _g(s, A):
-    """g_j(s) = |s - a_j| - min_j' |s - a_j'| (>= 0) for s (R, q, P) and sorted A (R, q)."""
-    own = np.abs(s - A[:, :, None])
-    near = np.min(np.abs(s[..., None] - A[:, None, None, :]), axis=-1)
+def _g(s, own_a, A):
+    """g_j(s) = |s - a_j| - min_j' |s - a_j'| (>= 0): s (R, V), own_a (R, V), sorted A (R, q)."""
+    own = np.abs(s - own_a)
+    near = np.min(np.abs(s[..., None] - A[:, None, :]), axis=-1)
     return np.maximum(own - near, 0.0)
 
 
+@lru_cache(maxsize=256)
+def _valid(n: int, q: int):
+    """(slot, pair) combinations that can occur when n boats form q contiguous groups >= 1.
+
+    Slot j's range [s, e) needs s >= j and e <= n - (q - 1 - j); slot 0 starts
+    at 0 and slot q - 1 ends at n. Returns (vj (V,), vp (V,), lookup (q, P))
+    with lookup[j, p] the combination index (-1: impossible).
+    """
+    s_idx, e_idx, _, _, _ = _pairs(n)
+    vj, vp = [], []
+    for j in range(q):
+        ok = (s_idx >= j) & (e_idx <= n - (q - 1 - j))
+        if j == 0:
+            ok &= s_idx == 0
+        if j == q - 1:
+            ok &= e_idx == n
+        for p in np.flatnonzero(ok):
+            vj.append(j)
+            vp.append(int(p))
+    lookup = np.full((q, s_idx.size), -1)
+    lookup[vj, vp] = np.arange(len(vj))
+    return np.array(vj), np.array(vp), lookup
+
+
 def _costs(C, A, lo, hi, k, curv, reach=None):
-    """Certificate B_j of every (slot j, boat range) for one split family.
+    """Certificate B_j of every possible (slot j, boat range) for one split family.
 
     C (R, n) boats; A (R, q) sorted threat points; lo, hi broadcastable to
     (R, q, P): the stretch of slot j when it takes pair p. Returns
-    (cost (R, q, P), targets (R, q, P, n)).
+    (cost (R, q, P) with inf where impossible, targets (R, V, n) on the
+    combinations of ``_valid``).
     """
     R, n = C.shape
     q = A.shape[1]
     _, _, size, rank, mask = _pairs(n)
     P = size.size
-    width = hi - lo
-    b = lo[..., None] + (2.0 * rank - 1.0) * (width / (2.0 * size))[..., None]   # (R, q, P, n)
-    T = np.broadcast_to(k * A[:, :, None, None] + (1.0 - k) * b, (R, q, P, n))
-    err = np.where(mask, np.abs(C[:, None, None, :] - T), 0.0).max(axis=-1)    # E_j
+    vj, vp, _ = _valid(n, q)
+    lo_v = np.broadcast_to(lo, (R, q, P))[:, vj, vp]                   # (R, V)
+    hi_v = np.broadcast_to(hi, (R, q, P))[:, vj, vp]
+    size_v = size[vp]
+    width = hi_v - lo_v
+    a_v = A[:, vj]
+    T = (k * a_v + (1.0 - k) * lo_v)[..., None] + \
+        ((1.0 - k) * width / (2.0 * size_v))[..., None] * (2.0 * rank[vp] - 1.0)   # (R, V, n)
+    err = (np.abs(C[:, None, :] - T) * mask[vp]).max(axis=-1)                      # E_j
     if reach is not None:
-        err = np.maximum(err - reach[:, :, None], 0.0)
-    pen = k * np.maximum(_g(np.broadcast_to(lo, (R, q, lo.shape[2])), A),
-                         _g(np.broadcast_to(hi, (R, q, hi.shape[2])), A))
-    cost = (1.0 - k) * width / (2.0 * size) + pen + err + curv
-    return np.broadcast_to(cost, (R, q, P)), T
+        err = np.maximum(err - reach[:, vj], 0.0)
+    pen = k * np.maximum(_g(lo_v, a_v, A), _g(hi_v, a_v, A))
+    cost_v = (1.0 - k) * width / (2.0 * size_v) + pen + err + curv
+    cost = np.full((R, q, P), np.inf)
+    cost[:, vj, vp] = np.where(np.isnan(cost_v), np.inf, cost_v)
+    return cost, T
 
 
 def _dp(cost, n):
@@ -519,7 +550,7 @@ def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead
             if keep.any():
                 ends = np.where(keep[:, None], pends_c, ends)
                 cost = np.where(keep[:, None, None], hcost, cost)
-                T = np.where(keep[:, None, None, None], hT, T)
+                T = np.where(keep[:, None, None], hT, T)
                 lo = np.where(keep[:, None, None], hlo, lo)
                 hi = np.where(keep[:, None, None], hhi, hi)
         starts = np.concatenate([np.zeros((R, 1), dtype=int), ends[:, :-1]], axis=1)
@@ -528,12 +559,12 @@ def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead
         jj = np.arange(q)[None, :]
         slot_lo = lo[rr, jj, pidx]
         slot_hi = hi[rr, jj, pidx]
-        slot_T = T[rr, jj, pidx]                                            # (R, q, n)
+        slot_T = T[rr, _valid(n, q)[2][jj, pidx]]                           # (R, q, n)
         boat = np.arange(n)[None, None, :]
         member = (boat >= starts[:, :, None]) & (boat < ends[:, :, None])   # (R, q, n)
         # the certificate of the chosen plan, without the planning look-ahead
         err = np.where(member, np.abs(Cr[:, None, :] - slot_T), 0.0).max(axis=-1)
-        pen = k * np.maximum(_g(slot_lo[..., None], A)[..., 0], _g(slot_hi[..., None], A)[..., 0])
+        pen = k * np.maximum(_g(slot_lo, A, A), _g(slot_hi, A, A))
         slot_cost = (1.0 - k) * (slot_hi - slot_lo) / (2.0 * (ends - starts)) + pen + err + curv
         slot_of_boat = np.argmax(member, axis=1)                            # (R, n)
         ri = np.arange(R)[:, None]
@@ -671,34 +702,28 @@ def _paper_group_velocity(region, C, X, intr, v_r, v_i, delta_m):
                 h_plus[b, mem] = mp
     diff = h_plus - h_minus
     if delta_m > 0:
-        u = v_r * np.clip(diff / delta_m, -1.0, 1.0)
+        with np.errstate(over="ignore"):
+            u = v_r * np.clip(diff / delta_m, -1.0, 1.0)
     else:
-        u = np.where(diff > _TIE_M, v_r, np.where(diff < -_TIE_M, -v_r, 0.0))
-    return u
+        u = v_r * np.sign(diff)
+    return np.where(np.abs(diff) <= _TIE_M, 0.0, u)     # ties as paper_law (1e-9 m)
 
 
-def _keep_order(C, u, dt, min_spacing_m, L):
-    """Eq. 2 for the whole team: no boat moves into a neighbour closer than the spacing.
+def _order_constraint(C, u, min_spacing_m, L):
+    """Eq. 2 for the whole team, as ``paper_law`` applies it to one team.
 
-    A boat moving toward a neighbour stops where the gap would fall below
-    min(min_spacing_m, current gap), assuming the neighbour keeps its
-    command; the result is then re-checked against the neighbour's limited
-    command (two passes), so no two boats ever cross within a step.
+    A boat whose neighbour (in any group) is at most ``min_spacing_m`` (+ 1e-9 m)
+    away does not move toward it; a boat at P1 or P2 does not move off S. Like
+    ``paper_law``, this only zeroes commands: the integrator clamps positions.
     """
-    n = C.shape[1]
-    u = np.clip(u, -np.inf, np.inf)
-    if n > 1:
-        gap = np.diff(C, axis=1)
-        need = np.minimum(min_spacing_m, gap)
-        for _ in range(2):
-            # right-moving boat i against boat i+1
-            room = (gap - need) / dt + u[:, 1:]
-            u[:, :-1] = np.where(u[:, :-1] > 0, np.minimum(u[:, :-1], np.maximum(room, 0.0)), u[:, :-1])
-            room = -(gap - need) / dt + u[:, :-1]
-            u[:, 1:] = np.where(u[:, 1:] < 0, np.maximum(u[:, 1:], np.minimum(room, 0.0)), u[:, 1:])
-    # stay on S
-    u = np.where((C <= 0.0) & (u < 0), 0.0, u)
-    u = np.where((C >= L) & (u > 0), 0.0, u)
+    tol = _TIE_M
+    B, n = C.shape
+    stuck = np.empty((B, n + 1), dtype=bool)
+    stuck[:, 0] = C[:, 0] <= tol
+    stuck[:, 1:-1] = np.diff(C, axis=1) <= min_spacing_m + tol
+    stuck[:, -1] = C[:, -1] >= L - tol
+    u = u.copy()
+    u[np.where(u > 0.0, stuck[:, 1:], stuck[:, :-1])] = 0.0
     return u
 
 
@@ -718,6 +743,8 @@ def team_velocity_batch(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
     if assignment.rule == "ours":
         T = np.asarray(assignment.target_s_m).reshape(C.shape)
         u = np.clip((T - C) / dt, -vr, vr)
+        # targets are ordered and the step is monotone: no crossing; spacing only if asked
+        return _order_constraint(C, u, float(min_spacing_m), L) if min_spacing_m > 0 else u
     elif assignment.rule == "paper22":
         u = _paper_group_velocity(region, C, X, intr, vr, float(v_i), float(delta_m))
         # no intruder: back to the static barrier (the paper law's patrol posture)
@@ -725,7 +752,7 @@ def team_velocity_batch(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
         u = np.where(intr >= 0, u, np.clip((bpts - C) / dt, -vr, vr))
     else:
         raise GuidanceError(f"assignment.rule: unknown rule {assignment.rule!r} (choose from {', '.join(RULES)})")
-    return _keep_order(C, u, dt, float(min_spacing_m), L)
+    return _order_constraint(C, u, float(min_spacing_m), L)
 
 
 def team_velocity(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
@@ -736,8 +763,11 @@ def team_velocity(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
     the step when it can (the certified law on its group's stretch). Paper-22:
     law (17) against the boat's intruder with sides among its group (boundary
     layer ``delta_m``, 0 = the paper's sign law); a boat with no intruder
-    returns to the static barrier. Both: the order constraint (eq. 2) for the
-    whole team with ``min_spacing_m``.
+    returns to the static barrier; the order constraint (eq. 2) of
+    ``paper_law`` over the whole team. Ours never crosses boats (ordered
+    targets, monotone step); with ``min_spacing_m > 0`` it gets the same
+    spacing rule. With one intruder these are exactly ``paper_law`` and
+    ``certified_law``.
 
     Parameters
     ----------

@@ -35,7 +35,7 @@ independent suite: "straight", "greedy", "slide", "feint", "waypoints", "random"
     arrives). Phase 2: they split: the intruder that is j-th by threat point
     takes the j-th of m equal sectors of S and re-aims every step at the
     most dangerous point of its sector (a dense sample of ``samples``
-    points, default 201, plus the sector's gap points). Bunching first fools
+    points, default 101, plus the sector's gap points). Bunching first fools
     a rule that assigns by distance (everyone looks alike), then the split
     asks the team to cover m far-apart points at once.
 
@@ -197,7 +197,7 @@ class Spread(TeamAttacker):
 
 class ConvergeSplit(TeamAttacker):
     name = "converge_split"
-    PARAMS = {"standoff_fraction": 0.35, "wait_s": 30.0, "radius_m": None, "samples": 201}
+    PARAMS = {"standoff_fraction": 0.35, "wait_s": 30.0, "radius_m": None, "samples": 101}
 
     def _init(self):
         if not self.region.is_convex:
