@@ -350,6 +350,7 @@ class World:
             st["mode"], st["armed"] = ap.mode, ap.armed
             boats[bid] = st
         return {"t_s": round(self.clock.now_s(), 3),
+                "t_go_s": None if self._go_at_s is None else round(self._go_at_s, 3),
                 "intruders": self.actor.results() if self.actor is not None else [],
                 "radio": self.router.summary(), "boats": boats}
 

@@ -329,3 +329,14 @@ def test_heartbeat_identity():
         hb = [m for m in r.run(1.0) if m.get_type() == "HEARTBEAT"][0]
         assert (hb.get_srcSystem(), hb.get_srcComponent(), hb.type, hb.autopilot, hb.custom_mode) == \
             (1, 1, ml.MAV_TYPE_SURFACE_BOAT, ap_type, mode)
+
+
+def test_command_int_is_handled_like_command_long():
+    r = Rig()
+    out = r.send(ml.MAVLink_command_int_message(1, 1, 0, 400, 0, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert [m.result for m in out if m.get_type() == "COMMAND_ACK"] == [ml.MAV_RESULT_ACCEPTED] and r.ap.armed
+    out = r.send(ml.MAVLink_command_int_message(1, 1, 0, 176, 0, 0, 1, 15, 0, 0, 0, 0, 0))
+    assert [m.result for m in out if m.get_type() == "COMMAND_ACK"] == [ml.MAV_RESULT_ACCEPTED]
+    assert r.ap.mode == "GUIDED"
+    out = r.send(ml.MAVLink_command_int_message(5, 1, 0, 400, 0, 0, 0, 0, 0, 0, 0, 0, 0))   # not us
+    assert out == [] and r.ap.armed

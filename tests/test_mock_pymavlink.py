@@ -189,6 +189,14 @@ def test_tlog_parses_and_holds_the_setpoints(tmp_path):
     assert all(s == (pytest.approx(1.5), pytest.approx(-0.5), VEL_ONLY) for s in setpoints)
     assert heartbeats >= 2
     assert stamps == sorted(stamps) and stamps[0] > 1.6e9    # UNIX seconds, simulated time line
+    # and pymavlink's own log tool reads it
+    import subprocess
+    import sys
+    tool = os.path.join(os.path.dirname(sys.executable), "mavlogdump.py")
+    if os.path.exists(tool):
+        out = subprocess.run([sys.executable, tool, "--types", "SET_POSITION_TARGET_GLOBAL_INT", str(path)],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0 and out.stdout.count("SET_POSITION_TARGET_GLOBAL_INT") == 20, out.stderr
 
 
 def test_signed_pymavlink_client_works_unsigned_setpoints_refused():
