@@ -1,0 +1,448 @@
+"""`usv-intercept faults`: the fault campaign, measured, with a reliability report.
+
+Each cell of the matrix is one full intrusion on the loopback team (mock
+world, radio hub, intruder actor, one daemon process per boat) with a fixed
+seed and one fault: radio loss and latency (with jitter and duplication), GPS
+noise, a daemon killed mid-run, an autopilot link cut for 5 s, the intruder
+track missing for 5 s, a spoofed AIS jump, a track that goes stale. For each
+cell it reports the TRUE miss (from the mock) against the certificate, the
+outcome, whether every boat stayed safe, setpoints sent and missed periods,
+unhandled exceptions, and for the lost boat how long the others took to
+re-rank. Hostile input (fuzzed MAVLink, malformed configuration files) and a
+soak (intruders arriving at random for an hour of simulated time) complete it.
+
+Writes faults.json, faults.md (a table and a short reading) and faults.png
+(miss against radio loss and latency).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+from .errors import UsageError
+from .loopback import RunSpec, go_time, load_trace, run_world
+from .procs import ChildFailed
+
+__all__ = ["add_arguments", "run", "Cell", "cells_for", "evaluate_cell"]
+
+ATTACK = "greedy"
+LAW = "certified"
+#: simulated seconds after the intruder sets off at which timed faults start
+FAULT_AT_S = 15.0
+FAULT_LEN_S = 5.0
+
+
+def add_arguments(parser, command):
+    parser.add_argument("site", nargs="?", default="sydney-heads",
+                        help="site folder (or a name under configs/); default sydney-heads")
+    parser.add_argument("--quick", action="store_true",
+                        help="a handful of cells (30%% loss, a killed boat, a cut link), the 10,000-frame "
+                             "fuzz and the config mutations: the CI version")
+    parser.add_argument("--json", action="store_true", help="print faults.json on stdout")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="report folder (default ./faults-report/<UTC timestamp>/)")
+    parser.add_argument("--speedup", type=float, default=8.0, help="mock and daemon clock scale (default 8)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of every cell (default 1)")
+    parser.add_argument("--fuzz-frames", type=int, default=None,
+                        help="MAVLink frames for the fuzz (default 100,000; 10,000 with --quick; 0 = skip)")
+    parser.add_argument("--soak-s", type=float, default=None,
+                        help="simulated seconds of soak (default 3600; 0 with --quick; 0 = skip)")
+    parser.add_argument("--only", action="append", metavar="CELL", help="run only the named cell(s)")
+
+
+@dataclass
+class Cell:
+    """One cell of the campaign: a fault and how to inject it."""
+
+    name: str
+    kind: str                                   # baseline radio gps kill cut gap jump stale
+    mock_args: list[str] = field(default_factory=list)
+    faults: dict = field(default_factory=dict)  # written as the mock's faults file
+    kill_boat: str | None = None
+    cut_boat: str | None = None
+    loss: float = 0.0
+    latency_s: float = 0.0
+    gps_noise_m: float = 0.0
+
+
+def cells_for(boat_ids: list[str], *, quick: bool) -> list[Cell]:
+    """The campaign matrix. Timed faults start FAULT_AT_S after the intruder sets off."""
+    mid = boat_ids[len(boat_ids) // 2]
+    other = boat_ids[max(0, len(boat_ids) // 2 - 1)]
+    t0 = FAULT_AT_S
+
+    def radio(loss, lat):
+        args = ["--radio-loss", f"{loss:g}", "--radio-latency", f"{lat:g}",
+                "--radio-jitter", f"{lat / 3:g}", "--radio-duplicate", "0.05"]
+        return Cell(f"radio loss {loss:.0%} latency {lat * 1000:.0f} ms", "radio", args,
+                    loss=loss, latency_s=lat)
+
+    kill = Cell(f"daemon {mid} killed", "kill", kill_boat=mid)
+    cut = Cell(f"autopilot link {other} cut {FAULT_LEN_S:g} s", "cut", cut_boat=other)
+    if quick:
+        return [radio(0.3, 0.1), kill, cut]
+    cells = [radio(loss, lat) for loss in (0.0, 0.1, 0.3) for lat in (0.0, 0.1, 0.3)]
+    cells[0].name, cells[0].kind = "baseline (no fault)", "baseline"
+    cells += [
+        Cell("GPS noise 2 m", "gps", ["--gps-noise", "2"], gps_noise_m=2.0),
+        kill,
+        cut,
+        Cell(f"intruder track missing {FAULT_LEN_S:g} s", "gap"),
+        Cell("AIS position jump 400 m (spoof)", "jump",
+             faults={"ais": {"jump_at_s": t0, "jump_m": 400.0, "jump_duration_s": 1.0}}),
+        Cell("AIS track goes stale", "stale", faults={"ais": {"stale_at_s": t0}}),
+    ]
+    return cells
+
+
+# -- running a cell ---------------------------------------------------------------
+
+class _Quiet:
+    def __init__(self, stream=sys.stderr):
+        self.stream = stream
+        self.last = 0.0
+
+    def update(self, text: str) -> None:
+        if time.monotonic() - self.last >= 5.0:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+            self.last = time.monotonic()
+
+
+def _iso(ts: str) -> float:
+    return datetime.strptime(ts, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=timezone.utc).timestamp()
+
+
+_LINE = re.compile(r"^t=(\S+) .*?boat=(\S+) .*?event=(\S+)(.*)$")
+
+
+def _daemon_events(folder: Path, boat_ids) -> dict[str, list[tuple[float, str, str]]]:
+    """(wall epoch s, event, rest of line) per boat, from the daemons' structured logs."""
+    out = {}
+    for bid in boat_ids:
+        rows = []
+        try:
+            text = (folder / f"daemon-{bid}.log").read_text(errors="replace")
+        except OSError:
+            text = ""
+        for line in text.splitlines():
+            m = _LINE.match(line)
+            if m:
+                try:
+                    rows.append((_iso(m.group(1)), m.group(3), m.group(4)))
+                except ValueError:
+                    continue
+        out[bid] = rows
+    return out
+
+
+def _tracebacks(folder: Path) -> int:
+    n = 0
+    for log in folder.glob("*.log"):
+        n += log.read_text(errors="replace").count("Traceback (most recent call last)")
+    return n
+
+
+def _speed(rec, bid) -> float | None:
+    b = rec.get("boats", {}).get(bid)
+    if b is None or len(b) < 4:
+        return None
+    return math.hypot(b[2], b[3])
+
+
+def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: float) -> dict:
+    """Safety checks and measurements of one finished cell (see the module docstring)."""
+    from . import report
+
+    site = team_cfg.site
+    boat_ids = [b.id for b in team_cfg.boats]
+    row = report.summarise_run(team_cfg, ATTACK, LAW, raw["results"], trace,
+                               t_go_s=raw["t_go_s"], daemon_stats=raw["daemon_stats"])
+    t_go = raw["t_go_s"] or 0.0
+    checks: dict[str, bool] = {}
+    detail: dict[str, object] = {}
+    # every boat stayed in the water, throughout (TRUE positions)
+    pts = np.array([b[:2] for rec in trace for b in rec.get("boats", {}).values()], dtype=float)
+    checks["boats_in_water"] = bool(pts.size == 0 or np.all(site.contains_lonlat(pts[:, 0], pts[:, 1])))
+    # commanded only while engaged: the autopilots saw no setpoint outside GUIDED/OFFBOARD
+    ignored = sum(int(v.get("setpoints_ignored_mode", 0)) for v in (raw["results"].get("boats") or {}).values())
+    detail["setpoints_outside_guided"] = ignored
+    checks["commanded_only_engaged"] = ignored == 0
+    # a boat whose inputs went stale stopped (autopilot timeout) or held
+    stop_s = 3.0 + team_cfg.team.v_r_m_s / 1.0 + 1.0      # guided timeout + braking at 1 m/s^2 + slack
+    if cell.cut_boat:
+        # the cut (5 s) is short against the autopilot's 3 s timeout plus braking: the boat must
+        # have slowed down clearly before the link came back, and its daemon must have resumed
+        a, b = t_go + FAULT_AT_S + 3.0 + 1.0, t_go + FAULT_AT_S + FAULT_LEN_S
+        sp = [s for rec in trace if a <= rec["t_s"] <= b and (s := _speed(rec, cell.cut_boat)) is not None]
+        before = [s for rec in trace if t_go + FAULT_AT_S - 2 <= rec["t_s"] <= t_go + FAULT_AT_S
+                  and (s := _speed(rec, cell.cut_boat)) is not None]
+        detail["cut_boat_speed_before_m_s"] = round(max(before), 2) if before else None
+        detail["cut_boat_speed_end_of_cut_m_s"] = round(sp[-1], 2) if sp else None
+        checks["cut_boat_slowed"] = bool(sp) and (not before or sp[-1] <= max(before) - 2.0 or sp[-1] < 0.5)
+        ev = _daemon_events(raw["folder"], [cell.cut_boat])[cell.cut_boat]
+        detail["cut_boat_failsafe_events"] = sum(1 for _, e, _ in ev if e == "failsafe")
+        checks["cut_daemon_recovered"] = any(e == "position" for _, e, _ in ev)
+    kill = raw["notes"].get("killed")
+    if cell.kill_boat:
+        checks["daemon_killed"] = kill is not None
+        if kill is not None:
+            t_kill_sim, t_kill_wall = kill
+            after = [(rec["t_s"], s) for rec in trace if rec["t_s"] >= t_kill_sim + stop_s
+                     and (s := _speed(rec, cell.kill_boat)) is not None]
+            detail["killed_boat_speed_after_timeout_m_s"] = round(after[0][1], 2) if after else None
+            checks["killed_boat_stopped"] = bool(after) and after[0][1] < 0.5
+            killed_sysid = next(b.sysid for b in team_cfg.boats if b.id == cell.kill_boat)
+            events = _daemon_events(raw["folder"], [b for b in boat_ids if b != cell.kill_boat])
+            rerank = []
+            for bid, rows in events.items():
+                hit = [w for w, e, rest in rows if e == "rank" and w >= t_kill_wall
+                       and re.search(rf"lost [0-9,]*\b{killed_sysid}\b", rest)]
+                rerank.append((hit[0] - t_kill_wall) * speedup if hit else None)
+            detail["rerank_s"] = [None if r is None else round(r, 2) for r in rerank]
+            checks["others_reranked"] = all(r is not None for r in rerank)
+            detail["rerank_max_s"] = max((r for r in rerank if r is not None), default=None)
+    if cell.kind in ("gap", "stale"):
+        events = _daemon_events(raw["folder"], boat_ids)
+        lost = [any(e == "track_lost" for _, e, _ in rows) for rows in events.values()]
+        detail["daemons_reporting_track_lost"] = sum(lost)
+        if cell.kind == "stale":
+            checks["stale_track_dropped"] = all(lost)
+    if cell.kind == "jump":
+        events = _daemon_events(raw["folder"], boat_ids)
+        flagged = [any("implausib" in rest.lower() or e == "track_rejected" for _, e, rest in rows)
+                   for rows in events.values()]
+        detail["daemons_flagging_jump"] = sum(flagged)
+        checks["jump_flagged"] = all(flagged)
+    row.update({
+        "cell": cell.name,
+        "kind": cell.kind,
+        "loss": cell.loss,
+        "latency_s": cell.latency_s,
+        "gps_noise_m": cell.gps_noise_m,
+        "unhandled_exceptions": _tracebacks(raw["folder"]),
+        "safe": all(checks.values()),
+        "checks": checks,
+        "detail": detail,
+        "wall_s": round(raw["wall_s"], 1),
+    })
+    return row
+
+
+def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed: int, t_max_s: float) -> dict:
+    folder = out / re.sub(r"[^a-z0-9]+", "-", cell.name.lower()).strip("-")
+    folder.mkdir(parents=True, exist_ok=True)
+    args = ["--seed", str(seed), *cell.mock_args]
+    if cell.faults:
+        fpath = folder / "faults.toml"
+        fpath.write_text(tomli_w.dumps(cell.faults))
+        args += ["--faults", str(fpath)]
+    spec = RunSpec(ATTACK, LAW, folder, mock_args=args, label=cell.name)
+    state = {"go": None}
+
+    def on_poll(ctx):
+        """Kill the chosen daemon (SIGKILL: a crash) FAULT_AT_S after the intruder set off."""
+        if not cell.kill_boat or "killed" in ctx.notes or ctx.record is None:
+            return
+        if state["go"] is None:
+            state["go"] = go_time(folder / "mock.log")
+            if state["go"] is None:
+                return
+        if ctx.sim_t_s >= state["go"] + FAULT_AT_S:
+            d = ctx.daemons[cell.kill_boat]
+            d.expect_exit = True
+            d.popen.send_signal(signal.SIGKILL)
+            ctx.notes["killed"] = (ctx.sim_t_s, time.time())
+
+    # boats engage a few seconds after the mock's cold start, so the supervisor cannot know t0 in
+    # advance: the mock takes fault windows relative to the intruders' start with a '+' prefix
+    window = f"+{FAULT_AT_S:g}-+{FAULT_AT_S + FAULT_LEN_S:g}"
+    if cell.cut_boat:
+        spec.mock_args += ["--link-cut", f"{cell.cut_boat}@{window}"]
+    if cell.kind == "gap":
+        spec.mock_args += ["--partition", f"intruder@{window}"]
+    raw = run_world(spec, team_cfg, base, speedup, t_max_s, _Quiet(), on_poll=on_poll)
+    trace = load_trace(raw["trace_path"])
+    row = evaluate_cell(cell, raw, team_cfg, trace, speedup)
+    row["folder"] = folder.name
+    return row
+
+
+# -- report -------------------------------------------------------------------------
+
+def _fmt(v, spec=".1f"):
+    return "-" if v is None else format(v, spec)
+
+
+def _plot(path: Path, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    radio = [r for r in rows if r["kind"] in ("radio", "baseline")]
+    if not radio:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for lat in sorted({r["latency_s"] for r in radio}):
+        pts = sorted((r["loss"], r["miss_m"]) for r in radio if r["latency_s"] == lat and r["miss_m"] is not None)
+        if pts:
+            ax.plot([p[0] * 100 for p in pts], [p[1] for p in pts], "o-", label=f"latency {lat * 1000:.0f} ms")
+    cert = radio[0]["certificate_m"]
+    ax.axhline(cert, color="k", ls="--", lw=1, label=f"certificate {cert:.1f} m (kinematic)")
+    ax.axhline(radio[0]["eps_m"], color="#c0392b", ls=":", lw=1, label=f"eps {radio[0]['eps_m']:g} m")
+    ax.set_xlabel("radio loss per hop (%)")
+    ax.set_ylabel("TRUE miss (m)")
+    ax.set_title("Miss against radio loss and latency (greedy intruder, certified law)", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _reading(summary: dict) -> list[str]:
+    rows = summary["cells"]
+    out = []
+    if rows:
+        worst = max((r for r in rows if r["miss_m"] is not None), key=lambda r: r["miss_m"], default=None)
+        base = next((r for r in rows if r["kind"] == "baseline"), None)
+        unsafe = [r["cell"] for r in rows if not r["safe"]]
+        exc = sum(r["unhandled_exceptions"] for r in rows)
+        if base:
+            out.append(f"- Without faults the TRUE miss is {_fmt(base['miss_m'])} m against a kinematic "
+                       f"certificate of {_fmt(base['certificate_m'])} m; the difference is the hulls' "
+                       f"acceleration and turn limits, which the certificate does not model.")
+        if worst:
+            out.append(f"- The worst cell is '{worst['cell']}' with a TRUE miss of {_fmt(worst['miss_m'])} m.")
+        out.append(f"- Unhandled exceptions over all cells: {exc}.")
+        out.append("- Every boat stayed safe in every cell." if not unsafe else
+                   f"- Safety checks failed in: {', '.join(unsafe)} (see the checks column and faults.json).")
+        kill = next((r for r in rows if r["kind"] == "kill"), None)
+        if kill and kill["detail"].get("rerank_max_s") is not None:
+            out.append(f"- After a daemon was killed, the others re-ranked within "
+                       f"{kill['detail']['rerank_max_s']:.1f} s simulated (team-mate timeout "
+                       f"{summary['mate_timeout_s']:g} s).")
+    fz = summary.get("fuzz")
+    if fz:
+        out.append(f"- Fuzz: {fz.get('frames', 0):,} hostile frames, {fz.get('crashes', '?')} crashes.")
+    cm = summary.get("config_mutations")
+    if cm:
+        out.append(f"- Configuration mutations: {cm['rejected']}/{cm['total']} rejected with exit 2 and one "
+                   f"line; {cm['crashed']} crashed.")
+    sk = summary.get("soak")
+    if sk:
+        out.append(f"- Soak: {sk['sim_s']:.0f} s simulated, {sk['intruders']} intruders; daemon RSS "
+                   f"{sk['rss_start_mb']:.1f} -> {sk['rss_end_mb']:.1f} MB (max over daemons); missed periods "
+                   f"{sk['missed_periods']} of {sk['periods']}; unhandled exceptions {sk['unhandled_exceptions']}.")
+    return out
+
+
+def write_report(out: Path, summary: dict) -> None:
+    (out / "faults.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    _plot(out / "faults.png", summary["cells"])
+    lines = [
+        f"# Fault campaign: {summary['site']}",
+        "",
+        f"{summary['boats']} boats, law {LAW}, attack {ATTACK}, seed {summary['seed']}, "
+        f"mock and daemons at {summary['speedup']:g}x. Misses are TRUE (from the mock). Timed faults start "
+        f"{FAULT_AT_S:g} s after the intruder sets off. Command: `{summary['command']}`.",
+        "",
+        "| cell | outcome | miss (m) | certificate (m) | safe | failed checks | setpoints sent | missed periods "
+        "| radio lost | exceptions | notes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary["cells"]:
+        failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
+        notes = "; ".join(f"{k} {v}" for k, v in r["detail"].items() if v not in (None, 0, []))
+        lines.append(
+            f"| {r['cell']} | {r['outcome']} | {_fmt(r['miss_m'])} | {_fmt(r['certificate_m'])} | "
+            f"{'yes' if r['safe'] else 'NO'} | {failed} | {_fmt(r['setpoints_sent'], 'd')} | "
+            f"{_fmt(r['missed_periods'], 'd')} | {_fmt(r['radio_packets_lost'], 'd')} | "
+            f"{r['unhandled_exceptions']} | {notes or '-'} |")
+    lines += ["", "## Reading", "", *_reading(summary), "", "![miss vs loss and latency](faults.png)", ""]
+    (out / "faults.md").write_text("\n".join(lines))
+
+
+def run(args) -> int:
+    from .cmd_demo import resolve_site_dir
+    from .config import load_team
+
+    site_dir = resolve_site_dir(args.site)
+    team_cfg = load_team(site_dir / "team.toml")
+    with open(site_dir / "team.toml", "rb") as f:
+        base = tomllib.load(f)
+    if not (math.isfinite(args.speedup) and 0.1 <= args.speedup <= 100):
+        raise UsageError(f"--speedup must be between 0.1 and 100 (got {args.speedup})")
+    boat_ids = [b.id for b in team_cfg.boats]
+    cells = cells_for(boat_ids, quick=args.quick)
+    if args.only:
+        names = {c.name for c in cells}
+        unknown = [o for o in args.only if o not in names]
+        if unknown:
+            raise UsageError(f"--only {unknown[0]!r}: no such cell (cells: {'; '.join(sorted(names))})")
+        cells = [c for c in cells if c.name in args.only]
+    fuzz_frames = args.fuzz_frames if args.fuzz_frames is not None else (10_000 if args.quick else 100_000)
+    soak_s = args.soak_s if args.soak_s is not None else (0.0 if args.quick else 3600.0)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    out = (args.out or Path("faults-report") / stamp).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    from .report import default_t_max_s
+
+    t_max_s = default_t_max_s(team_cfg)
+    summary = {
+        "site": site_dir.name, "boats": len(boat_ids), "seed": args.seed, "speedup": args.speedup,
+        "mate_timeout_s": team_cfg.team.mate_timeout_s,
+        "command": "usv-intercept faults " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["faults"] else sys.argv[1:]),
+        "cells": [],
+    }
+    say = (lambda s: print(s, file=sys.stderr)) if args.json else print
+    say(f"usv-intercept faults: {len(cells)} cells on {site_dir.name} at {args.speedup:g}x -> {out}")
+    try:
+        for i, cell in enumerate(cells, 1):
+            row = _run_cell(cell, team_cfg, base, out, args.speedup, args.seed, t_max_s)
+            summary["cells"].append(row)
+            failed = [k for k, v in row["checks"].items() if not v]
+            say(f"[{i}/{len(cells)}] {cell.name}: {row['outcome']}, miss {_fmt(row['miss_m'])} m, "
+                f"{'safe' if row['safe'] else 'UNSAFE: ' + ', '.join(failed)}, "
+                f"exceptions {row['unhandled_exceptions']} ({row['wall_s']:.0f} s wall)")
+        if fuzz_frames:
+            from .fuzz import run_fuzz
+
+            say(f"fuzz: {fuzz_frames:,} frames into the daemon's and the mock's input paths...")
+            summary["fuzz"] = run_fuzz(fuzz_frames, args.seed)
+            say(f"fuzz: {json.dumps(summary['fuzz'], default=str)[:400]}")
+        from .fuzz import run_config_mutations
+
+        say("config mutations...")
+        summary["config_mutations"] = run_config_mutations(args.seed)
+        if soak_s:
+            from .soak import run_soak
+
+            say(f"soak: {soak_s:.0f} s simulated...")
+            summary["soak"] = run_soak(team_cfg, base, out / "soak", args.speedup, soak_s, args.seed)
+    except ChildFailed as exc:
+        say(f"usv-intercept faults: FAILED: {exc}")
+        write_report(out, summary)
+        return 1
+    except KeyboardInterrupt:
+        say("usv-intercept faults: interrupted; every process stopped")
+        write_report(out, summary)
+        return 130
+    write_report(out, summary)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    say(f"report: {out / 'faults.md'}")
+    bad = [r["cell"] for r in summary["cells"] if not r["safe"] or r["unhandled_exceptions"]]
+    return 1 if bad or (summary.get("fuzz") or {}).get("crashes") else 0

@@ -1,0 +1,71 @@
+"""Soak: the loopback team through a long run with intruders arriving at random.
+
+One mock world and one daemon per boat run for ``sim_s`` simulated seconds;
+the intruder actor respawns a new intruder after each outcome (faults file
+``[soak]``). The supervisor samples every daemon's resident memory while it
+runs and reads each daemon's exit counters (periods, missed periods) at the
+end. Reported: RSS at start and end, missed periods, unhandled exceptions,
+intruders seen and their outcomes.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import psutil
+import tomli_w
+
+from .loopback import RunSpec, run_world
+
+__all__ = ["run_soak"]
+
+
+class _Quiet:
+    def update(self, text: str) -> None:
+        pass
+
+
+def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, seed: int) -> dict:
+    folder.mkdir(parents=True, exist_ok=True)
+    faults = folder / "faults.toml"
+    faults.write_text(tomli_w.dumps({"soak": {"respawn": True, "delay_s": [10.0, 60.0],
+                                              "min_distance_m": 300.0}}))
+    spec = RunSpec("greedy", "certified", folder, label="soak",
+                   mock_args=["--seed", str(seed), "--faults", str(faults)])
+    rss: dict[str, list[tuple[float, float]]] = {}
+    last = {"t": 0.0}
+
+    def on_poll(ctx):
+        now = time.monotonic()
+        if now - last["t"] < 5.0:
+            return
+        last["t"] = now
+        for bid, child in ctx.daemons.items():
+            try:
+                mb = psutil.Process(child.popen.pid).memory_info().rss / 2**20
+            except psutil.Error:
+                continue
+            rss.setdefault(bid, []).append((ctx.sim_t_s or 0.0, mb))
+
+    raw = run_world(spec, team_cfg, base, speedup, sim_s, _Quiet(), on_poll=on_poll)
+    stats = raw["daemon_stats"]
+    # RSS "at start": the first sample after a minute of simulated time (imports and caches done)
+    start = {b: next((mb for t, mb in v if t >= 60.0), v[0][1]) for b, v in rss.items() if v}
+    end = {b: v[-1][1] for b, v in rss.items() if v}
+    outcomes: dict[str, int] = {}
+    for rec in raw["results"].get("intruders", []):
+        outcomes[rec.get("outcome")] = outcomes.get(rec.get("outcome"), 0) + 1
+    text = "".join(p.read_text(errors="replace") for p in folder.glob("*.log"))
+    return {
+        "sim_s": sim_s,
+        "wall_s": round(raw["wall_s"], 1),
+        "intruders": sum(outcomes.values()),
+        "outcomes": outcomes,
+        "rss_mb": {b: {"start": round(start[b], 1), "end": round(end[b], 1)} for b in end},
+        "rss_start_mb": max(start.values(), default=0.0),
+        "rss_end_mb": max(end.values(), default=0.0),
+        "periods": sum(int(s.get("periods", 0)) for s in stats.values()),
+        "missed_periods": sum(int(s.get("missed_periods", 0)) for s in stats.values()),
+        "unhandled_exceptions": text.count("Traceback (most recent call last)"),
+    }
