@@ -190,7 +190,7 @@ def run_world(spec: RunSpec, team_cfg, base: dict, speedup: float, t_max_s: floa
         raise ChildFailed(f"mock world wrote no results to {results_path}")
     return {"wall_s": time.monotonic() - started, "results": results, "team_path": team_path,
             "trace_path": trace_path, "tlog_dir": tlog_dir,
-            "t_go_s": go_time(mock.log_path),
+            "t_go_s": results.get("t_go_s", go_time(mock.log_path)),
             "daemon_stats": {b.id: daemon_exit_stats(spec.folder / f"daemon-{b.id}.log")
                              for b in team_cfg.boats},
             "exit_codes": codes, "notes": notes, "folder": spec.folder}
