@@ -147,12 +147,12 @@ class AutopilotConfig:
 
 
 def _f(x, default=0.0) -> float:
-    """A command parameter as float, NaN (PX4's 'unused') mapped to ``default``."""
+    """A command parameter as float, NaN (PX4's 'unused') and infinities mapped to ``default``."""
     try:
         v = float(x)
     except (TypeError, ValueError):
         return default
-    return default if math.isnan(v) else v
+    return v if math.isfinite(v) else default
 
 
 def _clamp_int(v: float, lo: int, hi: int) -> int:
@@ -203,7 +203,7 @@ class Autopilot:
         self.counters = {
             "messages_in": 0, "setpoints_received": 0, "setpoints_accepted": 0,
             "setpoints_ignored_mode": 0, "setpoints_dropped_mask": 0, "setpoints_dropped_no_origin": 0,
-            "setpoints_dropped_frame": 0, "commands": 0, "ignored_other_target": 0,
+            "setpoints_dropped_frame": 0, "setpoints_dropped_invalid": 0, "commands": 0, "handler_errors": 0, "ignored_other_target": 0,
             "refused_unsigned": 0, "refused_bad_signature": 0, "statustext": 0,
         }
         #: every STATUSTEXT sent, in order
@@ -456,7 +456,13 @@ class Autopilot:
             self.counters["messages_in"] += 1
             handler = _HANDLERS.get(m.get_msgId())
             if handler is not None:
-                handler(self, m)
+                try:
+                    handler(self, m)
+                except Exception as exc:       # a malformed message must not stop the autopilot
+                    self.counters["handler_errors"] += 1
+                    if self.counters["handler_errors"] in (1, 10, 100, 1000):
+                        self._event(f"{m.get_type()} not handled ({type(exc).__name__}: {exc}); "
+                                    f"{self.counters['handler_errors']} so far")
         return self._take()
 
     def _for_me(self, m, comp_field: str | None = "target_component") -> bool:
@@ -750,6 +756,11 @@ class Autopilot:
         vel_used = not mask & _VEL_IGNORE
         yaw_used = not mask & _YAW_IGNORE
         yaw_rate_used = not mask & _YAW_RATE_IGNORE
+        used = ([vx, vy] if vel_used else []) + (list(target) if pos_used else [])
+        used += ([m.yaw] if yaw_used else []) + ([m.yaw_rate] if yaw_rate_used else [])
+        if not all(math.isfinite(v) for v in used):
+            self.counters["setpoints_dropped_invalid"] += 1    # NaN/inf: never let it reach the physics
+            return
         if self.flavour == "px4":
             self._last_setpoint_t_s = now          # any setpoint keeps the offboard signal alive
             if not (pos_used or vel_used):

@@ -102,8 +102,18 @@ class Codec:
         self._sink.chunks.clear()
         return out
 
+    def reset_parser(self) -> None:
+        """Forget any partial packet: each UDP datagram is parsed on its own, so a forged or
+        truncated header in one datagram cannot swallow the packets of the next."""
+        m = self.mav
+        m.buf = bytearray()
+        m.buf_index = 0
+        m.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        m.have_prefix_error = False
+
     def decode(self, data: bytes) -> list:
-        """All messages in ``data``; signing refusals are counted and dropped."""
+        """All messages in one datagram ``data``; signing refusals are counted and dropped."""
+        self.reset_parser()
         try:
             msgs = self.mav.parse_buffer(data) or []
         except mavlink2.MAVError:

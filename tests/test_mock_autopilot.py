@@ -340,3 +340,50 @@ def test_command_int_is_handled_like_command_long():
     assert r.ap.mode == "GUIDED"
     out = r.send(ml.MAVLink_command_int_message(5, 1, 0, 400, 0, 0, 0, 0, 0, 0, 0, 0, 0))   # not us
     assert out == [] and r.ap.armed
+
+
+def test_fuzzed_traffic_never_breaks_the_autopilot():
+    """Seeded fuzz: random bytes, truncated packets and valid messages with wild fields (NaN, inf, 1e30,
+    unknown ids) never raise, never put NaN into the TRUE state, and every COMMAND_LONG still gets an ACK."""
+    import numpy as np
+    rng = np.random.default_rng(2024)
+    r = Rig()
+    r.guided()
+    wild = [0.0, -1.0, 1.0, 3.0, 1e30, -1e30, math.inf, -math.inf, math.nan, 1e-30]
+    w = lambda: float(wild[rng.integers(len(wild))]) if rng.random() < 0.5 else float(rng.normal(0, 10))
+    commands = acks = 0
+    for i in range(1500):
+        kind = rng.integers(6)
+        if kind == 0:
+            data = rng.bytes(int(rng.integers(1, 300)))
+        else:
+            if kind == 1:
+                msg = ml.MAVLink_set_position_target_global_int_message(
+                    0, 1, 1, int(rng.choice([0, 1, 5, 6, 11, 99])), int(rng.integers(0, 65536)),
+                    int(rng.integers(-2**31, 2**31)), int(rng.integers(-2**31, 2**31)), w(), w(), w(), w(),
+                    w(), w(), w(), w(), w())
+            elif kind == 2:
+                msg = ml.MAVLink_set_position_target_local_ned_message(
+                    0, 1, 1, int(rng.choice([1, 7, 8, 9, 12])), int(rng.integers(0, 65536)), *[w() for _ in range(11)])
+            elif kind == 3:
+                cmd = int(rng.choice([400, 176, 511, 512, 520, 20, 178, 179, 22, 31000, 0]))
+                msg = ml.MAVLink_command_long_message(1, 1, cmd, 0, *[w() for _ in range(7)])
+                commands += 1
+            elif kind == 4:
+                msg = ml.MAVLink_param_set_message(1, 1, bytes(rng.choice([b"WP_SPEED", b"GUID_TIMEOUT", b"ZZZ"])),
+                                                   w(), 9)
+            else:
+                msg = ml.MAVLink_set_mode_message(1, int(rng.integers(0, 256)), int(rng.integers(0, 2**32)))
+            data = r.gcs.encode(msg)
+            if rng.random() < 0.1:
+                data = data[: int(rng.integers(1, len(data)))]       # truncated
+                commands -= kind == 3
+        out = [m for d in r.ap.receive(data) for m in r.gcs.decode(d)]
+        acks += sum(m.get_type() == "COMMAND_ACK" and m.command != ml.MAVLINK_MSG_ID_SET_MODE for m in out)
+        if i % 10 == 0:
+            r.run(0.1)
+        s = r.ap.state
+        assert all(math.isfinite(v) for v in (s.north_m, s.east_m, s.heading_rad, s.speed_m_s)), (i, s)
+    assert r.ap.counters["handler_errors"] == 0
+    assert acks == commands
+    assert r.cmd(400, 0) == ml.MAV_RESULT_ACCEPTED         # still answering
