@@ -316,14 +316,10 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
     b3's daemon is killed: b1 and b2 re-rank (n = 2) and b1 re-forms. SIGTERM: exit 0 within 2 s,
     b1 (engaged by itself) is switched to HOLD."""
     speedup = 2.5
-    cut0, cut1 = 22.0, 27.0
-    t_override, t_kill, t_end = 31.0, 34.0, 64.0
     nominal = Region([[0, 0], [L_M, 0], [L_M, DEPTH_M], [0, DEPTH_M]], [[0, 0], [L_M, 0]])
     form3 = certified_patrol_targets(nominal, 3, V_R, V_I)
     form2 = certified_patrol_targets(nominal, 2, V_R, V_I)
-    r = run_factory(speedup=speedup, signing=False, boat_s_m=[10.0, float(form3[1]), float(form3[2])],
-                    link_cuts={"b1": ((cut0, cut1),)})
-    r.world.world.config.trace_path = None          # (trace written below from snapshots instead)
+    r = run_factory(speedup=speedup, signing=False, boat_s_m=[10.0, float(form3[1]), float(form3[2])])
     snaps = []
 
     def sample_until(t_s):
@@ -331,6 +327,18 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
             snaps.append(r.world.call(lambda w: w.snapshot()))
             r.wait_sim(min(t_s, r.now() + 0.2))
 
+    # the schedule follows the run (start-up takes longer on a busy machine): cut b1's autopilot
+    # link for 5 s once b1 is under way toward its patrol point (it has 223 m to go)
+    assert r.wait_until(lambda: r.true_speed("b1") > 3.5, 90.0), "b1 never got under way"
+    cut0 = r.now() + 0.5
+    cut1 = cut0 + 5.0
+
+    def install_cut(w):
+        clock = w.clock
+        w.endpoints["b1"].link_up = lambda: not (cut0 <= clock.now_s() < cut1)
+    r.world.call(install_cut)
+    t_override = cut1 + 4.0
+    t_kill = t_override + 3.0
     sample_until(t_override)
     # operator override on b2, as a ground station would do it
     gcs = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -339,7 +347,9 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
         sock.sendto(cmd, ("127.0.0.1", r.world.autopilot_port("b2")))
     sample_until(t_kill)
     r.procs["b3"].kill()
-    sample_until(t_end)
+    # b1 re-forms for n = 2: wait (bounded) until it holds still near its new point
+    r.wait_until(lambda: abs(r.true_s()["b1"] - float(form2[0])) < 3.0 and r.true_speed("b1") < 0.3, 90.0)
+    sample_until(r.now() + 0.5)
     s_true = r.true_s()
     gcs_msgs = r.gcs_messages()
     texts = [m.text for m in gcs_msgs if m.get_type() == "STATUSTEXT"]
@@ -364,10 +374,11 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
 
     # link cut: b1 under way before the cut, slowed by the autopilot's guided timeout, recovered after
     v_before = max(_speeds(snaps, "b1", cut0 - 1.0, cut0))
-    v_late_cut = min(_speeds(snaps, "b1", cut1 - 0.6, cut1))
+    v_peak = max(_speeds(snaps, "b1", cut0, cut0 + 3.0))          # still driving its last velocity target
+    v_late_cut = min(_speeds(snaps, "b1", cut1 - 0.6, cut1))     # guided timeout (3 s) -> braking
     sp_b1 = [t for t, m in b1_log if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"]
     assert v_before > 3.0, f"b1 not under way before the cut ({v_before:.2f} m/s)"
-    assert v_late_cut < v_before - 1.0, f"b1 did not slow during the cut ({v_before:.2f} -> {v_late_cut:.2f})"
+    assert v_late_cut < v_peak - 1.0, f"b1 did not slow during the cut ({v_peak:.2f} -> {v_late_cut:.2f})"
     assert not [t for t in sp_b1 if cut0 + 0.05 < t < cut1 - 0.05]
     assert len([t for t in sp_b1 if cut1 < t < cut1 + 5.0]) > 20, "b1's daemon did not recover"
     assert max(_speeds(snaps, "b1", cut1 + 3.0, cut1 + 10.0)) > 3.0
