@@ -78,9 +78,11 @@ def test_threat_point_satisfies_its_inequality(region, fx, fy):
     slack = max(float(lo - hi), 0.0) / 2
     assert np.all(np.abs(s - a) <= alpha + slack + 1e-9)
     assert 0.0 <= a <= region.boundary.length_m
-    # lo and hi are the closed forms of max (c - alpha) and min (c + alpha)
-    assert float(lo) == pytest.approx(np.max(s - alpha), abs=1e-6)
-    assert float(hi) == pytest.approx(np.min(s + alpha), abs=1e-6)
+    # lo and hi are the closed forms of max (c - alpha) and min (c + alpha); Region treats a path
+    # that grazes a reflex corner within its tolerance as straight, hence the loose abs for the tent
+    tol = 1e-6 if region.is_convex else 1e-3
+    assert float(lo) == pytest.approx(np.max(s - alpha), abs=tol)
+    assert float(hi) == pytest.approx(np.min(s + alpha), abs=tol)
 
 
 @pytest.mark.parametrize("region", [BOX, BAY], ids=["straight", "bay"])
