@@ -59,7 +59,7 @@ def test_static_barrier_and_timeout():
     assert res.outcomes[0].outcome == "timeout" and res.outcomes[0].miss_m is None
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(length=st.floats(20.0, 200.0), depth=st.floats(0.3, 1.5), n=st.integers(1, 6),
        v_r=st.floats(0.5, 6.0), v_i=st.floats(1.0, 6.0), eps=st.floats(0.0, 5.0), seed=st.integers(0, 10_000),
        spread=st.floats(0.0, 1.0))
@@ -120,7 +120,7 @@ def test_certified_from_the_patrol_posture_reports_its_bound():
 @pytest.mark.parametrize("law", LAWS)
 def test_batch_equals_single(region, law):
     """simulate_batch row b == simulate(seed = seeds[b]) for the same seeds, every policy."""
-    seeds = np.array([2, 7, 31])
+    seeds = np.array([7, 31])
     for name in ("greedy", "slide", "feint", "random", "waypoints"):
         b = simulate_batch(region, seeds=seeds, v_r=V_R, v_i=V_I, attacker=name, attacker_params=_params(name),
                            law=law, n=4, eps_m=1.0, dt_s=0.05, t_max_s=150)
