@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -144,8 +145,20 @@ def test_command_never_leaves_R_within_a_period(s, off, u, gain):
     if region.contains(p):
         assert region.segments_inside(p, q)[0]
     else:
-        foot = region.boundary.point_at(region.boundary.arclength_of(p))
-        assert region.contains(q) or np.hypot(*(q - foot)) < np.hypot(*(p - foot))
+        dist = lambda z: region.polygon.distance(shapely.geometry.Point(z))  # noqa: E731
+        assert region.contains(q) or dist(q) <= dist(p) + 1e-9
+
+
+def test_a_boat_just_outside_R_still_moves_along_S(polar):
+    """Seen in the mock: a boat that stopped 0.4 m on the land side of S must not be frozen by the
+    "never out of R" rule; it may run along S (getting no further from the water) and is pulled in."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, cross_track_gain_per_s=0.5)
+    p = _water_point(region, 400.0, -0.4)
+    assert not region.contains(p)
+    kind, v, _, u = make_setpoint(cfg, p, 400.0, -V_R)
+    assert kind == "velocity" and u == pytest.approx(-V_R)
+    assert np.dot(v, region.boundary.tangent_at(400.0)) < -0.9 * V_R
 
 
 def _tent_site():

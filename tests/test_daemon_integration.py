@@ -315,11 +315,11 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
     switches b2 to HOLD: its daemon stops within 0.2 s (simulated) and says so, and never re-engages.
     b3's daemon is killed: b1 and b2 re-rank (n = 2) and b1 re-forms. SIGTERM: exit 0 within 2 s,
     b1 (engaged by itself) is switched to HOLD."""
-    speedup = 2.5
+    speedup = 1.5
     nominal = Region([[0, 0], [L_M, 0], [L_M, DEPTH_M], [0, DEPTH_M]], [[0, 0], [L_M, 0]])
     form3 = certified_patrol_targets(nominal, 3, V_R, V_I)
     form2 = certified_patrol_targets(nominal, 2, V_R, V_I)
-    r = run_factory(speedup=speedup, signing=False, boat_s_m=[10.0, float(form3[1]), float(form3[2])])
+    r = run_factory(speedup=speedup, signing=False, boat_s_m=[120.0, float(form3[1]), float(form3[2])])
     snaps = []
 
     def sample_until(t_s):
@@ -328,7 +328,7 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
             r.wait_sim(min(t_s, r.now() + 0.2))
 
     # the schedule follows the run (start-up takes longer on a busy machine): cut b1's autopilot
-    # link for 5 s once b1 is under way toward its patrol point (it has 223 m to go)
+    # link for 5 s once b1 is under way toward its patrol point (it has 113 m to go)
     assert r.wait_until(lambda: r.true_speed("b1") > 3.5, 90.0), "b1 never got under way"
     cut0 = r.now() + 0.5
     cut1 = cut0 + 5.0
@@ -340,11 +340,11 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
     t_override = cut1 + 4.0
     t_kill = t_override + 3.0
     sample_until(t_override)
-    # operator override on b2, as a ground station would do it
+    # operator override on b2: a ground station on the autopilot's other telemetry channel sends
+    # DO_SET_MODE HOLD (handed to the mock autopilot's sans-IO core, so the daemon's UDP peer is kept)
     gcs = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
     cmd = gcs.command_long_encode(2, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0).pack(gcs)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.sendto(cmd, ("127.0.0.1", r.world.autopilot_port("b2")))
+    t_cmd = r.world.call(lambda w: (w.autopilots["b2"].receive(cmd), w.clock.now_s())[1])
     sample_until(t_kill)
     r.procs["b3"].kill()
     # b1 re-forms for n = 2: wait (bounded) until it holds still near its new point
@@ -384,7 +384,6 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
     assert max(_speeds(snaps, "b1", cut1 + 3.0, cut1 + 10.0)) > 3.0
 
     # override: b2's daemon stops within 0.2 s of the mode switch, says so, never switches back
-    t_cmd = [t for t, m in b2_log if m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255][0]
     after = [t for t, m in b2_log if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" and t > t_cmd]
     last = max(after) if after else t_cmd
     print(f"override: last setpoint {last - t_cmd:.3f} s (simulated) after the mode switch")

@@ -114,7 +114,7 @@ class DaemonSettings:
     heartbeat_timeout_s: float = 3.0
     #: ask the autopilot for its HEARTBEAT at this rate (SET_MESSAGE_INTERVAL; ArduPilot and PX4
     #: honour it) so an operator's mode switch is seen within 1/rate; 0 = leave the autopilot's 1 Hz
-    heartbeat_request_hz: float = 10.0
+    heartbeat_request_hz: float = 20.0
     signing_key: bytes | None = None
 
 

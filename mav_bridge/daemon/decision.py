@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
+import shapely
 
 __all__ = [
     "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
@@ -269,12 +270,16 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
         v = v * (cfg.v_r_m_s / speed)
         speed = cfg.v_r_m_s
     in_r = bool(cfg.region.contains(p))
+    # a boat just outside R (on the land side of S: GPS noise, a hold that stopped short) may move
+    # along S as long as it gets no further from the water
+    d_out = 0.0 if in_r else float(shapely.distance(cfg.region.polygon, shapely.Point(p)))
 
     def _ok(vec) -> bool:
         q = p + vec * dt
         if in_r:
             return bool(cfg.region.segments_inside(p, q)[0])
-        return bool(cfg.region.contains(q)) or np.hypot(*(q - foot)) < np.hypot(*(p - foot))
+        return bool(cfg.region.contains(q)) or (
+            float(shapely.distance(cfg.region.polygon, shapely.Point(q))) <= d_out + 1e-9)
 
     if not _ok(v):
         chord = (b.point_at(s + u * dt) - p) / dt
