@@ -161,7 +161,8 @@ class Assignment:
     bound_m: np.ndarray
     live: np.ndarray
     ids: np.ndarray
-    # plan state for the hysteresis of ``assign_ours`` (slot order = threat-point order)
+    # plan state for the hysteresis of ``assign_ours`` (slot order = threat-point order;
+    # matched to the next call through ``ids``)
     slot_intruder: np.ndarray = field(repr=False, default=None)   # (m,) intruder per slot, -1 unused
     slot_size: np.ndarray = field(repr=False, default=None)       # (m,) boats per slot
     slot_split_m: np.ndarray = field(repr=False, default=None)    # (m + 1,) t_0..t_q, NaN after q
@@ -499,17 +500,21 @@ def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead
         families = []
         # held: previous splits, valid where the answered set is unchanged
         prev_ok = np.zeros(R, dtype=bool)
-        if previous is not None and previous.slot_split_m is not None:
-            ps = np.asarray(previous.slot_split_m).reshape(-1, m + 1)
-            pi = np.asarray(previous.slot_intruder).reshape(-1, m)
-            pz = np.asarray(previous.slot_size).reshape(-1, m)
+        if previous is not None and previous.rule == "ours" and previous.slot_split_m is not None:
+            # previous plan: matched by intruder ids, so a track list that changed order or
+            # length between steps is fine; valid where the answered set is the same
+            pids = np.asarray(previous.ids, dtype=float).reshape(-1)
+            mp = pids.size
+            ps = np.asarray(previous.slot_split_m, dtype=float).reshape(-1, mp + 1)
+            pi = np.asarray(previous.slot_intruder).reshape(-1, mp)
+            pz = np.asarray(previous.slot_size).reshape(-1, mp)
             if ps.shape[0] == 1 and B > 1:
                 ps, pi, pz = (np.repeat(v, B, axis=0) for v in (ps, pi, pz))
-            if ps.shape[0] == B:
+            if ps.shape[0] == B and mp >= q:
                 ps, pi, pz = ps[rows], pi[rows], pz[rows]
-                same = np.sort(np.where(pi >= 0, pi, m), axis=1)[:, :q]
-                now = np.sort(order, axis=1)
-                prev_ok = (np.sum(pi >= 0, axis=1) == q) & np.all(same == now, axis=1)
+                pid = np.sort(np.where(pi >= 0, pids[np.clip(pi, 0, None)], np.inf), axis=1)[:, :q]
+                cid = np.sort(np.asarray(ids, dtype=float)[order], axis=1)
+                prev_ok = (np.sum(pi >= 0, axis=1) == q) & np.all(pid == cid, axis=1)
                 held_split = np.where(prev_ok[:, None], ps[:, : q + 1], np.nan)
                 families.append((held_split[:, :q, None], held_split[:, 1:, None]))
         mid = 0.5 * (A[:, :-1] + A[:, 1:])

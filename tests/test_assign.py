@@ -231,3 +231,19 @@ def test_coordinated_attackers_move_at_v_i_and_spread_takes_distinct_gaps():
     cs = make_team_attacker("converge_split", STRAIGHT, 4.2, 0.0, [1], 3, v_r=3.0, dt_s=0.1)
     V = cs.velocity_batch(0.0, X, live, C)
     assert np.all(np.hypot(V[..., 0], V[..., 1]) <= 4.2 + 1e-9)
+
+
+def test_previous_plan_survives_a_reordered_or_longer_track_list():
+    """The daemon's track list may change order or gain a track between steps: the hysteresis
+    matches the previous plan by intruder id, and a new live track forces a new plan."""
+    c = np.array([10, 30, 50, 70, 90.0])
+    X = np.array([[30.0, 40.0], [70.0, 40.0]])
+    a = assign_ours(STRAIGHT, c, X, 3.0, 4.2, ids=[7, 9])
+    b = assign_ours(STRAIGHT, c, X[::-1], 3.0, 4.2, ids=[9, 7], previous=a)
+    assert b.intruder.tolist() == [1 - j for j in a.intruder.tolist()]
+    np.testing.assert_array_equal(b.target_s_m, a.target_s_m)
+    X3 = np.array([[70.0, 40.0], [50.0, 60.0], [30.0, 40.0]])
+    d = assign_ours(STRAIGHT, c, X3, 3.0, 4.2, ids=[9, 4, 7], previous=a)
+    assert np.all(d.group_size >= 1)
+    e = assign_ours(STRAIGHT, c, X3, 3.0, 4.2, ids=[9, 4, 7], live=[True, False, True], previous=a)
+    assert e.group_size[1] == 0 and e.intruder.tolist() == [2 if j == 0 else 0 for j in a.intruder.tolist()]
