@@ -52,6 +52,9 @@ CLIENT = textwrap.dedent("""
                 elif line == "go":
                     await off.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
                     await off.start()
+                elif line == "back":
+                    await off.set_velocity_ned(VelocityNedYaw(-2.0, 0.0, 0.0, 0.0))
+                    await off.start()
                 elif line == "stop":
                     await off.stop()
                 elif line in ("", "quit"):
@@ -126,9 +129,8 @@ def _true(bw):
     return bw.call(read)
 
 
-@pytest.fixture
-def px4(tmp_path):
-    cfg = WorldConfig(boats=[BoatSpec("b1", 1, 0, 151.30, -33.83, flavour="px4", gps_lock_s=1.0)],
+def _rig(tmp_path, flavour):
+    cfg = WorldConfig(boats=[BoatSpec("b1", 1, 0, 151.30, -33.83, flavour=flavour, gps_lock_s=1.0)],
                       speedup=SPEEDUP)
     script = tmp_path / "mavsdk_client.py"
     script.write_text(CLIENT)
@@ -138,6 +140,33 @@ def px4(tmp_path):
             yield bw, c
         finally:
             c.kill()
+
+
+@pytest.fixture
+def px4(tmp_path):
+    yield from _rig(tmp_path, "px4")
+
+
+@pytest.fixture
+def ardupilot(tmp_path):
+    yield from _rig(tmp_path, "ardupilot")
+
+
+def test_mavsdk_against_ardupilot_reverses_on_a_southward_velocity(ardupilot):
+    """DESIGN sec. 7: MAVSDK's offboard uses yaw (mask 0x9C7); ArduPilot then reads vx < 0 as reverse.
+    The mock copies it: offboard.start() -> GUIDED, and (-2, 0) with yaw 0 drives backwards, facing north."""
+    bw, c = ardupilot
+    c.expect("position")
+    c.do("arm")
+    c.do("back")
+    s0 = _true(bw)
+    assert s0["mode"] == "GUIDED"
+    s1 = _wait(lambda: (lambda s: s if s["t"] - s0["t"] > 3.0 else None)(_true(bw)), 20, "3 s simulated")
+    assert s1["v"] < 0 and s1["n"] < s0["n"] - 1.0
+    heading = bw.call(lambda w: w.autopilots["b1"].state.heading_rad)
+    assert abs(heading) < 1e-6
+    c.do("stop")
+    assert _true(bw)["mode"] == "HOLD"
 
 
 def test_mavsdk_offboard_moves_the_boat_then_stop_holds_then_loss_holds(px4):
