@@ -267,6 +267,10 @@ def build_world_config(team, args, faults: dict):
     gcs = None
     if mock.ground_station:
         kind, host, port = _udp(mock.ground_station, file=path, key="mock.ground_station")
+        if kind != "udpout":
+            raise ConfigError("the mock's radio sends to the ground station: want 'udpout:HOST:PORT' (the GCS "
+                              "listens there, as QGroundControl does on 14550)", file=path,
+                              key="mock.ground_station", value=mock.ground_station)
         gcs = (host, port)
     site = team.site
     params = dict(faults.get("attacker_params", {}))

@@ -180,3 +180,26 @@ def test_documented_faults_file_example_loads(team, tmp_path):
     assert boats["b1"].gps_noise_m == 3.0 and boats["b2"].gps_noise_m == 0.0
     assert boats["b3"].link_cuts == ((40.0, 45.0),)
     assert boats["b1"].boat.max_speed_m_s == 10.0 and boats["b1"].boat.max_accel_m_s2 == 1.0
+
+
+def test_flavour_override_and_listening_daemons(team, tmp_path):
+    """--flavour applies to every boat; a daemon that listens (udpin) gets the autopilot's and the radio's
+    traffic sent to it instead."""
+    import argparse
+
+    from mav_bridge.config import load_team
+    from sitl_mock.cli import add_arguments, build_world_config
+
+    path, ports = team
+    text = path.read_text().replace(f'autopilot = "udpout:127.0.0.1:{ports[0]}"',
+                                    f'autopilot = "udpin:127.0.0.1:{ports[0]}"')
+    text = text.replace(f'team_link = "udpout:127.0.0.1:{ports[1]}"', f'team_link = "udpin:127.0.0.1:{ports[1]}"')
+    path.write_text(text)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, "mock")
+    cfg = build_world_config(load_team(path), parser.parse_args([str(path), "--flavour", "px4"]), {})
+    b1, b2 = cfg.boats[0], cfg.boats[1]
+    assert {b.flavour for b in cfg.boats} == {"px4"}
+    assert (b1.autopilot_port, b1.udpout) == (0, ("127.0.0.1", ports[0]))
+    assert (b1.team_port, b1.team_peer) == (0, ("127.0.0.1", ports[1]))
+    assert (b2.autopilot_port, b2.udpout, b2.team_peer) == (ports[2], None, None)
