@@ -334,8 +334,14 @@ async def _serve(config) -> int:
 def run(args) -> int:
     from mav_bridge.config import load_team
 
-    faults = load_faults(args.faults)
+    if args.faults is not None and not Path(args.faults).is_file():
+        raise ConfigError("faults file does not exist", file=args.faults)
     team = load_team(args.team_config)
+    if args.faults is None and getattr(team.mock, "faults", None):
+        # forward-compatible: a team file whose [mock] table names a faults file (relative to the team file)
+        fp = Path(team.mock.faults).expanduser()
+        args.faults = fp if fp.is_absolute() else Path(team.path).parent / fp
+    faults = load_faults(args.faults)
     config = build_world_config(team, args, faults)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("mock %(message)s"))
