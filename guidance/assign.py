@@ -249,7 +249,6 @@ def _inputs(region, c, xy, live, ids, *, batch: bool):
 # -- the paper's rule (eq. 21-22) -----------------------------------------------------
 def _paper22_core(region, C, X, LV, ids):
     B, n = C.shape
-    m = X.shape[1]
     p1 = region.boundary.p1
     d = np.hypot(X[..., 0] - p1[0], X[..., 1] - p1[1])                  # (B, m) eq. 21
     boats_xy = region.boundary.point_at(C)
@@ -736,7 +735,7 @@ def team_velocity_batch(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
                         delta_m=0.0, min_spacing_m=0.0):
     """``team_velocity`` for B scenarios at once: c (B, n), intruder_xy (B, m, 2) -> (B, n)."""
     vr = float(v_r)
-    k = _k(v_r, v_i)
+    _k(v_r, v_i)                      # validates both speeds
     dt = float(dt)
     if not (math.isfinite(dt) and dt > 0):
         raise GuidanceError(f"dt: the control step must be > 0 s, got {dt!r}")

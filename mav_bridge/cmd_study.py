@@ -553,14 +553,18 @@ def run(args) -> int:
                               boats_start=args.boats_start, bar=bar)
         finally:
             bar.close()
-        rep["command"] = "usv-intercept study multi " + " ".join(sys.argv[3:]) if len(sys.argv) > 3 else \
-            "usv-intercept study multi"
+        rep["command"] = (f"usv-intercept study multi --sites {' '.join(args.sites)} --seeds {args.seeds} "
+                          f"--m {','.join(map(str, args.m))} --n {','.join(map(str, args.n))} "
+                          f"--attackers {','.join(args.attackers)} --rules {','.join(args.rules)} "
+                          f"--eps {args.eps} --dt {args.dt:g} --t-max {args.t_max:g} "
+                          f"--boats-start {args.boats_start}")
         if args.plot:
             _plot_study(rep, args.plot)
             rep["plot"] = args.plot
         if args.json:
             print(json.dumps(rep, indent=2))
         else:
+            print(rep["command"])
             print(_table(rep))
             if args.plot:
                 print(f"plot: {args.plot}")
