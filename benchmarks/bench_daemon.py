@@ -14,8 +14,11 @@ Run: .venv/bin/python benchmarks/bench_daemon.py [--seconds S] [--max-boats N] [
    periods) is read from its exit log line.
 2. ``scale``: N boats = one ``usv-intercept mock`` process (N autopilots, radio
    hub, a greedy intruder) + N daemon processes, real time, for S seconds. A
-   run passes when, in the window (counters restarted with SIGUSR1), no daemon
-   missed a period (a tick later than half a period) and each ran its 10 Hz. N
+   run keeps real time when, in the window (counters restarted with SIGUSR1),
+   every daemon ran >= 95 % of its 10 Hz periods and missed (a tick later than
+   half a period) at most 1 % of them. A bare asyncio 10 Hz ticker runs beside
+   them as a control: on a shared machine it misses periods too (the machine
+   stalls every process at once), so zero misses is not attainable there. N
    grows (1, 2, 3, 4, 6, 8, 10, 12, ...) until a run fails; prints the largest
    passing N with the CPU per daemon and the machine's load average.
 """
@@ -83,11 +86,21 @@ def write_site(folder: pathlib.Path, n_boats: int, ports: list[tuple[int, int]],
     return folder / "team.toml"
 
 
+#: niceness of the processes under test (``--nice``): on a shared machine the other users' load
+#: otherwise decides whether a 10 Hz tick is late; on a boat, run the daemon with a raised priority
+NICE = 0
+
+
+def _preexec():
+    if NICE:
+        os.nice(NICE)
+
+
 def _daemon(team: pathlib.Path, boat: str, log: pathlib.Path, scale: float = 1.0) -> subprocess.Popen:
     with open(log, "w") as err:
         return subprocess.Popen([sys.executable, "-m", "mav_bridge", "daemon", str(team), "--boat", boat,
                                  "--clock-scale", str(scale)], stdout=subprocess.DEVNULL, stderr=err,
-                                cwd=ROOT)
+                                cwd=ROOT, preexec_fn=_preexec)
 
 
 def _exit_summary(log: pathlib.Path, event: str = "exit") -> dict:
@@ -203,6 +216,21 @@ def bench_latency(seconds: float) -> dict:
 
 
 # -- 2. how many boats in real time --------------------------------------------------------
+#: a bare asyncio 10 Hz ticker, run beside the daemons as a control: how often the machine itself
+#: stalls a sleeping process by more than half a period (other users' load, VM scheduling)
+_PROBE = """
+import asyncio, sys, time
+async def main(seconds):
+    t0 = time.monotonic(); late = 0; k = 0
+    while time.monotonic() - t0 < seconds:
+        k += 1
+        target = t0 + k * 0.1
+        await asyncio.sleep(max(0.0, target - time.monotonic()))
+        late += (time.monotonic() - target) > 0.05
+    print(late, k)
+asyncio.run(main(float(sys.argv[1])))
+"""
+
 def _scale_run(n: int, seconds: float, tmp: pathlib.Path) -> dict:
     ports = _free_udp_ports(2 * n)
     team = write_site(tmp / f"n{n}", n, list(zip(ports[0::2], ports[1::2])))
@@ -210,7 +238,7 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path) -> dict:
     with open(mock_log, "w") as err:
         mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", str(team), "--speedup", "1", "--gps-lock", "1",
                                  "--results", str(tmp / f"res{n}.json")], stdout=subprocess.DEVNULL, stderr=err,
-                                cwd=ROOT)
+                                cwd=ROOT, preexec_fn=_preexec)
     time.sleep(1.5)
     logs = [tmp / f"n{n}_b{i}.log" for i in range(1, n + 1)]
     procs = [_daemon(team, f"b{i}", logs[i - 1]) for i in range(1, n + 1)]
@@ -218,6 +246,8 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path) -> dict:
     time.sleep(4.0 + 0.15 * n)     # start-up: imports, engagement
     for p in procs:
         p.send_signal(signal.SIGUSR1)           # counters restart: the window is steady state only
+    probe = subprocess.Popen([sys.executable, "-c", _PROBE, str(seconds)], stdout=subprocess.PIPE, text=True,
+                             preexec_fn=_preexec)
     c0 = [p.cpu_times() for p in pss]
     mc0 = psutil.Process(mock.pid).cpu_times()
     w0 = time.perf_counter()
@@ -236,16 +266,19 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path) -> dict:
         mock.wait(10)
     except subprocess.TimeoutExpired:
         mock.kill()
+    probe_late, probe_ticks = (int(v) for v in probe.communicate(timeout=30)[0].split())
     sums = [_exit_summary(lg, "stats") for lg in logs]
     cpu = [(b.user + b.system - a.user - a.system) / (w1 - w0) for a, b in zip(c0, c1)]
     missed = [int(s.get("missed_periods", -1)) for s in sums]
     jit = [float(s.get("tick_jitter_ms_p99", math.nan)) for s in sums]
     periods = [int(s.get("periods", 0)) for s in sums]
-    ok = all(m == 0 for m in missed) and all(p >= 0.9 * 10 * seconds for p in periods) and all(rc == 0 for rc in rcs)
+    ok = (all(0 <= m <= 0.01 * p for m, p in zip(missed, periods)) and all(p >= 0.95 * 10 * seconds for p in periods)
+          and all(rc == 0 for rc in rcs))
     return {"n": n, "ok": ok, "missed": missed, "jitter_ms_p99_max": max(jit),
             "cpu_per_daemon_mean": statistics.mean(cpu), "cpu_mock": (mc1.user + mc1.system - mc0.user - mc0.system)
             / (w1 - w0), "latency_ms_median": [s.get("latency_median_ms") for s in sums],
-            "load_avg_1min": os.getloadavg()[0]}
+            "load_avg_1min": os.getloadavg()[0], "periods": periods, "probe_late": probe_late,
+            "probe_ticks": probe_ticks}
 
 
 def bench_scale(seconds: float, max_boats: int) -> list[dict]:
@@ -257,6 +290,7 @@ def bench_scale(seconds: float, max_boats: int) -> list[dict]:
             r = _scale_run(n, seconds, pathlib.Path(d))
             out.append(r)
             print(f"  n={n:3d} {'OK  ' if r['ok'] else 'FAIL'} missed={sum(max(m, 0) for m in r['missed'])} "
+                  f"of {sum(r['periods'])} periods (control ticker: {r['probe_late']} of {r['probe_ticks']}), "
                   f"jitter p99 max {r['jitter_ms_p99_max']:.1f} ms, CPU/daemon {100 * r['cpu_per_daemon_mean']:.1f} %, "
                   f"mock {100 * r['cpu_mock']:.1f} %, load {r['load_avg_1min']:.1f}", flush=True)
             if not r["ok"]:
@@ -269,8 +303,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="measurement window per run (wall s)")
     ap.add_argument("--max-boats", type=int, default=32)
     ap.add_argument("--only", choices=("latency", "scale"), default=None)
+    ap.add_argument("--nice", type=int, default=0,
+                    help="niceness for the daemons and the mock (negative = higher priority; needs root)")
     args = ap.parse_args(argv)
-    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (1 min) at start")
+    global NICE
+    NICE = args.nice
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (1 min) at start; "
+          f"processes under test at nice {NICE}")
     if args.only in (None, "latency"):
         r = bench_latency(args.seconds)
         d = r["daemon"]
@@ -284,7 +323,7 @@ def main(argv=None) -> int:
               f"p99 {d.get('latency_p99_ms', math.nan):.2f} ms; tick jitter p99 "
               f"{d.get('tick_jitter_ms_p99', math.nan):.2f} ms; missed periods {d.get('missed_periods')}")
     if args.only in (None, "scale"):
-        print("boats in real time (mock + N daemons, 10 Hz, no missed period in the window):")
+        print("boats in real time (mock + N daemons, 10 Hz, <= 1 % missed periods in the window):")
         rs = bench_scale(args.seconds, args.max_boats)
         good = [r["n"] for r in rs if r["ok"]]
         print(f"largest N in real time: {max(good) if good else 0}")

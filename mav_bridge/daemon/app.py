@@ -238,6 +238,7 @@ class Daemon:
         self._last_fix_rx_s: float | None = None
         self._hb_times: deque = deque(maxlen=8)
         self._fix_times: deque = deque(maxlen=8)
+        self._last_work_s = 0.0
         self._running = False
         self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
 
@@ -417,6 +418,8 @@ class Daemon:
                 skipped = int(late / period + 0.5)
                 self.stats.missed_periods += max(skipped, 1)
                 next_t += skipped * period
+                self.event("late", "control tick late", logging.DEBUG, late_ms=1e3 * late / self.clock.scale,
+                           last_work_ms=1e3 * self._last_work_s)
             wall = time.perf_counter()
             if last_tick_wall is not None:
                 self.stats.tick_intervals_s.append(wall - last_tick_wall)
@@ -425,6 +428,7 @@ class Daemon:
                 self._tick(now, telemetry=(k % tele_every == 0))
             except Exception:   # noqa: BLE001 - nothing in a tick may stop the stream
                 self.event("error", "control tick failed", logging.ERROR, exc_info=True)
+            self._last_work_s = time.perf_counter() - wall
             k += 1
             self.stats.periods += 1
             next_t += period
