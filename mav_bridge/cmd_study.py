@@ -87,7 +87,8 @@ def add_arguments(parser, command: str) -> None:
                    help="interception tolerance in metres, or 'auto' (default): the single-intruder "
                         "certificate of n boats plus (V_I + V_R) dt")
     p.add_argument("--dt", type=float, default=0.05, metavar="S", help="simulation step (default 0.05 s)")
-    p.add_argument("--t-max", type=float, default=150.0, metavar="S", help="horizon (default 150 s)")
+    p.add_argument("--t-max", type=float, default=None, metavar="S",
+                   help="horizon (default: max(150 s, 3 x R's diameter / V_I))")
     p.add_argument("--boats-start", default="static", choices=["static", "patrol", "own"],
                    help="boat posture at t0 (default static barrier, the same for both rules)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -217,7 +218,7 @@ def _eps(arg, region, n, v_r, v_i, dt):
 
 # -- the study ------------------------------------------------------------------------
 def study_multi(sites, *, seeds=200, ms=(2, 3), ns=(5, 8), attackers=STUDY_ATTACKERS, rules=RULES,
-                eps="auto", dt_s=0.05, t_max_s=150.0, boats_start="static", bar=None) -> dict:
+                eps="auto", dt_s=0.05, t_max_s=None, boats_start="static", bar=None) -> dict:
     """Run the study; returns the JSON-ready report (``rows``: one per site, m, n, attacker, rule)."""
     for a in attackers:
         if a not in TEAM_ATTACKERS:
@@ -227,7 +228,7 @@ def study_multi(sites, *, seeds=200, ms=(2, 3), ns=(5, 8), attackers=STUDY_ATTAC
             raise UsageError(f"--rules: unknown {r!r} (choose from {', '.join(RULES)})")
     if int(seeds) < 1:
         raise UsageError(f"--seeds: must be >= 1, got {seeds!r}")
-    if not (dt_s > 0 and t_max_s > 0):
+    if not (dt_s > 0 and (t_max_s is None or t_max_s > 0)):
         raise UsageError(f"--dt and --t-max must be > 0 (got {dt_s!r}, {t_max_s!r})")
     loaded = [_site(s) for s in sites]
     seed_arr = np.arange(1, int(seeds) + 1)
@@ -235,7 +236,10 @@ def study_multi(sites, *, seeds=200, ms=(2, 3), ns=(5, 8), attackers=STUDY_ATTAC
     total = len(loaded) * len(ms) * len(ns) * len(attackers) * len(rules)
     if bar is not None:
         bar.total = total
+    horizons = {}
     for name, region, v_r, v_i in loaded:
+        t_max = t_max_s if t_max_s is not None else max(150.0, 3.0 * region.size_m / v_i)
+        horizons[name] = t_max
         for m in ms:
             starts = multi_starts(region, seed_arr, m)
             for n in ns:
@@ -249,7 +253,7 @@ def study_multi(sites, *, seeds=200, ms=(2, 3), ns=(5, 8), attackers=STUDY_ATTAC
                         res = simulate_multi_batch(
                             region, seeds=seed_arr, v_r=v_r, v_i=v_i, n=n, m=m, rule=rule,
                             attacker=att, intruder_start=starts, boats_start=boats_start, eps_m=e,
-                            dt_s=dt_s, t_max_s=t_max_s,
+                            dt_s=dt_s, t_max_s=t_max,
                             progress=None if bar is None else (lambda f, lab=label: bar.show(lab, f)))
                         c0 = np.repeat(res.boats_start_s_m, m, axis=0)
                         w0 = escape_margin_batch(region, c0, starts.reshape(-1, 2), v_r, v_i)[0]
@@ -269,9 +273,10 @@ def study_multi(sites, *, seeds=200, ms=(2, 3), ns=(5, 8), attackers=STUDY_ATTAC
                         "capture_rate": got / allv if allv else None,
                         "worst_miss_m": max(worst) if worst else None,
                         "mean_of_mean_miss_m": float(np.mean([r["mean_miss_m"] for r in rr
-                                                              if r["mean_miss_m"] is not None])) if rr else None}
+                                                              if r["mean_miss_m"] is not None])) if rr else None,
+                        "timeouts": sum(r["timeouts"] for r in rr)}
     return {"seeds": int(seeds), "m": list(ms), "n": list(ns), "attackers": list(attackers),
-            "rules": list(rules), "eps": eps, "dt_s": dt_s, "t_max_s": t_max_s,
+            "rules": list(rules), "eps": eps, "dt_s": dt_s, "t_max_s": horizons,
             "boats_start": boats_start, "sites": [s[0] for s in loaded], "rows": rows, "totals": totals}
 
 
@@ -284,7 +289,8 @@ def _table(rep) -> str:
     by = {}
     for r in rep["rows"]:
         by.setdefault((r["site"], r["m"], r["n"], r["attacker"]), {})[r["rule"]] = r
-    head = f"{'site':<10} {'m':>1} {'n':>2} {'attacker':<15} {'eps_m':>5} {'hopeless':>8}"
+    sw = max([10] + [len(r["site"]) for r in rep["rows"]])
+    head = f"{'site':<{sw}} {'m':>1} {'n':>2} {'attacker':<15} {'eps_m':>5} {'hopeless':>8}"
     for rule in rules:
         head += f" | {rule + ' capture':>15} {'worst':>6} {'mean':>5}"
     if set(rules) >= {"paper22", "ours"}:
@@ -292,7 +298,7 @@ def _table(rep) -> str:
     lines = [head, "-" * len(head)]
     for (site, m, n, att), rr in by.items():
         any_r = next(iter(rr.values()))
-        line = f"{site:<10} {m:>1} {n:>2} {att:<15} {any_r['eps_m']:>5.2f} {any_r['hopeless']:>4}/{any_r['intruders']:<3}"
+        line = f"{site:<{sw}} {m:>1} {n:>2} {att:<15} {any_r['eps_m']:>5.2f} {any_r['hopeless']:>4}/{any_r['intruders']:<3}"
         for rule in rules:
             r = rr.get(rule)
             if r is None:
@@ -307,7 +313,7 @@ def _table(rep) -> str:
     for rule, t in rep["totals"].items():
         lines.append(f"total {rule:<8} capture {_fmt(t['capture_rate'], '.3f')} "
                      f"({t['intercepted']}/{t['intruders']}), worst miss {_fmt(t['worst_miss_m'])} m, "
-                     f"mean of mean misses {_fmt(t['mean_of_mean_miss_m'])} m")
+                     f"mean of mean misses {_fmt(t['mean_of_mean_miss_m'])} m, timeouts {t['timeouts']}")
     lines.append(f"seeds {rep['seeds']} per configuration; eps {rep['eps']} "
                  f"(auto = certificate(n) + (V_I + V_R) dt); dt {rep['dt_s']} s; boats start: {rep['boats_start']}; "
                  "hopeless = intruders with W(t0) > eps (no law stops them if they go straight)")
@@ -556,7 +562,8 @@ def run(args) -> int:
         rep["command"] = (f"usv-intercept study multi --sites {' '.join(args.sites)} --seeds {args.seeds} "
                           f"--m {','.join(map(str, args.m))} --n {','.join(map(str, args.n))} "
                           f"--attackers {','.join(args.attackers)} --rules {','.join(args.rules)} "
-                          f"--eps {args.eps} --dt {args.dt:g} --t-max {args.t_max:g} "
+                          f"--eps {args.eps} --dt {args.dt:g} "
+                          + (f"--t-max {args.t_max:g} " if args.t_max is not None else "") +
                           f"--boats-start {args.boats_start}")
         if args.plot:
             _plot_study(rep, args.plot)
