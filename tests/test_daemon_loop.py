@@ -158,11 +158,13 @@ def test_own_position_stale_sends_nothing_then_recovers(team):
         assert await _until(lambda: len(ap.setpoints) >= 10)
         ap.send_position = False
         t_cut = ap.now()
-        await _sleep_sim(3.0)
+        await _sleep_sim(5.0)
         sent = [t for t, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" and t > t_cut + 1.3]
         assert sent == []
         assert d.stats.suppressed_stale > 0
         assert any("stale" in m.text for m in hub.messages if m.get_type() == "STATUSTEXT")
+        # and it asked the autopilot for the position stream (SET_MESSAGE_INTERVAL 33)
+        assert any(c.command == 511 and int(c.param1) == 33 for t, c in ap.commands if t > t_cut)
         ap.send_position = True
         n = len(ap.setpoints)
         assert await _until(lambda: len(ap.setpoints) > n + 5)
@@ -311,3 +313,45 @@ def test_a_truncated_datagram_cannot_swallow_the_next_one():
     stream = MavLink(parse_connection("udpout:127.0.0.1:9"), 1, 191)
     stream.feed(b"\xfd\xff\x00\x00\x00")
     assert stream.feed(good) == []
+
+
+def test_tcp_link_reconnects_when_the_peer_comes_back():
+    """tcp:HOST:PORT connects, exchanges MAVLink, and reconnects after the server went away."""
+    async def body():
+        got_server, got_client = [], []
+        peer = mavlink2.MAVLink(None, 7, 1)
+
+        async def handle(reader, writer):
+            writer.write(peer.heartbeat_encode(11, 3, 0, 15, 4).pack(peer))
+            await writer.drain()
+            data = await reader.read(1024)
+            got_server.extend(peer.parse_buffer(data) or [])
+            writer.close()
+
+        server = await asyncio.start_server(handle, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        link = MavLink(parse_connection(f"tcp:127.0.0.1:{port}"), 7, 191, name="tcp", retry_s=0.1,
+                       on_message=lambda m, _l: got_client.append(m))
+        await link.open()
+        for _ in range(100):
+            if got_client:
+                break
+            await asyncio.sleep(0.02)
+        link.send(link.mav.statustext_encode(6, b"over tcp"))
+        for _ in range(100):
+            if got_server:
+                break
+            await asyncio.sleep(0.02)
+        assert got_client[0].get_type() == "HEARTBEAT"
+        assert got_server and got_server[0].text == "over tcp"
+        # the server closed the connection: writes are dropped (counted), then the link reconnects
+        n = len(got_client)
+        for _ in range(100):
+            if len(got_client) > n:
+                break
+            await asyncio.sleep(0.05)
+        assert len(got_client) > n, "no reconnection"
+        link.close()
+        server.close()
+        await server.wait_closed()
+    asyncio.run(asyncio.wait_for(body(), 30))
