@@ -296,7 +296,7 @@ def _read_text(path: Path, what: str) -> str:
         raise ConfigError(f"{what} does not exist", file=path) from None
     except IsADirectoryError:
         raise ConfigError(f"{what} is a directory, not a file", file=path) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ConfigError(f"cannot read {what} ({exc})", file=path) from None
 
 
@@ -306,6 +306,8 @@ def _read_toml(path: Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"invalid TOML: {exc}", file=path) from None
+    except RecursionError:
+        raise ConfigError("invalid TOML: arrays or tables nested too deeply", file=path) from None
 
 
 # -- a small schema reader: defaults, types, unknown keys -----------------------
@@ -328,6 +330,38 @@ def _non_negative(v):
     return None if v >= 0 else "must be >= 0"
 
 
+def _within(lo, hi, why: str, *, lo_open: bool = True):
+    """A plausibility range: ``lo < v <= hi`` (``lo <= v`` when ``lo_open`` is false).
+
+    The lower bound 0 keeps the "must be > 0" / "must be >= 0" wording; the other bounds
+    say why (a huge or tiny value is a typo or a unit mix-up, and some hang or break the
+    daemon: a rate of 1e-300 Hz never sends, an eps of 1e-300 m asks for 1e300 boats).
+    """
+    def check(v):
+        if lo_open and not v > lo:
+            return "must be > 0" if lo == 0 else f"must be > {lo:g} ({why})"
+        if not lo_open and not v >= lo:
+            return "must be >= 0" if lo == 0 else f"must be >= {lo:g} ({why})"
+        if not v <= hi:
+            return f"must be <= {hi:g} ({why})"
+        return None
+    return check
+
+
+#: plausibility bounds (see _within)
+MAX_SPEED_M_S = 200.0
+_SPEED = _within(0, MAX_SPEED_M_S, "m/s; 200 m/s is about 390 kn: km/h or knots given as m/s?")
+_EPS = _within(0.01, 1e6, "metres; below GPS resolution or beyond any site", lo_open=False)
+_TIMEOUT = (lambda v: _positive(v) or _within(0.05, 3600.0, "seconds", lo_open=False)(v))
+_SETPOINT_RATE = (lambda v: _positive(v) or _within(
+    2.0, 100.0, "Hz; PX4 leaves OFFBOARD below 2 Hz, and a link carries at most about 50 Hz of setpoints",
+    lo_open=False)(v))
+_RATE = (lambda v: _positive(v) or _within(0.1, 100.0, "Hz", lo_open=False)(v))
+_LENGTH = _within(0, 1e6, "metres", lo_open=False)
+_GAIN = _within(0, 100.0, "per second", lo_open=False)
+_SPEEDUP = (lambda v: _positive(v) or _within(0.01, 1000.0, "times real time", lo_open=False)(v))
+
+
 def _one_of(choices):
     def check(v):
         if v in choices:
@@ -348,21 +382,21 @@ _TABLES: dict[str, dict[str, _Field]] = {
     "site": {"geojson": _Field("str", "site.geojson")},
     "frame": {"crs": _Field("str", None)},
     "threat": {
-        "v_i_m_s": _Field("float", check=_positive),
-        "eps_m": _Field("float", check=_positive),
-        "track_timeout_s": _Field("float", 5.0, _positive),
+        "v_i_m_s": _Field("float", check=_SPEED),
+        "eps_m": _Field("float", check=lambda v: _positive(v) or _EPS(v)),
+        "track_timeout_s": _Field("float", 5.0, _TIMEOUT),
     },
     "team": {
-        "v_r_m_s": _Field("float", check=_positive),
+        "v_r_m_s": _Field("float", check=_SPEED),
         "law": _Field("str", "certified", _one_of(LAWS)),
-        "delta_m": _Field("float", 1.0, _non_negative),
+        "delta_m": _Field("float", 1.0, _LENGTH),
         "engage": _Field("str", "manual", _one_of(ENGAGE_MODES)),
-        "setpoint_rate_hz": _Field("float", 10.0, _positive),
-        "publish_rate_hz": _Field("float", 5.0, _positive),
-        "own_timeout_s": _Field("float", 1.0, _positive),
-        "mate_timeout_s": _Field("float", 3.0, _positive),
-        "min_spacing_m": _Field("float", 5.0, _non_negative),
-        "cross_track_gain_per_s": _Field("float", 0.5, _non_negative),
+        "setpoint_rate_hz": _Field("float", 10.0, _SETPOINT_RATE),
+        "publish_rate_hz": _Field("float", 5.0, _RATE),
+        "own_timeout_s": _Field("float", 1.0, _TIMEOUT),
+        "mate_timeout_s": _Field("float", 3.0, _TIMEOUT),
+        "min_spacing_m": _Field("float", 5.0, _LENGTH),
+        "cross_track_gain_per_s": _Field("float", 0.5, _GAIN),
         "allow_nonconvex": _Field("bool", False),
     },
     "boat": {
@@ -376,7 +410,7 @@ _TABLES: dict[str, dict[str, _Field]] = {
         "signing_key_file": _Field("str", None),
     },
     "mock": {
-        "speedup": _Field("float", 1.0, _positive),
+        "speedup": _Field("float", 1.0, _SPEEDUP),
         "attacker": _Field("str", "greedy", lambda v: _check_attacker(v)),
         "intruder_start": _Field("any", None),
         "intruder_mmsi": _Field("int", 503000001, lambda v: None if 100000000 <= v <= 999999999
@@ -409,7 +443,10 @@ def _read_table(raw, fields: dict[str, _Field], *, file: Path, where: str) -> di
         if f.kind == "float":
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError("must be a number", file=file, key=key, value=v)
-            v = float(v)
+            try:
+                v = float(v)
+            except OverflowError:       # a TOML integer beyond any float
+                raise ConfigError("must be a finite number", file=file, key=key, value=v) from None
             if not math.isfinite(v):
                 raise ConfigError("must be a finite number", file=file, key=key, value=v)
         elif f.kind == "int":
@@ -418,6 +455,9 @@ def _read_table(raw, fields: dict[str, _Field], *, file: Path, where: str) -> di
         elif f.kind == "str":
             if not isinstance(v, str):
                 raise ConfigError("must be a string", file=file, key=key, value=v)
+            if any(ord(c) < 32 or ord(c) == 127 for c in v):
+                raise ConfigError("must not contain control characters (NUL, newline, ...)", file=file, key=key,
+                                  value=v)
         elif f.kind == "bool":
             if not isinstance(v, bool):
                 raise ConfigError("must be true or false", file=file, key=key, value=v)
@@ -508,6 +548,8 @@ def _read_geojson(path: Path) -> list[_Feature]:
     except json.JSONDecodeError as exc:
         raise ConfigError(f"invalid JSON: {exc.msg} (at line {exc.lineno}, column {exc.colno})",
                           file=path) from None
+    except RecursionError:
+        raise ConfigError("invalid JSON: arrays or objects nested too deeply", file=path) from None
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
         got = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
         raise ConfigError("top level must be a GeoJSON FeatureCollection", file=path, key="type", value=got)
@@ -547,7 +589,10 @@ def _positions(coords, *, file: Path, feat: _Feature, what: str) -> np.ndarray:
                 or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in p)):
             raise ConfigError(f"{what}, position {j}: must be [lon, lat] (or [lon, lat, alt]) numbers",
                               file=file, key=feat.label, value=p)
-        lon, lat = float(p[0]), float(p[1])
+        try:
+            lon, lat = float(p[0]), float(p[1])
+        except OverflowError:           # a JSON integer beyond any float
+            lon = lat = math.inf
         if not (math.isfinite(lon) and math.isfinite(lat)):
             raise ConfigError(f"{what}, position {j}: not finite", file=file, key=feat.label, value=p)
         if abs(lat) > 90.0:
@@ -965,7 +1010,12 @@ def _load_site(folder: Path, gj_path: Path, team_path: Path | None, crs: str | N
 def _pairs(value, *, file: Path, key: str) -> tuple[tuple[float, float], ...]:
     """[lon, lat] or [[lon, lat], ...] -> tuple of pairs."""
     def is_num(v):
-        return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return False
+        try:
+            return math.isfinite(v)
+        except OverflowError:           # an integer beyond any float
+            return False
 
     if isinstance(value, list) and len(value) == 2 and all(is_num(v) for v in value):
         value = [value]
