@@ -22,6 +22,8 @@ from pathlib import Path
 
 from mav_bridge.errors import ConfigError, UsageError
 
+from .radio import parse_bound, window_ok
+
 __all__ = ["add_arguments", "run", "build_world_config", "load_faults", "parse_window_spec"]
 
 LOG = logging.getLogger("sitl_mock")
@@ -29,14 +31,18 @@ LOG = logging.getLogger("sitl_mock")
 _FAULT_KEYS = {
     "seed": int, "gps_lock_s": float, "gps_noise_m": float, "intruder_knows": str, "intruder_go": str,
     "intruder_delay_s": float, "intruder_wait_max_s": float, "attacker_params": dict, "boat": dict,
-    "radio": dict, "partition": list, "link_cut": list, "boats": dict,
+    "radio": dict, "partition": list, "link_cut": list, "boats": dict, "ais": dict, "soak": dict,
 }
+_BOUND = "bound"            # a window bound: a number (absolute s) or a string "+N" (N s after the go)
 _HULL_KEYS = {"max_speed_m_s": float, "max_reverse_speed_m_s": float, "max_accel_m_s2": float,
               "max_turn_rate_deg_s": float, "current_north_m_s": float, "current_east_m_s": float,
               "guided_timeout_s": float, "offboard_loss_timeout_s": float, "ekf_origin_auto": bool,
               "cruise_speed_m_s": float}
 _RADIO_KEYS = {"loss": float, "latency_s": float, "jitter_s": float, "duplicate": float,
-               "start_s": float, "end_s": float}
+               "start_s": _BOUND, "end_s": _BOUND}
+_AIS_KEYS = {"jump_at_s": float, "jump_m": float, "jump_duration_s": float, "jump_bearing_deg": float,
+             "stale_at_s": float}
+_SOAK_KEYS = {"respawn": bool, "delay_s": list, "min_distance_m": float}
 _BOAT_KEYS = {"gps_noise_m": float, "gps_lock_s": float, "heading_deg": float, "udpout": str, **_HULL_KEYS}
 
 
@@ -65,9 +71,11 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     g.add_argument("--radio-jitter", type=float, default=None, metavar="S", help="extra delay U(0, S) per hop")
     g.add_argument("--radio-duplicate", type=float, default=None, metavar="P", help="duplication probability")
     g.add_argument("--partition", action="append", default=[], metavar="SPEC",
-                   help="cut groups of links apart: 'b1,b2/b3@T0-T1' (repeatable; '@T0-' means to the end)")
+                   help="cut groups of links apart: 'b1,b2/b3@T0-T1' (repeatable; '@T0-' means to the end; "
+                        "'+T' = T s after the intruders set off)")
     g.add_argument("--link-cut", action="append", default=[], metavar="SPEC",
-                   help="cut a boat's autopilot link: 'b1@T0-T1' (repeatable)")
+                   help="cut a boat's autopilot link: 'b1@T0-T1' (repeatable; '+T' = T s after the intruders "
+                        "set off, e.g. 'b2@+15-+20')")
     g.add_argument("--intruder-knows", choices=("radio", "true"), default=None,
                    help="what the intruder policy sees of the boats (default radio)")
     g.add_argument("--intruder-go", choices=("engaged", "immediate"), default=None,
@@ -75,13 +83,17 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
 
 
 # ---------------------------------------------------------------------------- parsing helpers
-def parse_window_spec(text: str, *, what: str) -> tuple[str, float, float]:
+def parse_window_spec(text: str, *, what: str) -> tuple[str, object, object]:
     """'NAMES@T0-T1' -> (NAMES, t0, t1); '@T0-' or no window: open-ended.
+
+    A bound written '+T' is T simulated seconds after the intruders set off (``AfterGo(T)``).
 
     >>> parse_window_spec("b1,b2/b3@10-20.5", what="--partition")
     ('b1,b2/b3', 10.0, 20.5)
     >>> parse_window_spec("b1", what="--link-cut")
     ('b1', 0.0, inf)
+    >>> parse_window_spec("b2@+15-+20", what="--link-cut")
+    ('b2', AfterGo(offset_s=15.0), AfterGo(offset_s=20.0))
     """
     names, _, window = text.partition("@")
     if not names.strip():
@@ -90,11 +102,12 @@ def parse_window_spec(text: str, *, what: str) -> tuple[str, float, float]:
     if window:
         a, sep, b = window.partition("-")
         try:
-            t0 = float(a) if a.strip() else 0.0
-            t1 = float(b) if b.strip() else math.inf
+            t0 = parse_bound(a) if a.strip() else 0.0
+            t1 = parse_bound(b) if b.strip() else math.inf
         except ValueError:
-            raise UsageError(f"{what} {text!r}: the window must be T0-T1 in simulated seconds") from None
-        if not sep or t1 < t0 or t0 < 0:
+            raise UsageError(f"{what} {text!r}: the window must be T0-T1 in simulated seconds "
+                             "('+T' = T s after the intruders set off)") from None
+        if not sep or not window_ok(t0, t1) or (isinstance(t0, float) and t0 < 0):
             raise UsageError(f"{what} {text!r}: the window must be T0-T1 with 0 <= T0 <= T1")
     return names.strip(), t0, t1
 
@@ -105,7 +118,15 @@ def _typed(table: dict, keys: dict, *, file, where: str) -> dict:
         if k not in keys:
             raise ConfigError(f"unknown key (known: {', '.join(keys)})", file=file, key=f"{where}{k}")
         want = keys[k]
-        if want is float:
+        if want is _BOUND:
+            try:
+                v = parse_bound(v)
+                if isinstance(v, float) and not (math.isfinite(v) and v >= 0):
+                    raise ValueError
+            except ValueError:
+                raise ConfigError("must be a number of simulated seconds >= 0, or a string '+N' (N s after the "
+                                  "intruders set off)", file=file, key=f"{where}{k}", value=v) from None
+        elif want is float:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ConfigError("must be a finite number", file=file, key=f"{where}{k}", value=v)
             v = float(v)
@@ -139,13 +160,33 @@ def load_faults(path: Path | None) -> dict:
     if "boats" in out:
         out["boats"] = {bid: _typed(t if isinstance(t, dict) else {"?": t}, _BOAT_KEYS, file=path,
                                     where=f"boats.{bid}.") for bid, t in out["boats"].items()}
-    for key, fields in (("partition", {"groups": list, "start_s": float, "end_s": float}),
-                        ("link_cut", {"boat": str, "start_s": float, "end_s": float})):
+    if "ais" in out:
+        out["ais"] = _typed(out["ais"], _AIS_KEYS, file=path, where="ais.")
+        for k, v in out["ais"].items():
+            if k != "jump_bearing_deg" and v < 0:
+                raise ConfigError("must be >= 0", file=path, key=f"ais.{k}", value=v)
+    if "soak" in out:
+        soak = out["soak"] = _typed(out["soak"], _SOAK_KEYS, file=path, where="soak.")
+        if "delay_s" in soak:
+            d = soak["delay_s"]
+            if (len(d) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                                   for x in d) or not 0 <= d[0] <= d[1]):
+                raise ConfigError("must be [lo, hi] seconds with 0 <= lo <= hi", file=path, key="soak.delay_s",
+                                  value=d)
+        if soak.get("min_distance_m", 0.0) < 0:
+            raise ConfigError("must be >= 0 metres", file=path, key="soak.min_distance_m",
+                              value=soak["min_distance_m"])
+    for key, fields in (("partition", {"groups": list, "start_s": _BOUND, "end_s": _BOUND}),
+                        ("link_cut", {"boat": str, "start_s": _BOUND, "end_s": _BOUND})):
         rows = []
         for i, t in enumerate(out.get(key, [])):
             if not isinstance(t, dict):
                 raise ConfigError("must be an array of tables ([[%s]])" % key, file=path, key=f"{key}[{i}]")
-            rows.append(_typed(t, fields, file=path, where=f"{key}[{i}]."))
+            row = _typed(t, fields, file=path, where=f"{key}[{i}].")
+            if not window_ok(row.get("start_s", 0.0), row.get("end_s", math.inf)):
+                raise ConfigError("the window ends before it starts", file=path, key=f"{key}[{i}].end_s",
+                                  value=str(row["end_s"]))
+            rows.append(row)
         out[key] = rows
     return out
 
@@ -215,7 +256,7 @@ def build_world_config(team, args, faults: dict):
                 raise ConfigError("the autopilot link already sends to the daemon's udpin port",
                                   file=args.faults, key=f"boats.{b.id}.udpout")
             udpout = (h2, p2)
-        cuts = tuple((c["start_s"], c.get("end_s", math.inf)) for c in faults.get("link_cut", [])
+        cuts = tuple((c.get("start_s", 0.0), c.get("end_s", math.inf)) for c in faults.get("link_cut", [])
                      if c.get("boat") == b.id)
         for spec in args.link_cut:
             name, t0, t1 = parse_window_spec(spec, what="--link-cut")
@@ -289,10 +330,30 @@ def build_world_config(team, args, faults: dict):
         lon, lat = site.frame.to_lonlat(x, y)
         return float(lon), float(lat)
 
+    from .intruder import AisFaults, Respawn, sample_spawn
+
+    try:
+        ais = AisFaults(**faults["ais"]) if faults.get("ais") else None
+    except ValueError as exc:
+        raise ConfigError(str(exc), file=args.faults, key="ais") from None
+    respawn = None
+    soak = faults.get("soak", {})
+    if soak.get("respawn", False):
+        respawn = Respawn(delay_s=tuple(soak.get("delay_s", (10.0, 60.0))),
+                          min_distance_m=soak.get("min_distance_m", 300.0), seed=seed)
+        try:        # fail now, not an hour into a soak
+            sample_spawn(site.region, site.boundary, respawn.min_distance_m, np.random.default_rng(seed))
+        except ValueError as exc:
+            raise ConfigError(str(exc), file=args.faults, key="soak.min_distance_m",
+                              value=respawn.min_distance_m) from None
+    elif set(soak) - {"respawn"}:
+        raise ConfigError("has no effect without respawn = true", file=args.faults,
+                          key=f"soak.{sorted(set(soak) - {'respawn'})[0]}")
     intr = IntruderSetup(specs=specs, region=site.region, boundary=site.boundary, to_local=to_local,
                          to_lonlat=to_lonlat, v_i_m_s=team.threat.v_i_m_s, v_r_m_s=team.team.v_r_m_s,
                          eps_m=team.threat.eps_m,
-                         knows=args.intruder_knows or faults.get("intruder_knows", "radio"))
+                         knows=args.intruder_knows or faults.get("intruder_knows", "radio"), ais=ais,
+                         respawn=respawn)
     go = args.intruder_go or faults.get("intruder_go", "engaged")
     try:
         return WorldConfig(

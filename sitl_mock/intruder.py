@@ -22,6 +22,20 @@ report: crossing time and point, ``s_cross_m``, the miss (curvilinear
 distance along S from the crossing point to the nearest boat's projection,
 DESIGN sec. 2 beta(P)) and ``intercepted`` iff miss <= eps_m, else
 ``escaped``. Undecided intruders at ``t_max_s`` get ``timeout``.
+
+Fault knobs (docs/INTERFACES.md "Fault campaign"), times in simulated seconds
+after each intruder set off:
+
+``AisFaults``
+    a spoof (for ``jump_duration_s`` from ``jump_at_s`` the AIS position is
+    ``jump_m`` away from the TRUE one, away from S or on a fixed bearing; the
+    TRUE motion is unchanged) and a stale track (no AIS from ``stale_at_s``
+    on; the intruder keeps going and is judged as usual). Each intruder's
+    record lists the faults that applied (``ais_faults``).
+``Respawn``
+    a soak: after each outcome (before ``t_max_s``) a new intruder, next
+    MMSI, same policy, appears at a seeded random point of R at least
+    ``min_distance_m`` from S and sets off after a uniform delay.
 """
 
 from __future__ import annotations
@@ -39,7 +53,7 @@ from guidance.attackers import make_attacker
 from .dynamics import LocalTangentFrame
 from .mav import Codec, mavlink2 as ml
 
-__all__ = ["IntruderSpec", "IntruderActor", "AIS_SYSID"]
+__all__ = ["IntruderSpec", "IntruderActor", "AIS_SYSID", "AisFaults", "Respawn", "sample_spawn"]
 
 AIS_SYSID = 250
 AIS_COMPID = 1
@@ -56,6 +70,66 @@ class IntruderSpec:
     seed: int = 0
 
 
+@dataclass(frozen=True)
+class AisFaults:
+    """AIS faults of every intruder, in simulated seconds after that intruder set off (None: off).
+
+    ``jump_bearing_deg`` None: the spoofed position is ``jump_m`` from the TRUE one, perpendicular to S
+    and away from it (seeded direction if the intruder is on S); a number: that compass bearing.
+    """
+
+    jump_at_s: float | None = None
+    jump_m: float = 0.0
+    jump_duration_s: float = 1.0
+    jump_bearing_deg: float | None = None
+    stale_at_s: float | None = None
+
+    def __post_init__(self):
+        for name in ("jump_at_s", "jump_duration_s", "stale_at_s", "jump_m"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"ais {name} must be a finite number >= 0 (got {v!r})")
+        if self.jump_bearing_deg is not None and not math.isfinite(self.jump_bearing_deg):
+            raise ValueError(f"ais jump_bearing_deg must be finite (got {self.jump_bearing_deg!r})")
+
+
+@dataclass(frozen=True)
+class Respawn:
+    """Soak: a new intruder after each outcome, at a random point of R >= ``min_distance_m`` from S."""
+
+    delay_s: tuple[float, float] = (10.0, 60.0)
+    min_distance_m: float = 300.0
+    seed: int = 0
+
+    def __post_init__(self):
+        lo, hi = (float(v) for v in self.delay_s)
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+            raise ValueError(f"soak delay_s must be [lo, hi] with 0 <= lo <= hi seconds (got {list(self.delay_s)})")
+        object.__setattr__(self, "delay_s", (lo, hi))
+        if not (math.isfinite(self.min_distance_m) and self.min_distance_m >= 0):
+            raise ValueError(f"soak min_distance_m must be >= 0 m (got {self.min_distance_m!r})")
+
+
+def sample_spawn(region, boundary, min_distance_m: float, rng, *, tries: int = 4000) -> np.ndarray:
+    """A uniform random point of R (local metres) at least ``min_distance_m`` from S (rejection sampling).
+
+    Raises ValueError when ``tries`` draws find none (R has no such point, or almost none).
+    """
+    minx, miny, maxx, maxy = region.polygon.bounds
+    for _ in range(max(1, tries // 200)):
+        pts = np.column_stack([rng.uniform(minx, maxx, 200), rng.uniform(miny, maxy, 200)])
+        ok = np.asarray(region.contains(pts), dtype=bool)
+        if ok.any():
+            _, d = boundary.project(pts[ok])
+            good = pts[ok][np.asarray(d) >= min_distance_m]
+            # strictly inside R (not on its edge), so a policy step from there is well defined
+            good = good[np.asarray(shapely.contains_xy(region.polygon, good[:, 0], good[:, 1]), dtype=bool)]
+            if good.size:
+                return good[0].copy()
+    raise ValueError(f"no point of the water region is {min_distance_m:g} m or more from S "
+                     f"(found none in {tries} random draws)")
+
+
 @dataclass
 class _Intruder:
     spec: IntruderSpec
@@ -67,6 +141,12 @@ class _Intruder:
     cog_deg: float = 0.0
     speed_m_s: float = 0.0
     outcome: dict | None = None
+    go_s: float | None = None          # when it sets off (None: with the world's go)
+    spawn_s: float = 0.0               # when it appeared
+    decided_s: float | None = None     # actor time of the outcome
+    ais_sent: int = 0
+    ais_faults: list = field(default_factory=list)
+    jump_unit: np.ndarray | None = None
 
 
 class IntruderActor:
@@ -92,11 +172,14 @@ class IntruderActor:
     on_event : callable(str) or None
     step_s : float
         Policy step (simulated seconds).
+    ais : AisFaults or None
+    respawn : Respawn or None
     """
 
     def __init__(self, specs, *, region, boundary, to_local, to_lonlat, v_i_m_s, v_r_m_s, eps_m,
                  true_boats, boat_sysids, knows="radio", send=None, on_event=None, step_s=0.05,
-                 ais_period_s=0.5, t_max_s=math.inf):
+                 ais_period_s=0.5, t_max_s=math.inf, ais: AisFaults | None = None,
+                 respawn: Respawn | None = None):
         if knows not in ("radio", "true"):
             raise ValueError(f"intruder knows must be 'radio' or 'true' (got {knows!r})")
         self.region, self.boundary = region, boundary
@@ -116,15 +199,35 @@ class IntruderActor:
         self._acc_s = 0.0
         self._next_ais_s = 0.0
         self._moving = False
+        self.ais = ais if ais is not None else AisFaults()
+        self.respawn = respawn
+        self._rng = np.random.default_rng([0 if respawn is None else respawn.seed, 0x5EED])
         self.intruders: list[_Intruder] = []
         for spec in specs:
-            x = np.asarray(to_local(*spec.start_lonlat), dtype=float).reshape(2)
-            pol = make_attacker(spec.attacker, region, self.v_i_m_s, self.eps_m, spec.seed,
-                                v_r=self.v_r_m_s, dt_s=self.step_s, **spec.params)
-            it = _Intruder(spec, pol, x, lon_deg=spec.start_lonlat[0], lat_deg=spec.start_lonlat[1])
-            self.intruders.append(it)
+            self.intruders.append(self._new_intruder(spec))
         self._line = boundary.line
         self._tol_m = 1e-6 * max(1.0, boundary.length_m)
+
+    def _new_intruder(self, spec: IntruderSpec, *, go_s: float | None = None, spawn_s: float = 0.0) -> _Intruder:
+        x = np.asarray(self.to_local(*spec.start_lonlat), dtype=float).reshape(2)
+        pol = make_attacker(spec.attacker, self.region, self.v_i_m_s, self.eps_m, spec.seed,
+                            v_r=self.v_r_m_s, dt_s=self.step_s, **spec.params)
+        return _Intruder(spec, pol, x, lon_deg=float(spec.start_lonlat[0]), lat_deg=float(spec.start_lonlat[1]),
+                         go_s=go_s, spawn_s=spawn_s)
+
+    def _respawn(self, old: _Intruder) -> None:
+        """Soak: a new intruder replaces ``old`` (next MMSI, same policy and parameters)."""
+        r = self.respawn
+        x = sample_spawn(self.region, self.boundary, r.min_distance_m, self._rng)
+        lonlat = tuple(float(a) for a in self.to_lonlat(x[0], x[1]))
+        mmsi = max(it.spec.mmsi for it in self.intruders) + 1
+        spec = IntruderSpec(mmsi=mmsi, start_lonlat=lonlat, attacker=old.spec.attacker, params=dict(old.spec.params),
+                            seed=old.spec.seed + 7919 * len(self.intruders))
+        go = self._t_s + float(self._rng.uniform(*r.delay_s))
+        self.intruders.append(self._new_intruder(spec, go_s=go, spawn_s=self._t_s))
+        if self.on_event is not None:
+            self.on_event(f"intruder {mmsi} appears at {lonlat[0]:.6f}, {lonlat[1]:.6f} (t={self._t_s:.2f} s); "
+                          f"sets off at t={go:.2f} s ({spec.attacker})")
 
     # ------------------------------------------------------------------ radio in
     def on_radio(self, data: bytes) -> None:
@@ -162,6 +265,9 @@ class IntruderActor:
                 start = t_s - dt_s if since_s is None else min(max(since_s, t_s - dt_s), t_s)
                 self._t_s = start
                 self._acc_s = t_s - start - dt_s     # the += below brings it to t_s - start
+                for it in self.intruders:
+                    if it.go_s is None:
+                        it.go_s = start
                 if self.on_event is not None:
                     self.on_event(f"intruders set off ({len(self.intruders)}: "
                                   + ", ".join(f"{it.spec.mmsi} {it.spec.attacker}" for it in self.intruders) + ")")
@@ -178,11 +284,12 @@ class IntruderActor:
                     decided.append(it.outcome)
         if t_s + 1e-9 >= self._next_ais_s:
             self._next_ais_s = max(self._next_ais_s + self.ais_period_s, t_s)
-            self._broadcast()
+            self._broadcast(t_s)
         return decided
 
     def _step(self) -> list[dict]:
-        live = [it for it in self.intruders if it.outcome is None]
+        live = [it for it in self.intruders
+                if it.outcome is None and it.go_s is not None and it.go_s <= self._t_s + 1e-9]
         if not live:
             return []
         source = self.true_boats() if self.knows == "true" or not self.heard else {
@@ -213,6 +320,8 @@ class IntruderActor:
                 it.lon_deg, it.lat_deg = lonc, latc
                 it.outcome = self._judge(it, cross)
                 out.append(it.outcome)
+                if self.respawn is not None and self._t_s < self.t_max_s:
+                    self._respawn(it)
         return out
 
     def _crossing(self, a: np.ndarray, b: np.ndarray):
@@ -249,6 +358,7 @@ class IntruderActor:
         return self._record(it, outcome, (s_cross, miss, nearest))
 
     def _record(self, it: _Intruder, outcome: str, judged) -> dict:
+        it.decided_s = self._t_s
         rec = {"mmsi": it.spec.mmsi, "attacker": it.spec.attacker, "outcome": outcome,
                "t_cross_s": None, "lon_deg": None, "lat_deg": None, "s_cross_m": None,
                "miss_m": None, "nearest_boat": None, "eps_m": self.eps_m}
@@ -268,30 +378,92 @@ class IntruderActor:
         return rec
 
     # ------------------------------------------------------------------ AIS out
-    def _broadcast(self) -> None:
+    def _fault_entry(self, it: _Intruder, fault: str, **fields) -> dict:
+        for e in it.ais_faults:
+            if e["fault"] == fault:
+                return e
+        e = {"fault": fault, **fields}
+        it.ais_faults.append(e)
+        if self.on_event is not None:
+            what = (f"AIS position spoofed {fields['jump_m']:g} m towards {fields['bearing_deg']:.0f} deg until "
+                    f"t={fields['end_s']:.2f} s" if fault == "jump" else "AIS stops (the track goes stale)")
+            self.on_event(f"intruder {it.spec.mmsi}: {what} (fault injection, t={fields['start_s']:.2f} s)")
+        return e
+
+    def _jump_unit(self, it: _Intruder) -> np.ndarray:
+        """Unit vector (local x east, y north) of the spoof: a fixed bearing, or away from S."""
+        if self.ais.jump_bearing_deg is not None:
+            b = math.radians(self.ais.jump_bearing_deg)
+            return np.array([math.sin(b), math.cos(b)])
+        s, d = self.boundary.project(it.x.reshape(1, 2))
+        foot = np.asarray(self.boundary.point_at(s), dtype=float).reshape(2)
+        away = it.x - foot
+        n = float(np.hypot(*away))
+        if n < 1e-3:
+            a = float(self._rng.uniform(0.0, 2 * math.pi))
+            return np.array([math.cos(a), math.sin(a)])
+        return away / n
+
+    def _ais_position(self, it: _Intruder, t_s: float) -> tuple[float, float] | None:
+        """(lon_deg, lat_deg) to broadcast for ``it`` at ``t_s``, or None (stale: nothing)."""
+        f = self.ais
+        if it.go_s is None or t_s < it.go_s:
+            return it.lon_deg, it.lat_deg
+        rel = t_s - it.go_s
+        if f.stale_at_s is not None and rel >= f.stale_at_s:
+            self._fault_entry(it, "stale", start_s=round(it.go_s + f.stale_at_s, 3))
+            return None
+        if f.jump_at_s is not None and f.jump_m > 0 and f.jump_at_s <= rel < f.jump_at_s + f.jump_duration_s:
+            if it.jump_unit is None:
+                it.jump_unit = self._jump_unit(it)
+            u = it.jump_unit
+            e = self._fault_entry(it, "jump", start_s=round(it.go_s + f.jump_at_s, 3),
+                                  end_s=round(it.go_s + f.jump_at_s + f.jump_duration_s, 3), jump_m=f.jump_m,
+                                  bearing_deg=round(math.degrees(math.atan2(u[0], u[1])) % 360.0, 2), reports=0)
+            e["reports"] += 1
+            x = it.x + f.jump_m * u
+            lon, lat = self.to_lonlat(x[0], x[1])
+            return float(lon), float(lat)
+        return it.lon_deg, it.lat_deg
+
+    def _broadcast(self, t_s: float | None = None) -> None:
         if self.send is None:
             return
+        t_s = self._t_s if t_s is None else t_s
         flags = (ml.AIS_FLAGS_POSITION_ACCURACY | ml.AIS_FLAGS_VALID_COG | ml.AIS_FLAGS_VALID_VELOCITY
                  | ml.AIS_FLAGS_VALID_NAME)
         for k, it in enumerate(self.intruders):
             if it.outcome is not None:
                 continue
+            pos = self._ais_position(it, t_s)
+            if pos is None:
+                continue
+            lon, lat = pos
+            it.ais_sent += 1
             cog = int(round(it.cog_deg * 100)) % 36000
             vel = int(min(max(round(it.speed_m_s * 100), 0), 65534))
             msg = ml.MAVLink_ais_vessel_message(
-                it.spec.mmsi, int(round(it.lat_deg * 1e7)), int(round(it.lon_deg * 1e7)), cog, cog, vel, 0,
+                it.spec.mmsi, int(round(lat * 1e7)), int(round(lon * 1e7)), cog, cog, vel, 0,
                 0, 0, 0, 0, 0, 0,                      # under way; type and dimensions unknown
                 b"", f"INTRUDER{k + 1}".encode(), 0, flags)
             self.send(self.codec.encode(msg))
 
-    def snapshot(self) -> dict[str, list[float]]:
-        return {str(it.spec.mmsi): [it.lon_deg, it.lat_deg] for it in self.intruders}
+    def snapshot(self, linger_s: float | None = None) -> dict[str, list[float]]:
+        """TRUE (lon, lat) per MMSI; with ``linger_s``, intruders decided longer ago than that are left out."""
+        return {str(it.spec.mmsi): [it.lon_deg, it.lat_deg] for it in self.intruders
+                if linger_s is None or it.decided_s is None or self._t_s - it.decided_s <= linger_s}
 
     def results(self) -> list[dict]:
         out = []
         for it in self.intruders:
-            out.append(it.outcome if it.outcome is not None else {
+            rec = dict(it.outcome) if it.outcome is not None else {
                 "mmsi": it.spec.mmsi, "attacker": it.spec.attacker, "outcome": None, "t_cross_s": None,
                 "lon_deg": None, "lat_deg": None, "s_cross_m": None, "miss_m": None, "nearest_boat": None,
-                "eps_m": self.eps_m})
+                "eps_m": self.eps_m}
+            rec["t_spawn_s"] = round(it.spawn_s, 3)
+            rec["t_go_s"] = None if it.go_s is None else round(it.go_s, 3)
+            rec["start_lon_deg"], rec["start_lat_deg"] = (float(a) for a in it.spec.start_lonlat)
+            rec["ais_sent"] = it.ais_sent
+            rec["ais_faults"] = [dict(e) for e in it.ais_faults]
+            out.append(rec)
         return out

@@ -11,6 +11,12 @@ with probability ``1 - (1 - loss_A) (1 - loss_B)`` and delayed by
 a downlink may deliver it twice (``duplicate``). Partitions cut given groups
 of links from one another during a time window. Every drop is counted.
 
+A window bound is a number (absolute simulated seconds) or ``AfterGo(x)``:
+``x`` simulated seconds after the intruders set off (the world tells the
+router when, ``RadioRouter.go_s``). Until then a relative bound is
+unknown: a window that starts relative is not active yet, one that ends
+relative stays open.
+
 ``RadioRouter`` is the sans-IO decision core (tested directly);
 ``RadioHub`` binds it to asyncio UDP endpoints on the world's clock.
 """
@@ -23,7 +29,67 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LinkFaults", "Partition", "RadioRouter", "RadioHub"]
+__all__ = ["AfterGo", "LinkFaults", "Partition", "RadioRouter", "RadioHub", "parse_bound", "resolve_bound",
+           "in_window", "window_ok"]
+
+
+@dataclass(frozen=True)
+class AfterGo:
+    """A time bound ``offset_s`` simulated seconds after the intruders set off (t_go_s)."""
+
+    offset_s: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.offset_s) and self.offset_s >= 0):
+            raise ValueError(f"a relative time bound must be >= 0 seconds (got +{self.offset_s!r})")
+
+    def __str__(self) -> str:
+        return f"+{self.offset_s:g}"
+
+
+def parse_bound(value) -> "float | AfterGo":
+    """A window bound from a number (absolute s) or a string: "12.5" absolute, "+15" after the go.
+
+    >>> parse_bound("+15"), parse_bound(3), parse_bound("7")
+    (AfterGo(offset_s=15.0), 3.0, 7.0)
+    """
+    if isinstance(value, AfterGo):
+        return value
+    if isinstance(value, bool):
+        raise ValueError(f"a time bound must be a number or '+N' (got {value!r})")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            if text.startswith("+"):
+                return AfterGo(float(text[1:]))
+            return float(text)
+        except ValueError:
+            pass
+    raise ValueError(f"a time bound must be a number of simulated seconds or '+N' (N s after the intruders "
+                     f"set off) (got {value!r})")
+
+
+def resolve_bound(bound, go_s: float | None) -> float:
+    """Absolute simulated seconds of a bound; an ``AfterGo`` before the go is known: +inf."""
+    if isinstance(bound, AfterGo):
+        return math.inf if go_s is None else go_s + bound.offset_s
+    return float(bound)
+
+
+def in_window(t_s: float, start, end, go_s: float | None = None) -> bool:
+    """``start <= t_s < end`` with either bound possibly relative to the go (see ``resolve_bound``)."""
+    return resolve_bound(start, go_s) <= t_s < resolve_bound(end, go_s)
+
+
+def window_ok(start, end) -> bool:
+    """False for a window that surely ends before it starts (bounds of the same kind only)."""
+    if isinstance(start, AfterGo) and isinstance(end, AfterGo):
+        return end.offset_s >= start.offset_s
+    if not isinstance(start, AfterGo) and not isinstance(end, AfterGo):
+        return float(end) >= float(start)
+    return True
 
 
 @dataclass(frozen=True)
@@ -31,15 +97,15 @@ class LinkFaults:
     """Faults of one link, applied on each hop through it (simulated seconds).
 
     ``start_s``/``end_s`` bound the window in which the faults are active
-    (default: always).
+    (default: always); either may be an ``AfterGo``.
     """
 
     loss: float = 0.0          # probability that a hop loses the datagram
     latency_s: float = 0.0     # fixed delay per hop
     jitter_s: float = 0.0      # extra delay per hop, uniform in [0, jitter_s]
     duplicate: float = 0.0     # probability that a downlink hop delivers twice
-    start_s: float = 0.0
-    end_s: float = math.inf
+    start_s: "float | AfterGo" = 0.0
+    end_s: "float | AfterGo" = math.inf
 
     def __post_init__(self):
         for name in ("loss", "duplicate"):
@@ -50,11 +116,11 @@ class LinkFaults:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"radio {name} must be >= 0 seconds (got {v!r})")
-        if not self.end_s >= self.start_s:
+        if not window_ok(self.start_s, self.end_s):
             raise ValueError(f"radio fault window ends ({self.end_s}) before it starts ({self.start_s})")
 
-    def active(self, t_s: float) -> bool:
-        return self.start_s <= t_s < self.end_s
+    def active(self, t_s: float, go_s: float | None = None) -> bool:
+        return in_window(t_s, self.start_s, self.end_s, go_s)
 
     @property
     def is_clean(self) -> bool:
@@ -74,8 +140,8 @@ class Partition:
     """
 
     groups: tuple[tuple[str, ...], ...]
-    start_s: float = 0.0
-    end_s: float = math.inf
+    start_s: "float | AfterGo" = 0.0
+    end_s: "float | AfterGo" = math.inf
 
     def __post_init__(self):
         object.__setattr__(self, "groups", tuple(tuple(g) for g in self.groups))
@@ -85,7 +151,7 @@ class Partition:
                 if name in seen:
                     raise ValueError(f"radio partition names link {name!r} in two groups")
                 seen.add(name)
-        if not self.end_s >= self.start_s:
+        if not window_ok(self.start_s, self.end_s):
             raise ValueError(f"radio partition window ends ({self.end_s}) before it starts ({self.start_s})")
 
     def _group(self, name: str) -> int:
@@ -94,8 +160,8 @@ class Partition:
                 return i
         return -1
 
-    def separates(self, a: str, b: str, t_s: float) -> bool:
-        return self.start_s <= t_s < self.end_s and self._group(a) != self._group(b)
+    def separates(self, a: str, b: str, t_s: float, go_s: float | None = None) -> bool:
+        return in_window(t_s, self.start_s, self.end_s, go_s) and self._group(a) != self._group(b)
 
 
 @dataclass
@@ -125,6 +191,9 @@ class RadioRouter:
     default : LinkFaults
     partitions : sequence of Partition
     seed : int
+
+    ``go_s`` (set by the world when the intruders set off) resolves window
+    bounds given as ``AfterGo``.
     """
 
     links: list[str]
@@ -144,6 +213,7 @@ class RadioRouter:
                 raise ValueError(f"radio partition names unknown links {bad} (links: {', '.join(self.links)})")
         self._rng = np.random.default_rng(self.seed)
         self.stats = {name: LinkStats() for name in self.links}
+        self.go_s: float | None = None
 
     def add_link(self, name: str) -> None:
         if name not in self.stats:
@@ -152,7 +222,7 @@ class RadioRouter:
 
     def _faults(self, name: str, t_s: float) -> LinkFaults:
         f = self.faults.get(name, self.default)
-        return f if f.active(t_s) else CLEAN
+        return f if f.active(t_s, self.go_s) else CLEAN
 
     def _hop(self, f: LinkFaults) -> float | None:
         """Delay of one hop, or None if the hop loses the datagram."""
@@ -172,7 +242,7 @@ class RadioRouter:
             if dst == src:
                 continue
             st = self.stats[dst]
-            if any(p.separates(src, dst, t_s) for p in self.partitions):
+            if any(p.separates(src, dst, t_s, self.go_s) for p in self.partitions):
                 st.partitioned += 1
                 continue
             if up is None:

@@ -32,7 +32,7 @@ from pathlib import Path
 from .autopilot import Autopilot, AutopilotConfig, AutopilotEndpoint
 from .clock import SimClock
 from .dynamics import BoatParams, BoatState, LocalTangentFrame
-from .radio import CLEAN, LinkFaults, Partition, RadioHub, RadioRouter
+from .radio import CLEAN, LinkFaults, Partition, RadioHub, RadioRouter, in_window, resolve_bound
 from .tlog import TlogWriter
 
 __all__ = ["BoatSpec", "IntruderSetup", "WorldConfig", "World"]
@@ -61,7 +61,7 @@ class BoatSpec:
     guided_timeout_s: float = 3.0
     offboard_loss_timeout_s: float = 1.0
     ekf_origin_auto: bool = True
-    link_cuts: tuple[tuple[float, float], ...] = ()   # autopilot link down in [t0, t1) simulated s
+    link_cuts: tuple[tuple, ...] = ()       # autopilot link down in [t0, t1) simulated s (a bound: float or AfterGo)
     team_peer: tuple[str, int] | None = None  # the daemon listens (udpin): the hub sends to it from team_port
 
 
@@ -78,6 +78,8 @@ class IntruderSetup:
     v_r_m_s: float
     eps_m: float
     knows: str = "radio"
+    ais: object = None                      # sitl_mock.intruder.AisFaults or None
+    respawn: object = None                  # sitl_mock.intruder.Respawn or None (soak)
 
 
 @dataclass
@@ -160,7 +162,7 @@ class World:
                 v_i_m_s=s.v_i_m_s, v_r_m_s=s.v_r_m_s, eps_m=s.eps_m, true_boats=self.true_positions,
                 boat_sysids={b.sysid: b.id for b in config.boats}, knows=s.knows,
                 send=lambda data: self.hub.submit("intruder", data), on_event=self._event_fn("intruders"),
-                t_max_s=math.inf)
+                t_max_s=math.inf, ais=s.ais, respawn=s.respawn)
         self._go_at_s: float | None = None
         self._trace = None
         self._next_trace_s = 0.0
@@ -229,7 +231,7 @@ class World:
 
         def link_up() -> bool:
             t = self.clock.now_s()
-            up = not any(t0 <= t < t1 for t0, t1 in cuts)
+            up = not any(in_window(t, t0, t1, self._go_at_s) for t0, t1 in cuts)
             if up != state["up"]:
                 state["up"] = up
                 self._event_fn(b.id)("autopilot link " + ("restored" if up else "CUT (fault injection)"))
@@ -287,6 +289,7 @@ class World:
                 why = ("immediately" if c.intruder_go == "immediate" else
                        "every boat is engaged" if engaged else f"waited {c.intruder_wait_max_s:g} s")
                 self._go_at_s = now + c.intruder_delay_s
+                self.router.go_s = self._go_at_s      # resolves fault windows given relative to the go
                 self.actor.t_max_s = self._go_at_s + c.t_max_s
                 self.log.info("t=%8.2f world: intruders set off at t=%.2f (%s)", now, self._go_at_s, why)
         return self._go_at_s is not None and now >= self._go_at_s
@@ -337,7 +340,11 @@ class World:
             boats[bid] = [round(lon, 8), round(lat, 8), round(vn, 3), round(ve, 3), ap.mode, ap.armed]
         rec = {"t_s": round(self.clock.now_s(), 3), "boats": boats, "intruders": {}}
         if self.actor is not None:
-            rec["intruders"] = {k: [round(v[0], 8), round(v[1], 8)] for k, v in self.actor.snapshot().items()}
+            # soak: only the intruders still out there (and those decided in the last 2 s), so a long run's
+            # trace does not grow with every intruder ever seen
+            linger = 2.0 if self.actor.respawn is not None else None
+            rec["intruders"] = {k: [round(v[0], 8), round(v[1], 8)]
+                                for k, v in self.actor.snapshot(linger).items()}
         return rec
 
     def results(self) -> dict:
@@ -352,7 +359,18 @@ class World:
         return {"t_s": round(self.clock.now_s(), 3),
                 "t_go_s": None if self._go_at_s is None else round(self._go_at_s, 3),
                 "intruders": self.actor.results() if self.actor is not None else [],
-                "radio": self.router.summary(), "boats": boats}
+                "radio": self.router.summary(), "boats": boats, "windows": self.fault_windows()}
+
+    def fault_windows(self) -> dict:
+        """Link cuts, partitions and per-link radio fault windows in absolute simulated seconds."""
+        def t(bound):                     # null: open-ended, or relative to a go not reached yet
+            v = resolve_bound(bound, self._go_at_s)
+            return round(v, 3) if math.isfinite(v) else None
+        cuts = {b.id: [[t(a), t(z)] for a, z in b.link_cuts] for b in self.config.boats if b.link_cuts}
+        parts = [{"groups": [list(g) for g in p.groups], "start_s": t(p.start_s), "end_s": t(p.end_s)}
+                 for p in self.config.partitions]
+        links = {name: [t(f.start_s), t(f.end_s)] for name, f in self.config.radio_links.items()}
+        return {"link_cut": cuts, "partition": parts, "radio_link": links}
 
     def write_results(self) -> None:
         path = self.config.results_path
