@@ -37,7 +37,7 @@ import numpy as np
 
 from .decision import Command, DecisionConfig, DecisionState, Fix, Inputs, Track, decide, law_functions
 from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
-                     Engagement, Heartbeat, mode_name)
+                     Engagement, Heartbeat)
 from .links import MavLink, mavlink2, parse_connection
 
 __all__ = ["Daemon", "DaemonSettings", "settings_from_team", "decision_config", "Clock",
