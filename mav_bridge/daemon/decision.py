@@ -21,7 +21,11 @@ What it does (DESIGN sec. 2-4):
    every boat computes the same plan) says which intruder each boat answers
    and its speed. Without one, the law's patrol
    posture: the static barrier c_i = (2i - 1) L / (2n) for the paper law, the
-   formation about L/2 for the certified law (sec. 3).
+   formation about L/2 for the certified law (sec. 3). A law that names target
+   points (certified: c_i* = k a(x) + (1 - k) b_i; ours for several intruders;
+   every patrol posture) is tracked by :func:`track_target`: feed-forward of the
+   target's motion plus a braking-limited pull, so a real hull stops at its
+   target instead of overshooting and turning round.
 4. Setpoint. u_i along S's tangent plus a cross-track term pulling the boat
    onto S, the whole vector capped at v_r, never past S's ends and never
    pointing out of R, converted from the local grid to TRUE north/east (meridian
