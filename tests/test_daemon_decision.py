@@ -379,3 +379,17 @@ def test_track_target_feeds_forward_the_target_speed(polar):
     assert u == pytest.approx(2.5) and hold is None
     u, hold = track_target(cfg, 300.0, 300.4, 0.0)
     assert hold == pytest.approx(300.4)
+
+
+def test_paper_law_through_decide_runs_toward_the_dangerous_side(polar):
+    """law = "paper" (eq. 7/17, boundary layer 1 m): a lone boat at the middle of S and an intruder
+    off towards P2 is sent along S toward P2 at v_r; mirrored, toward P1."""
+    frame, region, _ = polar
+    law = law_functions("paper", region, V_R, V_I, delta_m=1.0, dt_s=0.1)
+    cfg = _cfg(frame, region, law=law)
+    own = _fix(frame, region.boundary.point_at(500.0), 1.0)
+    d = decide(cfg, Inputs(1.0, own, {}, {5: _track(frame, region, 800.0, 200.0, 1.0, 5)}))
+    assert d.command.kind == "velocity" and d.command.u_m_s == pytest.approx(V_R)
+    d = decide(cfg, Inputs(1.0, own, {}, {5: _track(frame, region, 200.0, 200.0, 1.0, 5)}))
+    assert d.command.u_m_s == pytest.approx(-V_R)
+    assert math.isfinite(d.command.margin_m)
