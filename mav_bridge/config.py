@@ -145,6 +145,7 @@ class Mock:
     intruder_mmsi: int = 503000001      #: first MMSI; further intruders count up
     ground_station: str = ""            #: optional connection string for a GCS on the radio
     boat_start: tuple[tuple[float, float], ...] = ()       #: default: static-barrier points of S
+    faults: Path | None = None          #: the mock's faults file (absolute; given relative to the team file)
 
 
 @dataclass(frozen=True, eq=False)
@@ -417,6 +418,7 @@ _TABLES: dict[str, dict[str, _Field]] = {
                                 else "must be a 9-digit MMSI"),
         "ground_station": _Field("str", ""),
         "boat_start": _Field("any", None),
+        "faults": _Field("str", ""),
     },
 }
 
@@ -1124,6 +1126,15 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
         boats.append(boat)
 
     mock_raw = _read_table(doc.get("mock", {}), _TABLES["mock"], file=path, where="mock")
+    if mock_raw["faults"]:
+        fp = Path(mock_raw["faults"]).expanduser()
+        fp = (fp if fp.is_absolute() else path.parent / fp).resolve()
+        if not fp.is_file():
+            raise ConfigError(f"the mock's faults file {fp} does not exist (the path is relative to the team file)",
+                              file=path, key="mock.faults", value=mock_raw["faults"])
+        mock_raw["faults"] = fp
+    else:
+        mock_raw["faults"] = None
     if mock_raw["ground_station"]:
         problem = validate_connection(mock_raw["ground_station"])
         if problem:

@@ -303,3 +303,28 @@ def test_soak_respawns_until_t_max_and_exits_zero(team, tmp_path):
     assert str(recs[1]["mmsi"]) in set().union(*sets)
     assert any(str(recs[0]["mmsi"]) not in s and str(recs[1]["mmsi"]) in s for s in sets)
     assert "appears at" in p.stderr
+
+
+def test_team_file_mock_faults_key_is_resolved_checked_and_used_by_the_mock(team, tmp_path):
+    """[mock] faults = "faults.toml" (relative to the team file): load_team gives the absolute path, a missing
+    file is a ConfigError naming mock.faults, and `usv-intercept mock` without --faults uses it (its [ais]
+    stale_at_s = 0 shows in results.json)."""
+    from mav_bridge.config import load_team
+
+    text = team.read_text().replace("[mock]\n", '[mock]\nfaults = "knobs/faults.toml"\n')
+    team.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load_team(team)
+    assert "mock.faults" in str(exc.value) and "knobs/faults.toml" in str(exc.value)
+    (tmp_path / "knobs").mkdir()
+    (tmp_path / "knobs" / "faults.toml").write_text('intruder_go = "immediate"\ngps_lock_s = 0.0\n'
+                                                    '[ais]\nstale_at_s = 0.0\n')
+    assert load_team(team).mock.faults == (tmp_path / "knobs" / "faults.toml").resolve()
+    assert load_team(DEMO / "team.toml").mock.faults is None
+    res = tmp_path / "results.json"
+    p = subprocess.run([sys.executable, "-m", "mav_bridge", "mock", str(team), "--speedup", "50",
+                        "--exit-when-done", "--t-max", "3", "--results", str(res)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr[-2000:]
+    [rec] = json.loads(res.read_text())["intruders"]
+    assert [f["fault"] for f in rec["ais_faults"]] == ["stale"] and rec["outcome"] == "timeout"
