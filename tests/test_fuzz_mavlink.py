@@ -11,9 +11,9 @@ campaign calls). Here:
   the real mock autopilot over loopback UDP (clocks sped up 2x): no exception escapes, no
   frame hangs, no non-finite setpoint reaches the autopilot, counts of rejected frames per
   category; and the stream keeps its period (strict xfail while the bugs below stand);
-- one minimal reproducer per bug found (strict xfail: each turns into a failure, "XPASS
-  strict", once fixed, so the marker is removed with the fix). Descriptions in the report
-  of issue 9 (files /tmp/bugs-for-daemon.md, /tmp/bugs-for-mock.md at the time of writing).
+- one minimal reproducer per bug found: regression tests for those already fixed, strict xfail
+  for those still open (each turns into a failure, "XPASS strict", once fixed, so the marker
+  goes with the fix). Descriptions in the issue 9 report.
 
 Time bounds below are hang detectors (a frame that takes seconds is stuck), not benchmarks.
 """
@@ -144,7 +144,8 @@ def test_daemon_input_path_survives_the_quick_fuzz(daemon_result):
     assert r["setpoint_period"]["baseline"]["setpoints"] > 0      # it was streaming before the fuzz
 
 
-@pytest.mark.xfail(strict=True, reason="daemon bug D2 (an out-of-range latitude in a track or fix stops the "
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="daemon bug D2 (an out-of-range latitude in a track or fix stops the "
                                        "stream until it times out): issue 9 report")
 def test_daemon_keeps_its_setpoint_period_during_the_quick_fuzz(daemon_result):
     """DESIGN sec. 4 / STYLE (MAVProxy): a fault in one input does not stop the setpoint stream.
@@ -180,12 +181,11 @@ def _mock_autopilot(flavour="ardupilot"):
     return ap, clock, gcs
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="mock bug M1: a NaN velocity setpoint makes the boat state NaN and update() raise")
 def test_mock_survives_a_nan_velocity_setpoint():
     """A setpoint with vx = NaN (a valid MAVLink float) must not poison the boat: ArduPilot
-    rejects non-finite targets. Here update() raises in _send_global_position (int(NaN)), which in
-    World.step ends the whole mock world."""
+    rejects non-finite targets. Found by this fuzz (fuzz_mock seed 3): update() raised in
+    _send_global_position (int(NaN)), which in World.step ended the whole mock world; fixed in
+    e6d128b (non-finite setpoints dropped)."""
     ap, clock, gcs = _mock_autopilot()
     ap.receive(gcs.encode(mavlink2.MAVLink_set_position_target_global_int_message(
         0, 1, 1, 5, 0x0DC7, 0, 0, 0, math.nan, 0.0, 0.0, 0, 0, 0, 0, 0)))
@@ -194,12 +194,11 @@ def test_mock_survives_a_nan_velocity_setpoint():
     assert math.isfinite(ap.state.north_m) and math.isfinite(ap.state.heading_rad)
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="mock bug M2: a COMMAND_LONG with an infinite parameter raises in receive()")
 @pytest.mark.parametrize("command,params", [(176, (math.inf, 15.0)), (176, (1.0, math.inf)),
                                             (512, (math.inf, 0.0)), (511, (math.inf, 1e5))])
 def test_mock_answers_a_command_with_an_infinite_parameter(command, params):
-    """int(float('inf')) raises: the mock must answer (COMMAND_ACK DENIED/UNSUPPORTED), not crash."""
+    """int(float('inf')) raises: the mock must answer (a COMMAND_ACK), not crash. Found by this fuzz
+    (fuzz_mock 30,000 frames, seed 1: OverflowError in _cmd_set_mode); fixed in e6d128b."""
     ap, clock, gcs = _mock_autopilot()
     out = ap.receive(gcs.encode(mavlink2.MAVLink_command_long_message(1, 1, command, 0, *params, 0, 0, 0, 0, 0)))
     acks = [m for d in out for m in _decode_fresh(d) if m.get_type() == "COMMAND_ACK"]
@@ -243,7 +242,8 @@ def test_one_short_datagram_does_not_swallow_the_next_datagrams():
     assert len(got) == 20, f"{len(got)} of 20 valid datagrams decoded after one 3-byte datagram"
 
 
-@pytest.mark.xfail(strict=True, reason="daemon bug D2: an AIS track with |lat| > 90 deg makes every decision "
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="daemon bug D2: an AIS track with |lat| > 90 deg makes every decision "
                                        "step raise (pyproj) until the track times out: no setpoints meanwhile")
 def test_an_out_of_range_ais_latitude_does_not_stop_the_setpoint_stream():
     """AIS_VESSEL.lat is an int32 in degE7, so 91 deg (AIS 'not available') or 214 deg is a valid

@@ -217,7 +217,8 @@ def test_third_party_setpoints_commands_and_positions_are_refused_and_replays_to
     asyncio.run(asyncio.wait_for(_team_world(body), 120))
 
 
-@pytest.mark.xfail(strict=True, reason="the daemon accepts AIS_VESSEL unsigned (or wrongly signed) on a signed "
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="the daemon accepts AIS_VESSEL unsigned (or wrongly signed) on a signed "
                                        "team link by design (app.py _TEAM_UNSIGNED_OK): a third party can "
                                        "inject an intruder; see the issue 9 report")
 def test_third_party_ais_tracks_are_refused_on_a_signed_team_link():
@@ -302,7 +303,8 @@ def _far_future_forgery(sysid, compid, link_id):
     return _pack_v2(0, payload, seq=1, src=(sysid, compid), crc_extra=cls.crc_extra, incompat=1, signature=sig)
 
 
-@pytest.mark.xfail(strict=True, reason="pymavlink's check_signature records the stream timestamp before it "
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="pymavlink's check_signature records the stream timestamp before it "
                                        "checks the signature: one forged packet locks out the genuine stream "
                                        "(daemon links.py and mock mav.py both use it as is)")
 @pytest.mark.parametrize("receiver", ["daemon", "mock"])
