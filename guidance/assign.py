@@ -64,12 +64,28 @@ velocity (``team_velocity``).
     with E_j reduced by k h_j, h_j the distance of intruder j to S: what the
     group closes while that intruder rushes straight at S; ``lookahead``): a small
     dynamic programme over the contiguous split of the sorted boats
-    (O(m n^2) per split family), for three families of split points:
-    "held" (the previous plan's splits: targets then move at most
-    k |da/dt| <= V_R and the boats keep up), "voronoi" (midpoints between
-    neighbouring threat points: g_j = 0) and "proportional" (t_j = L times
-    the share of boats before it). Ties: smaller max, then smaller sum of
-    B_j, then the family order above, then the smaller left group.
+    (O(m n^2) per split family). Split families (``splits``):
+
+    * "proportional" (default): t_j = L times the share of boats before it,
+      so every group guards L / n per boat and its sub-segment certificate
+      is the single-intruder eps* = (1 - k) L / (2 n); the DP picks the group
+      sizes, which places the splits between neighbouring threat points to
+      the nearest multiple of L / n (the g_j term pushes them there). The
+      splits move only when the sizes change, so between re-plans every
+      target moves at most k |da/dt| <= V_R and the boats keep up: the
+      formation error does not grow.
+    * "voronoi": midpoints between neighbouring threat points (g_j = 0, the
+      smallest static bound) -- but the splits then move with the intruders,
+      the targets move faster than V_R and the boats lag.
+    * "best": the smaller bound of the two, and of the previous plan's splits.
+
+    Measured (``usv-intercept study multi``, 100 seeds, straight S, the
+    paper's speeds, m in {2, 3}, n in {5, 8}, 7 attackers): "proportional"
+    captured at least as many intruders as "best" in all 28 configurations,
+    e.g. 0.72 against 0.54 for "spread" with m = 2, n = 8: the static bound
+    B_j is conservative (its g_j term assumes no other group covers the
+    stretch) and does not see the lag. Ties: smaller max, then smaller sum
+    of B_j, then the smaller left group.
 
     Hysteresis: the previous plan (same set of answered intruders) is kept
     unless the best plan's certificate is lower by more than
@@ -112,10 +128,13 @@ __all__ = [
     "team_velocity_batch",
     "boat_velocity",
     "RULES",
+    "SPLITS",
 ]
 
 #: assignment rules by name
 RULES = ("paper22", "ours")
+#: split-point families of ``assign_ours`` (see the module notes)
+SPLITS = ("proportional", "voronoi", "best")
 
 _TIE_M = 1e-9         # metres: equal distances / certificates within this are ties
 
@@ -446,7 +465,8 @@ def _pair_index(n, s, e):
     return s * (n + 1) - s * (s + 1) // 2 + (e - s - 1)
 
 
-def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead=True):
+def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead=True,
+               splits="proportional"):
     B, n = C.shape
     m = X.shape[1]
     L = region.boundary.length_m
@@ -522,13 +542,20 @@ def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead
         families.append(((L * s_idx / n)[None, None, :], (L * e_idx / n)[None, None, :]))
         best = None
         held_cost = None
+        nf = len(families)
         for fam, (lo, hi) in enumerate(families):
+            is_held = fam == 0 and nf == 3
+            kind = "held" if is_held else ("voronoi" if fam == nf - 2 else "proportional")
+            if not is_held and splits != "best" and kind != splits:
+                continue
             cost, T = _costs(Cr, A, lo, hi, k, curv, reach)
             cost = np.where(np.isnan(cost), np.inf, cost)
             lo = np.broadcast_to(lo, (R, q, P))
             hi = np.broadcast_to(hi, (R, q, P))
-            if fam == 0 and len(families) == 3:
+            if is_held:
                 held_cost = (cost, T, lo, hi)
+                if splits != "best":
+                    continue            # only the hysteresis below looks at the held plan
             val, tot, ends = _dp(cost, n)
             cand = (val, tot, ends, cost, T, lo, hi)
             if best is None:
@@ -592,7 +619,7 @@ def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead
 
 def _hysteresis(region, n, k, hysteresis_m):
     if hysteresis_m is None:
-        return 0.05 * (1.0 - k) * region.boundary.length_m / (2.0 * n) + 1e-6
+        return 0.25 * (1.0 - k) * region.boundary.length_m / (2.0 * n) + 1e-6
     h = float(hysteresis_m)
     if not (math.isfinite(h) and h >= 0):
         raise GuidanceError(f"hysteresis_m: must be finite and >= 0, got {hysteresis_m!r}")
@@ -600,16 +627,25 @@ def _hysteresis(region, n, k, hysteresis_m):
 
 
 def assign_ours_batch(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
-                      previous=None, hysteresis_m=None, lookahead=True) -> Assignment:
+                      previous=None, hysteresis_m=None, lookahead=True,
+                      splits="proportional") -> Assignment:
     """``assign_ours`` for B scenarios: c (B, n), intruder_xy (B, m, 2), live (B, m)."""
     k = _k(v_r, v_i)
+    _check_splits(splits)
     C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=True)
     h = _hysteresis(region, C.shape[1], k, hysteresis_m)
-    return _ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h, lookahead)
+    return _ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h, lookahead,
+                      splits)
+
+
+def _check_splits(splits):
+    if splits not in SPLITS:
+        raise GuidanceError(f"splits: unknown {splits!r} (choose from {', '.join(SPLITS)})")
 
 
 def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
-                previous=None, hysteresis_m=None, lookahead=True) -> Assignment:
+                previous=None, hysteresis_m=None, lookahead=True,
+                splits="proportional") -> Assignment:
     """Our assignment: contiguous groups on threat-point stretches (module notes).
 
     Parameters
@@ -629,11 +665,16 @@ def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
         What this function returned at the last step (for the hysteresis).
     hysteresis_m : float, optional
         Keep the previous plan unless the best one's certificate is lower by
-        more than this (metres). Default 5 % of (1 - k) L / (2 n).
+        more than this (metres). Default 25 % of (1 - k) L / (2 n): jitter of a
+        track then does not flip between two near-equal plans (measured: it
+        costs no captures).
     lookahead : bool
         Plan with each group's formation error E_j reduced by k h_j (h_j:
         intruder j's distance to S), what the group closes while intruder j
         rushes straight at S; ``bound_m`` never uses it. Default True.
+    splits : {"proportional", "voronoi", "best"}
+        Split-point family the plan may use (module notes). Default
+        "proportional": measured best (it keeps the stretches still).
 
     Returns
     -------
@@ -654,8 +695,9 @@ def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
     k = _k(v_r, v_i)
     C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=False)
     h = _hysteresis(region, C.shape[1], k, hysteresis_m)
+    _check_splits(splits)
     return _ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h,
-                      lookahead).row(0)
+                      lookahead, splits).row(0)
 
 
 # -- velocities ---------------------------------------------------------------------------

@@ -115,7 +115,7 @@ def _boats_start(region, n, boats_start, v_r, v_i, rule, B):
 def simulate_multi_batch(region, *, seeds, v_r, v_i, n, m, rule, attacker, attacker_params=None,
                          intruder_start=None, boats_start="static", eps_m=0.0, dt_s=0.05,
                          t_max_s=200.0, delta_m=0.0, min_spacing_m=0.0, hysteresis_m=None,
-                         record=False, progress=None) -> MultiResult:
+                         ours_splits="proportional", record=False, progress=None) -> MultiResult:
     """Simulate B scenarios (one per seed) of n boats against m intruders, vectorised.
 
     Parameters
@@ -147,6 +147,8 @@ def simulate_multi_batch(region, *, seeds, v_r, v_i, n, m, rule, attacker, attac
         Paper-law boundary layer; minimum spacing of the order constraint.
     hysteresis_m : float, optional
         Ours: see ``assign_ours``.
+    ours_splits : {"proportional", "voronoi", "best"}
+        Ours: the split-point family (``assign_ours(splits=...)``).
     record : bool
         Keep the trajectories (memory: T * B * (n + 2 m) floats).
     progress : callable, optional
@@ -206,7 +208,7 @@ def simulate_multi_batch(region, *, seeds, v_r, v_i, n, m, rule, attacker, attac
         t = step * float(dt_s)
         if rule == "ours":
             asg = assign_ours_batch(region, C, X, v_r, v_i, live=live, previous=prev,
-                                    hysteresis_m=hysteresis_m)
+                                    hysteresis_m=hysteresis_m, splits=ours_splits)
             prev = asg
         else:
             asg = assign_paper22_batch(region, C, X, live=live)

@@ -165,8 +165,9 @@ def test_hysteresis_keeps_the_plan_under_small_changes():
     changed = 0
     prev = a
     rng = np.random.default_rng(3)
+    X0 = X.copy()
     for _ in range(50):
-        X = X + rng.normal(0, 0.05, X.shape)
+        X = X0 + rng.normal(0, 0.05, X.shape)            # track jitter around a fixed state
         b = assign_ours(STRAIGHT, c, X, 3.0, 4.2, previous=prev)
         changed += int(b.group_size.tolist() != prev.group_size.tolist())
         prev = b
