@@ -45,7 +45,7 @@ velocity (``team_velocity``).
 
         c* = k a_j + (1 - k) b_r,   b_r = t_{j-1} + (2 r - 1) (t_j - t_{j-1}) / (2 n_j).
 
-    For a point P of stretch j and ANY intruder j' this gives (DESIGN sec. 3
+    For a point P of stretch j and ANY answered intruder j' this gives (DESIGN sec. 3
     algebra, |c(P) - a_j'| <= alpha(x_j', P))
 
         beta(P) - k alpha(x_j', P) <= B_j,
@@ -57,7 +57,7 @@ velocity (``team_velocity``).
     non-decreasing along S, so its max over a stretch is at an end);
     E_j = max over the group of |c_i - c_i*| is the group's formation
     error; curv is the curvature term of ``certificate`` (0 on a straight S).
-    So the whole team's escape margin against every intruder at once is at
+    So the whole team's escape margin against every answered intruder at once is at
     most max_j B_j: that is the plan's certificate, ``bound_m``.
 
     The plan (group sizes and split points) minimises max_j B_j (planning
