@@ -99,7 +99,7 @@ def test_relative_link_cut_drops_both_ways_only_from_t_go_plus_offset():
     """The intruders set off at t_go (3 s after the start); the cut 'b1@+2-+4' must silence the autopilot
     link both ways in [t_go + 2, t_go + 4) and nowhere else. Downlink: GLOBAL_POSITION_INT carries its
     simulated send time; uplink: the endpoint's drop counter, read with the simulated time."""
-    cfg = _world(link_cuts=((AfterGo(2.0), AfterGo(4.0)),), delay_s=3.0)
+    cfg = _world(link_cuts=((AfterGo(2.0), AfterGo(4.0)),), delay_s=3.0, speedup=5.0)   # the cut: 0.4 s wall
     with BackgroundWorld(cfg) as bw:
         port = bw.autopilot_port("b1")
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
