@@ -10,7 +10,7 @@ campaign calls). Here:
 - 10,000 frames into the daemon's two input paths while its real loop streams setpoints to
   the real mock autopilot over loopback UDP (clocks sped up 2x): no exception escapes, no
   frame hangs, no non-finite setpoint reaches the autopilot, counts of rejected frames per
-  category; and the stream keeps its period (strict xfail while the bugs below stand);
+  category; and the stream keeps its period;
 - one minimal reproducer per bug found: regression tests for those already fixed, strict xfail
   for those still open (each turns into a failure, "XPASS strict", once fixed, so the marker
   goes with the fix). Descriptions in the issue 9 report.
@@ -144,12 +144,10 @@ def test_daemon_input_path_survives_the_quick_fuzz(daemon_result):
     assert r["setpoint_period"]["baseline"]["setpoints"] > 0      # it was streaming before the fuzz
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="daemon bug D2 (an out-of-range latitude in a track or fix stops the "
-                                       "stream until it times out): issue 9 report")
 def test_daemon_keeps_its_setpoint_period_during_the_quick_fuzz(daemon_result):
     """DESIGN sec. 4 / STYLE (MAVProxy): a fault in one input does not stop the setpoint stream.
-    During the fuzz the autopilot keeps getting setpoints at the configured period: the median
+    During the fuzz the autopilot keeps getting setpoints at the configured period (before the
+    daemon checked position ranges on arrival it got 3 in 12.8 s, 2 in 100 s in the full run): the median
     interval is the period, at least 60 % of the periods have their setpoint (the rest is what a busy
     machine costs the loop), the autopilot's
     guided timeout never fires, and the daemon caught no exception on its way."""
@@ -243,15 +241,12 @@ def test_one_short_datagram_does_not_swallow_the_next_datagrams():
     assert len(got) == 20, f"{len(got)} of 20 valid datagrams decoded after one 3-byte datagram"
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="daemon bug D2: an AIS track with |lat| > 90 deg makes every decision "
-                                       "step raise (pyproj) until the track times out: no setpoints meanwhile")
 def test_an_out_of_range_ais_latitude_does_not_stop_the_setpoint_stream():
     """AIS_VESSEL.lat is an int32 in degE7, so 91 deg (AIS 'not available') or 214 deg is a valid
-    packet. The daemon stores it and every control tick fails ("decision step failed: not
-    commanding") for track_timeout_s (5 s): longer than ArduPilot's guided timeout (3 s), so the
-    boat stops. AIS is accepted unsigned on a signed team link, so anyone on the radio can do it.
-    Measured through the real loop: 20 such packets over the fuzz window."""
+    packet. Found by this fuzz: the daemon stored it and every control tick failed ("decision step
+    failed: not commanding", pyproj: invalid latitude) for track_timeout_s (5 s), longer than
+    ArduPilot's guided timeout (3 s): the boat stopped (10k quick fuzz: 139 such ticks, 3 setpoints
+    in 12.8 s). Measured through the real loop: 20 such packets over the fuzz window."""
     src = mavlink2.MAVLink(None, 250, 1)
     bad = src.ais_vessel_encode(503000099, 910000000, 1513000000, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, b"", b"",
                                 0, 0x7F).pack(src)

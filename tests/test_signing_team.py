@@ -10,16 +10,16 @@ unsigned and signed with a wrong key:
 - setpoints and commands (disarm, HOLD) for boat 1, and a forged team-mate position for boat 2:
   boat 1's daemon refuses them at the signature check (its team link's ``parse_errors`` counts
   them), keeps b2 where b2 really is, and its autopilot stays armed in GUIDED;
-- AIS tracks (an intruder that is not there): must be refused too (strict xfail: the daemon
-  accepts AIS_VESSEL unsigned on a signed team link by design, see the report);
+- AIS tracks (an intruder that is not there): refused too (the daemon used to accept
+  AIS_VESSEL unsigned on a signed team link);
 - replays: after b2's daemon stops, the third party re-sends b2's signed traffic it recorded;
   boat 1 refuses every replayed packet (old timestamp) and b2 leaves its ranking.
 
 On the autopilot link (sans-IO mock autopilot with the key, the daemon's own link class signing):
 a replayed signed setpoint and one recorded more than a minute before the stream opened are
-refused and counted. Last, the pymavlink signature check's order (strict xfail): one forged
-packet with a bad signature and a far-future timestamp locks a signed receiver out of the
-genuine stream.
+refused and counted. Last, the pymavlink signature check's order: one forged packet with a bad
+signature and a far-future timestamp must not lock a signed receiver out of the genuine stream
+(the daemon's links check the signature first; the mock's codec not yet: strict xfail).
 """
 
 import asyncio
@@ -180,7 +180,7 @@ def test_third_party_setpoints_commands_and_positions_are_refused_and_replays_to
                 for data in frames.values():
                     third.send(data)
                     sent += 1
-            await asyncio.sleep(0.01)
+                await asyncio.sleep(0.002)          # paced: no socket buffer overflows on loopback
         await _sleep_sim(1.0)
         refused = d1.team.parse_errors - errors0
         lon, lat = d1.mates[2].lon_deg, d1.mates[2].lat_deg
@@ -204,8 +204,10 @@ def test_third_party_setpoints_commands_and_positions_are_refused_and_replays_to
         mates0, errors1 = d1.stats.mates_in, d1.team.parse_errors
         t_mate = d1.mates[2].t_s
         replayed = recorded[-40:]
-        for data in replayed:
+        for i, data in enumerate(replayed):
             third.send(data)
+            if i % 8 == 7:
+                await asyncio.sleep(0.002)
         await _sleep_sim(1.0)
         print(f"replayed {len(replayed)} signed packets of b2: b1 refused {d1.team.parse_errors - errors1}, "
               f"took {d1.stats.mates_in - mates0} positions")
@@ -217,13 +219,10 @@ def test_third_party_setpoints_commands_and_positions_are_refused_and_replays_to
     asyncio.run(asyncio.wait_for(_team_world(body), 120))
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="the daemon accepts AIS_VESSEL unsigned (or wrongly signed) on a signed "
-                                       "team link by design (app.py _TEAM_UNSIGNED_OK): a third party can "
-                                       "inject an intruder; see the issue 9 report")
 def test_third_party_ais_tracks_are_refused_on_a_signed_team_link():
     """An intruder track from someone without the key must not drive the team (the issue's
-    requirement): here it becomes boat 1's target."""
+    requirement). Before the daemon's AIS policy changed (AIS_VESSEL was accepted unsigned and
+    wrongly signed on a signed team link) it became boat 1's target."""
     async def body(world, daemons, tasks, third, team):
         assert await _until(lambda: _ready(world, daemons, third)), "team did not engage"
         d1 = daemons["b1"]
@@ -303,11 +302,13 @@ def _far_future_forgery(sysid, compid, link_id):
     return _pack_v2(0, payload, seq=1, src=(sysid, compid), crc_extra=cls.crc_extra, incompat=1, signature=sig)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="pymavlink's check_signature records the stream timestamp before it "
-                                       "checks the signature: one forged packet locks out the genuine stream "
-                                       "(daemon links.py and mock mav.py both use it as is)")
-@pytest.mark.parametrize("receiver", ["daemon", "mock"])
+@pytest.mark.parametrize("receiver", [
+    "daemon",
+    pytest.param("mock", marks=pytest.mark.xfail(
+        strict=True, raises=AssertionError,
+        reason="sitl_mock/mav.py Codec uses pymavlink's check_signature, which records the stream timestamp "
+               "before it checks the signature: one forged packet locks the genuine stream out")),
+])
 def test_one_forged_far_future_timestamp_does_not_lock_out_the_genuine_stream(receiver):
     """MAVLink spec (message signing): a link's timestamp is never updated from a badly signed
     packet; the C library checks the signature first (mavlink_signature_check). Here one forged
