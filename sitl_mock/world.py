@@ -164,6 +164,7 @@ class World:
                 send=lambda data: self.hub.submit("intruder", data), on_event=self._event_fn("intruders"),
                 t_max_s=math.inf, ais=s.ais, respawn=s.respawn)
         self._go_at_s: float | None = None
+        self._partition_on: dict[int, bool] = {}
         self._trace = None
         self._next_trace_s = 0.0
         self._started = False
@@ -272,6 +273,13 @@ class World:
                 if link_up is not None:
                     link_up()          # logs link transitions even when nothing is sent
                 ep.send_all(out)
+        for i, p in enumerate(self.config.partitions):      # log partition transitions (fault injection)
+            on = in_window(now, p.start_s, p.end_s, self._go_at_s)
+            if on != self._partition_on.get(i, False):
+                self._partition_on[i] = on
+                groups = " / ".join(",".join(g) for g in p.groups)
+                self._event_fn("radio")(f"partition {groups} / (the rest): "
+                                       + ("ACTIVE (fault injection)" if on else "ended"))
         if self.actor is not None:
             decided = self.actor.update(now, dt_s, moving=self._intruders_go(now), since_s=self._go_at_s)
             if decided:

@@ -98,9 +98,12 @@ def test_router_partition_relative_to_the_go_is_inactive_until_the_go_is_known()
 def test_relative_link_cut_drops_both_ways_only_from_t_go_plus_offset():
     """The intruders set off at t_go (3 s after the start); the cut 'b1@+2-+4' must silence the autopilot
     link both ways in [t_go + 2, t_go + 4) and nowhere else. Downlink: GLOBAL_POSITION_INT carries its
-    simulated send time; uplink: the endpoint's drop counter, read with the simulated time."""
+    simulated send time; uplink: the endpoint's drop counter, read with the simulated time. The partition
+    'intruder@+2-+4' in the same run keeps the intruder's AIS off the rest of the radio in that window."""
     cfg = _world(link_cuts=((AfterGo(2.0), AfterGo(4.0)),), delay_s=3.0, speedup=5.0)   # the cut: 0.4 s wall
+    cfg.partitions = (Partition([["intruder"]], AfterGo(2.0), AfterGo(4.0)),)
     with BackgroundWorld(cfg) as bw:
+        heard = _ais_probe(bw)
         port = bw.autopilot_port("b1")
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.settimeout(0.01)
@@ -136,6 +139,13 @@ def test_relative_link_cut_drops_both_ways_only_from_t_go_plus_offset():
     after = [d for t, d in drops if t >= b + 0.5]
     assert before == 0 and after and after[0] > 0 and after[-1] == after[0]
     assert res["boats"]["b1"]["link_cut_dropped"] == after[-1]
+    # the relative partition: AIS reaches the other links before and after the window, never in it
+    ais_t = [t for t, *_ in heard]
+    assert any(t < a for t in ais_t) and any(t >= b for t in ais_t)
+    assert not [t for t in ais_t if a <= t < b]
+    assert res["radio"]["probe"]["partitioned"] >= 3
+    assert res["windows"]["partition"] == [{"groups": [["intruder"]], "start_s": pytest.approx(a, abs=1e-3),
+                                            "end_s": pytest.approx(b, abs=1e-3)}]
 
 
 # ---------------------------------------------------------------------------- AIS faults
