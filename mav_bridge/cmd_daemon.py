@@ -7,6 +7,7 @@ line), then runs :class:`mav_bridge.daemon.app.Daemon` until SIGINT/SIGTERM.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import sys
 
@@ -22,6 +23,9 @@ def add_arguments(parser, command: str) -> None:
                         help="connect, read, compute and log the setpoints without sending any setpoint or command")
     parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                         help="stderr log level (one structured line per event)")
+    parser.add_argument("--accept-unsigned-ais", action="store_true",
+                        help="with a signing key: also take unsigned AIS_VESSEL on the team link (an AIS gateway "
+                             "that cannot sign; anyone on the radio could then inject an intruder)")
     parser.add_argument("--clock-scale", type=float, default=1.0, metavar="X",
                         help="simulation only: run every rate and timeout X times faster (match the mock's --speedup)")
 
@@ -49,6 +53,6 @@ def run(args) -> int:
         raise UsageError(f"--boat {args.boat!r}: not in {args.team_config} (boats: {', '.join(boats)})")
     boat = boats[args.boat]
     setup_logging(args.log_level)
-    daemon = Daemon(settings_from_team(team, boat), decision_config(team, boat),
-                    clock_scale=args.clock_scale, dry_run=args.dry_run)
+    settings = dataclasses.replace(settings_from_team(team, boat), accept_unsigned_ais=args.accept_unsigned_ais)
+    daemon = Daemon(settings, decision_config(team, boat), clock_scale=args.clock_scale, dry_run=args.dry_run)
     return asyncio.run(daemon.run())

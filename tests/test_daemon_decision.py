@@ -393,3 +393,21 @@ def test_paper_law_through_decide_runs_toward_the_dangerous_side(polar):
     d = decide(cfg, Inputs(1.0, own, {}, {5: _track(frame, region, 200.0, 200.0, 1.0, 5)}))
     assert d.command.u_m_s == pytest.approx(-V_R)
     assert math.isfinite(d.command.margin_m)
+
+
+def test_a_track_or_mate_that_cannot_be_placed_is_ignored_not_fatal(polar):
+    """A track with |lat| > 90 (AIS "not available" is 91 deg) or a mate at an impossible place must
+    not make the decision step raise: that input is skipped, the rest is used."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, u=V_R)
+    b = region.boundary
+    own = _fix(frame, b.point_at(100.0), 1.0)
+    good = _track(frame, region, 600.0, 200.0, 1.0, 7)
+    bad = Track(8, 15.0, 91.0, 0.0, 0.0, 1.0)
+    mates = {2: Fix(15.0, 95.0, 0.0, 0.0, 1.0), 3: _fix(frame, b.point_at(900.0), 1.0)}
+    d = decide(cfg, Inputs(1.0, own, mates, {8: bad, 7: good}))
+    assert d.command.target_mmsi == 7 and d.command.n_boats == 2 and d.command.kind == "velocity"
+    d = decide(cfg, Inputs(1.0, own, mates, {8: bad}))
+    assert d.command.posture == "patrol"
+    d = decide(cfg, Inputs(1.0, Fix(15.0, 91.0, 0.0, 0.0, 1.0), {}, {}))
+    assert d.command.kind == "none"

@@ -9,11 +9,13 @@ wall-clock durations (except the 2 s exit bound the issue states for SIGTERM).
 
 Two runs keep the suite short:
 
-* ``intercept``: signed links, engage = auto, a greedy intruder; the TRUE miss
-  (from the mock) stays within the certificate that applies plus a stated
-  overhead for hull dynamics and latency; an unsigned forged setpoint is
-  refused by the mock while the daemons' signed stream is accepted.
-* ``faults``: no intruder (patrol); boat b1's autopilot link is cut for 5 s
+* ``intercept``: engage = auto, a greedy intruder; the TRUE miss (from the
+  mock) stays within the certificate that applies plus a stated overhead for
+  hull dynamics and latency.
+* ``faults``: signed links, no intruder (patrol; the mock's AIS actor does not
+  sign, and a signed daemon refuses unsigned tracks); an unsigned forged
+  setpoint is refused by the mock while the signed stream is accepted; boat
+  b1's autopilot link is cut for 5 s
   while it is under way (the autopilot's guided timeout stops it; the daemon
   recovers); the operator switches b2 to HOLD (b2's daemon stops within
   0.2 s simulated and says so, the others go on); b3's daemon is killed
@@ -39,6 +41,7 @@ import pytest
 
 from guidance.certified import certificate, certified_patrol_targets, certified_targets
 from mav_bridge.config import load_team
+from mav_bridge.daemon.links import signing_timestamp
 from sitl_mock.dynamics import BoatParams
 from sitl_mock.harness import BackgroundWorld
 from sitl_mock.intruder import IntruderSpec
@@ -255,13 +258,12 @@ def run_factory(tmp_path):
         r.close()
 
 
-def test_team_intercepts_within_certificate_with_signed_links(run_factory):
+def test_team_intercepts_within_certificate(run_factory):
     """3 boats patrol the formation about L/2; a greedy intruder starts 400 m out over the middle.
-    TRUE miss <= certificate + formation error at detection + OVERHEAD_M. With signing on, a forged
-    unsigned setpoint is refused by the mock while the daemons' signed stream is accepted."""
+    TRUE miss (from the mock) <= certificate + formation error at detection + OVERHEAD_M."""
     nominal = Region([[0, 0], [L_M, 0], [L_M, DEPTH_M], [0, DEPTH_M]], [[0, 0], [L_M, 0]])
     start_s = [float(v) for v in certified_patrol_targets(nominal, 3, V_R, V_I)]
-    r = run_factory(speedup=5.0, signing=True, boat_s_m=start_s, intruder_lonlat=_ll(L_M / 2, 400.0))
+    r = run_factory(speedup=5.0, signing=False, boat_s_m=start_s, intruder_lonlat=_ll(L_M / 2, 400.0))
     region = r.site.region
     bound = certificate(region, 3, V_R, V_I)
     x0 = np.array([float(v) for v in r.site.frame.to_local(*_ll(L_M / 2, 400.0))])
@@ -269,18 +271,6 @@ def test_team_intercepts_within_certificate_with_signed_links(run_factory):
     # engage auto: all three armed in GUIDED and accepting setpoints
     assert r.wait_until(lambda: all(r.ap(b)[:2] == ("GUIDED", True) and r.ap(b)[2]["setpoints_accepted"] > 10
                                     for b in ("b1", "b2", "b3")), 60.0)
-    # forged unsigned setpoint (right ids, no signature) to b2's autopilot
-    _, _, before = r.ap("b2")
-    forger = mav2.MAVLink(None, srcSystem=2, srcComponent=191)
-    pkt = forger.set_position_target_global_int_encode(0, 2, 1, 5, 0x0DC7, 0, 0, 0, -5.0, 0, 0, 0, 0, 0, 0,
-                                                       0).pack(forger)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        for _ in range(20):
-            sock.sendto(pkt, ("127.0.0.1", r.world.autopilot_port("b2")))
-    r.wait_sim(r.now() + 3.0)
-    _, _, after = r.ap("b2")
-    assert after["refused_unsigned"] - before["refused_unsigned"] >= 20
-    assert after["setpoints_accepted"] > before["setpoints_accepted"] + 5
     # the intruder is decided
     assert r.wait_until(lambda: r.world.call(lambda w: w.actor.done), 200.0)
     res = r.world.call(lambda w: w.actor.results())[0]
@@ -309,17 +299,18 @@ def _speeds(trace, bid, t0, t1):
     return [math.hypot(r["boats"][bid][2], r["boats"][bid][3]) for r in trace if t0 <= r["t_s"] < t1]
 
 
-def test_link_cut_override_lost_boat_and_sigterm(run_factory):
-    """No intruder (patrol). b1 travels to its patrol point; its autopilot link is cut for 5 s:
+def test_link_cut_override_lost_boat_signing_and_sigterm(run_factory):
+    """Signed links (every boat and autopilot holds the team key), no intruder (patrol). b1 travels to its patrol point; its autopilot link is cut for 5 s:
     the autopilot's guided timeout slows it, the daemon recovers when the link returns. The operator
     switches b2 to HOLD: its daemon stops within 0.2 s (simulated) and says so, and never re-engages.
-    b3's daemon is killed: b1 and b2 re-rank (n = 2) and b1 re-forms. SIGTERM: exit 0 within 2 s,
-    b1 (engaged by itself) is switched to HOLD."""
+    b3's daemon is killed: b1 and b2 re-rank (n = 2) and b1 re-forms. An unsigned forged setpoint
+    is refused by b1's autopilot while the daemon's signed stream is accepted. SIGTERM: exit 0
+    within 2 s, b1 (engaged by itself) is switched to HOLD."""
     speedup = 1.5
     nominal = Region([[0, 0], [L_M, 0], [L_M, DEPTH_M], [0, DEPTH_M]], [[0, 0], [L_M, 0]])
     form3 = certified_patrol_targets(nominal, 3, V_R, V_I)
     form2 = certified_patrol_targets(nominal, 2, V_R, V_I)
-    r = run_factory(speedup=speedup, signing=False, boat_s_m=[120.0, float(form3[1]), float(form3[2])])
+    r = run_factory(speedup=speedup, signing=True, boat_s_m=[120.0, float(form3[1]), float(form3[2])])
     snaps = []
 
     def sample_until(t_s):
@@ -343,6 +334,8 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
     # operator override on b2: a ground station on the autopilot's other telemetry channel sends
     # DO_SET_MODE HOLD (handed to the mock autopilot's sans-IO core, so the daemon's UDP peer is kept)
     gcs = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
+    gcs.signing.secret_key, gcs.signing.sign_outgoing = r.key, True      # the operator's GCS has the key
+    gcs.signing.timestamp = signing_timestamp()
     cmd = gcs.command_long_encode(2, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0).pack(gcs)
     t_cmd = r.world.call(lambda w: (w.autopilots["b2"].receive(cmd), w.clock.now_s())[1])
     sample_until(t_kill)
@@ -350,6 +343,16 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
     # b1 re-forms for n = 2: wait (bounded) until it holds still near its new point
     r.wait_until(lambda: abs(r.true_s()["b1"] - float(form2[0])) < 3.0 and r.true_speed("b1") < 0.3, 90.0)
     sample_until(r.now() + 0.5)
+    # signing: 20 forged unsigned setpoints (right ids, no signature) to b1's autopilot
+    _, _, before = r.ap("b1")
+    forger = mav2.MAVLink(None, srcSystem=1, srcComponent=191)
+    pkt = forger.set_position_target_global_int_encode(0, 1, 1, 5, 0x0DC7, 0, 0, 0, -5.0, 0, 0, 0, 0, 0, 0,
+                                                       0).pack(forger)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for _ in range(20):
+            sock.sendto(pkt, ("127.0.0.1", r.world.autopilot_port("b1")))
+    r.wait_sim(r.now() + 2.0)
+    _, _, after_forgery = r.ap("b1")
     s_true = r.true_s()
     gcs_msgs = r.gcs_messages()
     texts = [m.text for m in gcs_msgs if m.get_type() == "STATUSTEXT"]
@@ -401,6 +404,10 @@ def test_link_cut_override_lost_boat_and_sigterm(run_factory):
     assert any(t.startswith("b1: rank 1/2") and "lost 3" in t for t in texts)
     assert any(t.startswith("b2: rank 2/2") and "lost 3" in t for t in texts)
     assert abs(s_true["b1"] - float(form2[0])) < 3.0
+
+    # signing: the forgeries were refused, the daemon's signed stream accepted
+    assert after_forgery["refused_unsigned"] - before["refused_unsigned"] >= 20
+    assert after_forgery["setpoints_accepted"] > before["setpoints_accepted"] + 5
 
     # SIGTERM
     assert rcs == {"b1": 0, "b2": 0}

@@ -355,3 +355,35 @@ def test_tcp_link_reconnects_when_the_peer_comes_back():
         server.close()
         await server.wait_closed()
     asyncio.run(asyncio.wait_for(body(), 30))
+
+
+def test_a_forged_far_future_timestamp_does_not_lock_out_the_signed_stream():
+    """The signature is checked before the stream's timestamp moves (MAVLink signing spec): a packet
+    with a bad signature and timestamp 2^48 - 1 is refused and the genuine stream goes on. With
+    pymavlink's own check the forged timestamp was recorded first and every genuine packet after it
+    was refused as old. Replays stay refused."""
+    key = bytes(range(32))
+    got = []
+    rx = MavLink(parse_connection("udpout:127.0.0.1:9"), 1, 191, on_message=lambda m, _l: got.append(m))
+    rx.setup_signing(key, link_id=0)
+    tx = mavlink2.MAVLink(None, 1, 1)
+    tx.signing.secret_key, tx.signing.sign_outgoing = key, True
+    tx.signing.timestamp = __import__("mav_bridge.daemon.links", fromlist=["x"]).signing_timestamp()
+
+    def pkt():
+        return bytes(tx.global_position_int_encode(0, -338300000, 1513000000, 0, 0, 0, 0, 0, 0).pack(tx))
+
+    first = pkt()
+    rx.feed(first, datagram=True)
+    assert len(got) == 1
+    forged = bytearray(pkt())
+    forged[-12:-6] = ((1 << 48) - 1).to_bytes(6, "little")       # same stream, far future, signature now wrong
+    rx.feed(bytes(forged), datagram=True)
+    assert len(got) == 1 and rx.parse_errors == 1
+    rx.feed(pkt(), datagram=True)
+    assert len(got) == 2                                          # not locked out
+    rx.feed(first, datagram=True)                                 # a replay is still refused
+    assert len(got) == 2 and rx.parse_errors == 2
+    unsigned = mavlink2.MAVLink(None, 1, 1)
+    rx.feed(bytes(unsigned.heartbeat_encode(11, 3, 0, 15, 4).pack(unsigned)), datagram=True)
+    assert len(got) == 2 and rx.parse_errors == 3

@@ -53,8 +53,15 @@ COMP_AUTOPILOT = 1
 COMP_ONBOARD = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER      # 191
 MSG_GLOBAL_POSITION_INT = 33
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-#: message ids accepted unsigned on a signed team link
-_TEAM_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_AIS_VESSEL, mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
+#: message ids accepted unsigned on a signed link (a SiK radio injects RADIO_STATUS unsigned)
+_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
+
+
+def _valid_latlon_e7(lat_e7: int, lon_e7: int) -> bool:
+    """A position report we can use: |lat| <= 90, |lon| <= 180, and not exactly (0, 0) (what a
+    receiver without a fix sends; AIS uses 91 / 181 deg for "not available")."""
+    return -900_000_000 <= lat_e7 <= 900_000_000 and -1_800_000_000 <= lon_e7 <= 1_800_000_000 \
+        and not (lat_e7 == 0 and lon_e7 == 0)
 
 
 class EventFormatter(logging.Formatter):
@@ -116,6 +123,9 @@ class DaemonSettings:
     #: honour it) so an operator's mode switch is seen within 1/rate; 0 = leave the autopilot's 1 Hz
     heartbeat_request_hz: float = 20.0
     signing_key: bytes | None = None
+    #: with a key, also take AIS_VESSEL unsigned on the team link (an AIS gateway that cannot
+    #: sign). Off by default: anyone on the radio could then inject an intruder.
+    accept_unsigned_ais: bool = False
 
 
 #: phase lock of the streamer onto the position stream: tick this fraction of a period after a fix,
@@ -168,6 +178,7 @@ class Stats:
     positions_sent: int = 0
     suppressed_stale: int = 0
     proof_of_life_sent: int = 0          # PX4, not engaged: zero-velocity setpoints
+    inputs_rejected: int = 0             # position / AIS reports out of range (ignored)
     fixes_in: int = 0
     mates_in: int = 0
     tracks_in: int = 0
@@ -179,7 +190,7 @@ class Stats:
     def summary(self) -> dict:
         out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoints_sent", "positions_sent",
                                              "proof_of_life_sent", "suppressed_stale", "fixes_in", "mates_in",
-                                             "tracks_in")}
+                                             "tracks_in", "inputs_rejected")}
         if self.latency_s:
             lat = sorted(self.latency_s)
             out["latency_median_ms"] = 1e3 * statistics.median(lat)
@@ -239,6 +250,7 @@ class Daemon:
         self._hb_times: deque = deque(maxlen=8)
         self._fix_times: deque = deque(maxlen=8)
         self._last_work_s = 0.0
+        self._rejected_logged: dict[str, float] = {}
         self._running = False
         self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
 
@@ -261,6 +273,9 @@ class Daemon:
             return
         now = self.clock.now()
         if t == "GLOBAL_POSITION_INT":
+            if not _valid_latlon_e7(msg.lat, msg.lon):
+                self._reject("position", f"own GLOBAL_POSITION_INT lat {msg.lat} lon {msg.lon} (degE7)")
+                return
             self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now)
             self._own_raw = msg
             self._own_rx_wall = time.perf_counter()
@@ -297,13 +312,28 @@ class Daemon:
                     self.event("team", f"ignoring position from system {src}: not in the team file",
                                logging.WARNING, src=src)
                 return
+            if not _valid_latlon_e7(msg.lat, msg.lon):
+                self._reject("mate", f"team-mate {src} GLOBAL_POSITION_INT lat {msg.lat} lon {msg.lon} (degE7)")
+                return
             self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, self.clock.now())
             self.stats.mates_in += 1
 
+    def _reject(self, kind: str, text: str) -> None:
+        """Count an unusable input; log it at most once per 10 s per kind."""
+        self.stats.inputs_rejected += 1
+        now = self.clock.now()
+        if now - self._rejected_logged.get(kind, -1e18) >= 10.0:
+            self._rejected_logged[kind] = now
+            self.event("rejected", f"ignored {text}", logging.WARNING, kind=kind,
+                       total=self.stats.inputs_rejected)
+
     def _on_ais(self, msg) -> None:
+        if not _valid_latlon_e7(msg.lat, msg.lon):
+            self._reject("ais", f"AIS_VESSEL {msg.MMSI} lat {msg.lat} lon {msg.lon} (degE7)")
+            return
         flags = int(msg.flags)
         speed = msg.velocity * 0.01 if (flags & mavlink2.AIS_FLAGS_VALID_VELOCITY) else 0.0
-        if not flags & mavlink2.AIS_FLAGS_VALID_COG:
+        if not flags & mavlink2.AIS_FLAGS_VALID_COG or msg.COG >= 36000:
             speed = 0.0
         cog = math.radians(msg.COG * 0.01)
         self.tracks[int(msg.MMSI)] = Track(int(msg.MMSI), msg.lon * 1e-7, msg.lat * 1e-7,
@@ -540,13 +570,11 @@ class Daemon:
         self.team = MavLink(parse_connection(self.s.team_link, key="boat.team_link"), self.s.sysid, COMP_ONBOARD,
                             name="team", on_message=self._on_team)
         if self.s.signing_key is not None:
-            # Autopilot link: everything signed (a SiK radio's RADIO_STATUS is injected unsigned).
-            # Team link: team-mates' positions must be signed; AIS_VESSEL may come unsigned, as AIS
-            # itself is unauthenticated radio (a signature would only say which node relayed it).
-            self.ap.setup_signing(self.s.signing_key, link_id=0,
-                                  accept_unsigned=lambda mid: mid == mavlink2.MAVLINK_MSG_ID_RADIO_STATUS)
-            self.team.setup_signing(self.s.signing_key, link_id=1,
-                                    accept_unsigned=lambda mid: mid in _TEAM_UNSIGNED_OK)
+            # Everything signed on both links, RADIO_STATUS excepted (a SiK radio injects it). The
+            # AIS gateway of the team signs its AIS_VESSEL with the team key, unless told otherwise.
+            team_ok = _UNSIGNED_OK | ({mavlink2.MAVLINK_MSG_ID_AIS_VESSEL} if self.s.accept_unsigned_ais else set())
+            self.ap.setup_signing(self.s.signing_key, link_id=0, accept_unsigned=lambda mid: mid in _UNSIGNED_OK)
+            self.team.setup_signing(self.s.signing_key, link_id=1, accept_unsigned=lambda mid: mid in team_ok)
         try:
             await self.ap.open()
             await self.team.open()

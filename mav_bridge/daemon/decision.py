@@ -204,6 +204,15 @@ def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig) -> np.nda
     return xy
 
 
+def _try_dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig):
+    """``_dead_reckon``, or None when the report cannot be placed in the frame (out of range)."""
+    try:
+        xy = _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg)
+    except (ValueError, RuntimeError, ArithmeticError):    # pyproj ProjError is a RuntimeError
+        return None
+    return xy if bool(np.all(np.isfinite(xy))) else None
+
+
 def rank_boats(boundary, own_sysid: int, positions_xy: Mapping[int, np.ndarray]):
     """Rank the fresh boats along S.
 
@@ -358,15 +367,21 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
             events.append(Event("failsafe", f"own position stale ({age}): not commanding", 4))
         state = replace(prev, own_fresh=False, posture="stale")
         return Decision(Command("none"), state, tuple(events))
+    b = cfg.region.boundary
+    p = _try_dead_reckon(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s, now - own.t_s, cfg)
+    if p is None:
+        if prev.own_fresh:
+            events.append(Event("failsafe", f"own position unusable ({own.lat_deg}, {own.lon_deg}): "
+                                "not commanding", 4))
+        return Decision(Command("none"), replace(prev, own_fresh=False, posture="stale"), tuple(events))
     if not prev.own_fresh:
         events.append(Event("position", "own position OK"))
-
-    b = cfg.region.boundary
-    p = _dead_reckon(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s, now - own.t_s, cfg)
     positions = {cfg.own_sysid: p}
     for sysid, m in inputs.mates.items():
         if sysid != cfg.own_sysid and now - m.t_s <= cfg.mate_timeout_s:
-            positions[sysid] = _dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s, cfg)
+            xy = _try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s, cfg)
+            if xy is not None:
+                positions[sysid] = xy
     order, c, rank = rank_boats(b, cfg.own_sysid, positions)
     n = len(order)
     if order != prev.ranked:
@@ -380,13 +395,18 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         events.append(Event("rank", " ".join(parts)))
     neighbours = (order[rank - 1] if rank > 0 else None, order[rank + 1] if rank + 1 < n else None)
 
-    fresh = sorted((mmsi, t) for mmsi, t in inputs.tracks.items() if now - t.t_s <= cfg.track_timeout_s)
+    fresh, placed = [], []
+    for mmsi, t in sorted(inputs.tracks.items()):
+        if now - t.t_s <= cfg.track_timeout_s:
+            xy = _try_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg)
+            if xy is not None:                 # a track that cannot be placed is ignored, not fatal
+                fresh.append((mmsi, t))
+                placed.append(xy)
     margin_m = worst_s = math.nan
     target = None
     plan = None
     if fresh:
-        xs = np.array([_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg)
-                       for _, t in fresh])
+        xs = np.array(placed)
         ids = np.array([mmsi for mmsi, _ in fresh], dtype=np.int64)
         cr = float(c[rank])
         hold_s = None

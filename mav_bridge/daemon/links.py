@@ -23,6 +23,8 @@ never raises into the caller (the setpoint stream must not stop).
 from __future__ import annotations
 
 import asyncio
+import hashlib
+import hmac
 import logging
 import os
 import socket
@@ -40,6 +42,8 @@ log = logging.getLogger("mav_bridge.daemon.links")
 
 #: MAVLink signing epoch: 2015-01-01 00:00:00 UTC; the timestamp unit is 10 us
 _SIGNING_EPOCH_S = 1420070400
+#: a new signed stream may start at most this far (10 us units: one minute) behind our timestamp
+_NEW_STREAM_WINDOW = 60 * 100_000
 
 
 def signing_timestamp(unix_s: float | None = None) -> int:
@@ -174,6 +178,38 @@ class MavLink:
         s.timestamp = signing_timestamp()
         if accept_unsigned is not None:
             s.allow_unsigned_callback = lambda _mav, msg_id: bool(accept_unsigned(msg_id))
+        # our own check replaces pymavlink's, which records a stream's timestamp BEFORE it checks
+        # the signature: one forged packet with a far-future timestamp would then lock the genuine
+        # stream out ("old timestamp"). The MAVLink signing spec checks the signature first.
+        self.mav.check_signature = self._check_signature
+
+    def _check_signature(self, msgbuf, src_system: int, src_component: int) -> bool:
+        """MAVLink 2 signature check: signature first, then the stream's timestamp.
+
+        Signature = first 6 bytes of SHA-256(key + packet up to and including the
+        timestamp). A stream is (link id, system, component); its timestamps must
+        increase; a stream not seen before is accepted if its timestamp is at most
+        one minute behind ours. Only a good packet moves any timestamp.
+        """
+        s = self.mav.signing
+        buf = bytes(msgbuf)
+        if len(buf) < 13 + 12 or s.secret_key is None:
+            return False
+        digest = hashlib.sha256(s.secret_key + buf[:-6]).digest()[:6]
+        if not hmac.compare_digest(digest, buf[-6:]):
+            return False
+        link_id = buf[-13]
+        ts = int.from_bytes(buf[-12:-6], "little")
+        stream = (link_id, src_system, src_component)
+        last = s.stream_timestamps.get(stream)
+        if last is not None:
+            if ts <= last:
+                return False                      # replayed or reordered
+        elif ts + _NEW_STREAM_WINDOW < s.timestamp:
+            return False                          # a new stream recorded more than a minute ago
+        s.stream_timestamps[stream] = ts
+        s.timestamp = max(s.timestamp, ts)
+        return True
 
     # -- receive ------------------------------------------------------------------
     def _reset_parser(self) -> None:
