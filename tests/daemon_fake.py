@@ -24,7 +24,8 @@ HOLD = 4
 
 class FakeAutopilot(asyncio.DatagramProtocol):
     def __init__(self, sysid: int, lon_deg: float, lat_deg: float, *, flavour: str = "ardupilot",
-                 key: bytes | None = None, scale: float = 1.0, armed: bool = False, custom_mode: int = HOLD):
+                 key: bytes | None = None, scale: float = 1.0, armed: bool = False, custom_mode: int = HOLD,
+                 pos_period_s: float = 0.1):
         self.sysid = sysid
         self.flavour = flavour
         self.scale = scale
@@ -46,6 +47,7 @@ class FakeAutopilot(asyncio.DatagramProtocol):
         self.rejected = 0                   # packets refused (bad signature, unsigned) or bad bytes
         self.send_position = True
         self.hb_period_s = 1.0
+        self.pos_period_s = pos_period_s
         self.mode_changes: list = []        # (sim_t, custom_mode, by)
         self._last_sp_t = -1e9
         self._target = None                 # position target (lon, lat)
@@ -121,6 +123,8 @@ class FakeAutopilot(asyncio.DatagramProtocol):
             elif m.command == 511:
                 if int(m.param1) == 0 and m.param2 > 0:
                     self.hb_period_s = m.param2 * 1e-6
+                elif int(m.param1) == 33 and m.param2 > 0:
+                    self.pos_period_s = m.param2 * 1e-6
             self.send(self.mav.command_ack_encode(m.command, result))
 
     def _recent_stream(self) -> bool:
@@ -165,7 +169,7 @@ class FakeAutopilot(asyncio.DatagramProtocol):
                 self.send(self.mav.global_position_int_encode(
                     int(self.now() * 1000) & 0xFFFFFFFF, int(round(self.lat * 1e7)), int(round(self.lon * 1e7)),
                     0, 0, int(round(self.vn * 100)), int(round(self.ve * 100)), 0, 0))
-            await self.sleep(0.1)
+            await self.sleep(self.pos_period_s)
 
     async def _physics(self):
         dt = 0.02

@@ -172,6 +172,17 @@ def test_own_position_stale_sends_nothing_then_recovers(team):
     _run(body())
 
 
+def test_a_slow_position_stream_is_asked_for_10_hz(team):
+    """An autopilot that sends GLOBAL_POSITION_INT at 2 Hz (ArduPilot's SRn_POSITION defaults are a
+    few Hz) is asked for 10 Hz with SET_MESSAGE_INTERVAL; the fake then obeys."""
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True, ap_kw={"pos_period_s": 0.5})
+        assert await _until(lambda: any(c.command == 511 and int(c.param1) == 33 for _, c in ap.commands), 10.0)
+        assert await _until(lambda: ap.pos_period_s == pytest.approx(0.1), 2.0)
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())
+
+
 def test_garbage_bytes_do_not_stop_the_setpoint_stream(team):
     """A bad byte stream on the autopilot link is counted and ignored; setpoints keep flowing."""
     async def body():

@@ -415,7 +415,11 @@ class Daemon:
             hb = self.heartbeat
             if hb is None or now - hb.t_s > self.s.heartbeat_timeout_s:
                 continue
-            if self._last_fix_rx_s is None or now - self._last_fix_rx_s > 2.0:
+            fixes = list(self._fix_times)
+            fix_period = (fixes[-1] - fixes[0]) / (len(fixes) - 1) if len(fixes) >= 4 else None
+            if self._last_fix_rx_s is None or now - self._last_fix_rx_s > 2.0 or (
+                    fix_period is not None and fix_period > 0.15):
+                # missing, or slower than 10 Hz (ArduPilot's SRn_POSITION default is a few Hz)
                 self._command(MAV_CMD_SET_MESSAGE_INTERVAL, float(MSG_GLOBAL_POSITION_INT), 100_000.0)
                 self.event("streams", "asked the autopilot for GLOBAL_POSITION_INT at 10 Hz", logging.INFO)
             times = list(self._hb_times)
