@@ -26,7 +26,6 @@ import asyncio
 import dataclasses
 import math
 import pathlib
-import socket
 
 import pytest
 
@@ -101,12 +100,6 @@ async def _until(cond, wall_timeout_s=20.0):
 
 async def _sleep_sim(s):
     await asyncio.sleep(s / SCALE)
-
-
-def _free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def _team_world(run_body):
