@@ -309,11 +309,17 @@ def team_size_certified(region, eps_m, v_r, v_i, *, n_max=100_000):
     room = eps_m - curv
     if room <= 0:
         return None
+    # certificate(n) = (1 - k) L / (2 n) + curv, and curv does not depend on n: solve for n,
+    # then correct the float rounding of the ceiling by at most a step either way
     n = max(1, math.ceil((1.0 - k) * L / (2.0 * room)))
-    while n > 1 and certificate(region, n - 1, v_r, v_i) <= eps_m:
+    if n > n_max:
+        return None
+
+    def bound(m):
+        return (1.0 - k) * L / (2.0 * m) + curv
+
+    if n > 1 and bound(n - 1) <= eps_m:
         n -= 1
-    while certificate(region, n, v_r, v_i) > eps_m:
+    if bound(n) > eps_m:
         n += 1
-        if n > n_max:
-            return None
-    return n
+    return n if n <= n_max else None

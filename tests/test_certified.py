@@ -156,3 +156,16 @@ def test_bad_inputs_are_named():
         certificate(BOX, 0, 3.0, 4.2)
     with pytest.raises(GuidanceError, match="dt"):
         certified_law(BOX, [50.0], [50.0, 50.0], 3.0, 4.2, dt=0.0)
+
+
+def test_team_size_certified_is_immediate_and_none_for_a_hopeless_eps():
+    """A tiny eps needs more boats than n_max: None at once (it used to count down from 1e300)."""
+    from guidance import Boundary, Region
+    from guidance.certified import certificate, team_size_certified
+
+    b = Boundary([[0, 0], [100, 0]])
+    r = Region([[0, 0], [100, 0], [100, 80], [0, 80]], b)
+    assert team_size_certified(r, 1e-300, 3.0, 4.2) is None
+    for eps in (0.5, 2.857142857142857, 3.0, 14.3):
+        n = team_size_certified(r, eps, 3.0, 4.2)
+        assert certificate(r, n, 3.0, 4.2) <= eps < (certificate(r, n - 1, 3.0, 4.2) if n > 1 else float("inf"))
