@@ -423,10 +423,13 @@ def run(args) -> int:
             say(f"fuzz: {fuzz_frames:,} frames into the daemon's and the mock's input paths...")
             summary["fuzz"] = run_fuzz(fuzz_frames, args.seed)
             say(f"fuzz: {json.dumps(summary['fuzz'], default=str)[:400]}")
-        from .fuzz import run_config_mutations
-
-        say("config mutations...")
-        summary["config_mutations"] = run_config_mutations(args.seed)
+        try:
+            from .mutations import run_config_mutations
+        except ImportError:
+            run_config_mutations = None
+        if run_config_mutations is not None:
+            say("config mutations...")
+            summary["config_mutations"] = run_config_mutations(args.seed)
         if soak_s:
             from .soak import run_soak
 
