@@ -11,6 +11,7 @@ count messages refused by signing.
 from __future__ import annotations
 
 import hashlib
+import hmac
 import time
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -19,6 +20,8 @@ __all__ = ["mavlink2", "Codec", "signing_key", "SIGNING_EPOCH_S"]
 
 #: MAVLink signing timestamps count 10 us units since 2015-01-01 UTC
 SIGNING_EPOCH_S = 1420070400
+#: a stream not seen before may start at most this far (10 us units: one minute) behind our timestamp
+_NEW_STREAM_WINDOW = 60 * 100_000
 
 _IFLAG_SIGNED = 0x01
 
@@ -90,6 +93,36 @@ class Codec:
             s.timestamp = int((time.time() - SIGNING_EPOCH_S) * 100_000)
             allowed = frozenset(allow_unsigned)
             s.allow_unsigned_callback = lambda _mav, msg_id: msg_id in allowed
+            # pymavlink's own check records the stream's timestamp BEFORE it checks the HMAC, so
+            # one forged packet with a far-future timestamp locks the genuine stream out
+            self.mav.check_signature = self._check_signature
+
+    def _check_signature(self, msgbuf, src_system: int, src_component: int) -> bool:
+        """MAVLink 2 signature check in the spec's order: the HMAC first, then the timestamp.
+
+        Signature = first 6 bytes of SHA-256(key + packet up to and including the
+        timestamp). A stream is (link id, system, component); its timestamps must
+        increase; a new stream may start at most one minute behind our timestamp.
+        Only a correctly signed packet moves a stream's (or our) timestamp.
+        """
+        s = self.mav.signing
+        buf = bytes(msgbuf)
+        if s.secret_key is None or len(buf) < 10 + 2 + 13:
+            return False
+        digest = hashlib.sha256(s.secret_key + buf[:-6]).digest()[:6]
+        if not hmac.compare_digest(digest, buf[-6:]):
+            return False
+        stream = (buf[-13], src_system, src_component)
+        ts = int.from_bytes(buf[-12:-6], "little")
+        last = s.stream_timestamps.get(stream)
+        if last is not None:
+            if ts <= last:
+                return False                  # replayed or reordered
+        elif ts + _NEW_STREAM_WINDOW < s.timestamp:
+            return False                      # a new stream starting more than a minute ago
+        s.stream_timestamps[stream] = ts
+        s.timestamp = max(s.timestamp, ts)
+        return True
 
     @property
     def sysid(self) -> int:

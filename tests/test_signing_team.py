@@ -19,7 +19,7 @@ On the autopilot link (sans-IO mock autopilot with the key, the daemon's own lin
 a replayed signed setpoint and one recorded more than a minute before the stream opened are
 refused and counted. Last, the pymavlink signature check's order: one forged packet with a bad
 signature and a far-future timestamp must not lock a signed receiver out of the genuine stream
-(the daemon's links check the signature first; the mock's codec not yet: strict xfail).
+(the daemon's links and the mock's codec both check the signature first).
 """
 
 import asyncio
@@ -287,20 +287,24 @@ def test_autopilot_refuses_replayed_and_stale_signed_packets():
     assert ap.counters["setpoints_accepted"] == acc + 1 and ap.counters["refused_unsigned"] >= 1
 
 
-def _far_future_forgery(sysid, compid, link_id):
-    """A HEARTBEAT 'signed' with garbage: right stream (link, system, component), timestamp 2^48 - 1."""
-    cls = mavlink2.MAVLink_heartbeat_message
-    payload = cls(11, 3, 129, 15, 4, 3).pack(mavlink2.MAVLink(None, sysid, compid))[10:-2]
+def _far_future_forgery(sysid, compid, link_id, *, setpoint=False):
+    """A HEARTBEAT (or a velocity setpoint) 'signed' with garbage: right stream (link, system,
+    component), timestamp 2^48 - 1. The mock autopilot takes HEARTBEAT unsigned (a GCS), so the
+    forgery it must refuse is a setpoint."""
+    if setpoint:
+        cls = mavlink2.MAVLink_set_position_target_global_int_message
+        msg = cls(0, 1, 1, 5, 0x0DC7, 0, 0, 0, 9.0, 0.0, 0, 0, 0, 0, 0, 0)
+    else:
+        cls = mavlink2.MAVLink_heartbeat_message
+        msg = cls(11, 3, 129, 15, 4, 3)
+    payload = msg.pack(mavlink2.MAVLink(None, sysid, compid))[10:-2]
     sig = bytes([link_id]) + ((1 << 48) - 1).to_bytes(6, "little") + bytes(6)
-    return _pack_v2(0, payload, seq=1, src=(sysid, compid), crc_extra=cls.crc_extra, incompat=1, signature=sig)
+    return _pack_v2(cls.id, payload, seq=1, src=(sysid, compid), crc_extra=cls.crc_extra, incompat=1, signature=sig)
 
 
 @pytest.mark.parametrize("receiver", [
     "daemon",
-    pytest.param("mock", marks=pytest.mark.xfail(
-        strict=True, raises=AssertionError,
-        reason="sitl_mock/mav.py Codec uses pymavlink's check_signature, which records the stream timestamp "
-               "before it checks the signature: one forged packet locks the genuine stream out")),
+    "mock",
 ])
 def test_one_forged_far_future_timestamp_does_not_lock_out_the_genuine_stream(receiver):
     """MAVLink spec (message signing): a link's timestamp is never updated from a badly signed
@@ -323,7 +327,7 @@ def test_one_forged_far_future_timestamp_does_not_lock_out_the_genuine_stream(re
         feed = lambda d: got.extend(ap.codec.decode(d))
         make = lambda: genuine.set_position_target_global_int_encode(0, 1, 1, 5, 0x0DC7, 0, 0, 0, 1.0, 0.0, 0, 0, 0,
                                                                      0, 0, 0).pack(genuine)
-        forged = _far_future_forgery(1, 191, 0)
+        forged = _far_future_forgery(1, 191, 0, setpoint=True)
     feed(make())
     assert len(got) == 1
     feed(forged)
