@@ -14,7 +14,11 @@ fed the boats' arc lengths on S, from one of two sources:
     the mock's TRUE boat positions (the best-informed adversary).
 
 Every ``ais_period_s`` (0.5 s: 2 Hz) each live intruder is broadcast on the
-radio as AIS_VESSEL from system id 250, component 1.
+radio as AIS_VESSEL from system id 250, component 1. When the team link is
+signed (the boats share one signing key: the daemons sign their team link with
+their boat's key) the actor signs AIS_VESSEL with that key, as the team's AIS
+gateway would, so a signed simulation needs no ``--accept-unsigned-ais``
+(:func:`team_signing_key`).
 
 When an intruder reaches S (its step touches or crosses the line) the actor
 records the outcome from the TRUE boat positions, never from what the boats
@@ -53,10 +57,35 @@ from guidance.attackers import make_attacker
 from .dynamics import LocalTangentFrame
 from .mav import Codec, mavlink2 as ml
 
-__all__ = ["IntruderSpec", "IntruderActor", "AIS_SYSID", "AisFaults", "Respawn", "sample_spawn"]
+__all__ = ["IntruderSpec", "IntruderActor", "AIS_SYSID", "AisFaults", "Respawn", "sample_spawn",
+           "team_signing_key", "AIS_LINK_ID"]
 
 AIS_SYSID = 250
 AIS_COMPID = 1
+#: signing link id of the AIS gateway's stream (the daemons sign their team link as link 1)
+AIS_LINK_ID = 1
+
+
+def team_signing_key(keys) -> bytes | None:
+    """The team link's signing key from the boats' keys, or None (AIS sent unsigned).
+
+    The daemon signs its team link with its own boat's key, so the team link is
+    signed exactly when every boat has a key, and only one key can verify on
+    every boat: the team key is that key when all boats share it. Mixed (some
+    boats unsigned) or different keys: None.
+
+    Examples
+    --------
+    >>> team_signing_key([bytes(32), bytes(32)]) == bytes(32)
+    True
+    >>> team_signing_key([bytes(32), None]) is None
+    True
+    """
+    ks = list(keys)
+    if not ks or any(k is None for k in ks):
+        return None
+    distinct = {bytes(k) for k in ks}
+    return distinct.pop() if len(distinct) == 1 else None
 
 
 @dataclass
@@ -174,12 +203,15 @@ class IntruderActor:
         Policy step (simulated seconds).
     ais : AisFaults or None
     respawn : Respawn or None
+    signing_key : bytes or None
+        The team link's key (:func:`team_signing_key`): AIS_VESSEL goes out signed with it, and
+        boats' positions heard on the radio must be signed with it. None: unsigned.
     """
 
     def __init__(self, specs, *, region, boundary, to_local, to_lonlat, v_i_m_s, v_r_m_s, eps_m,
                  true_boats, boat_sysids, knows="radio", send=None, on_event=None, step_s=0.05,
                  ais_period_s=0.5, t_max_s=math.inf, ais: AisFaults | None = None,
-                 respawn: Respawn | None = None):
+                 respawn: Respawn | None = None, signing_key: bytes | None = None):
         if knows not in ("radio", "true"):
             raise ValueError(f"intruder knows must be 'radio' or 'true' (got {knows!r})")
         self.region, self.boundary = region, boundary
@@ -193,7 +225,9 @@ class IntruderActor:
         self.step_s = float(step_s)
         self.ais_period_s = float(ais_period_s)
         self.t_max_s = float(t_max_s)
-        self.codec = Codec(AIS_SYSID, AIS_COMPID)
+        # signed: boats' signed GLOBAL_POSITION_INT is verified on the way in too (a third party's
+        # unsigned positions cannot steer the adversary's picture either)
+        self.codec = Codec(AIS_SYSID, AIS_COMPID, key=signing_key, link_id=AIS_LINK_ID)
         self.heard: dict[str, tuple[float, float, float]] = {}   # id -> (lon, lat, t_s)
         self._t_s = 0.0
         self._acc_s = 0.0

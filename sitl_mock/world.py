@@ -155,14 +155,15 @@ class World:
         self.hub = RadioHub(self.router, self.clock, host=config.host)
         self.actor = None
         if config.intruders is not None:
-            from .intruder import IntruderActor
+            from .intruder import IntruderActor, team_signing_key
             s = config.intruders
             self.actor = IntruderActor(
                 s.specs, region=s.region, boundary=s.boundary, to_local=s.to_local, to_lonlat=s.to_lonlat,
                 v_i_m_s=s.v_i_m_s, v_r_m_s=s.v_r_m_s, eps_m=s.eps_m, true_boats=self.true_positions,
                 boat_sysids={b.sysid: b.id for b in config.boats}, knows=s.knows,
                 send=lambda data: self.hub.submit("intruder", data), on_event=self._event_fn("intruders"),
-                t_max_s=math.inf, ais=s.ais, respawn=s.respawn)
+                t_max_s=math.inf, ais=s.ais, respawn=s.respawn,
+                signing_key=team_signing_key(b.signing_key for b in config.boats if b.team_port is not None))
         self._go_at_s: float | None = None
         self._partition_on: dict[int, bool] = {}
         self._trace = None
