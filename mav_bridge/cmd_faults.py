@@ -29,6 +29,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import shapely
 import tomli_w
 
 from .errors import UsageError
@@ -42,6 +43,8 @@ LAW = "certified"
 #: simulated seconds after the intruder sets off at which timed faults start
 FAULT_AT_S = 15.0
 FAULT_LEN_S = 5.0
+#: a TRUE boat position this far outside the water polygon fails the cell (hull length, GPS)
+WATER_TOLERANCE_M = 1.0
 
 
 def add_arguments(parser, command):
@@ -175,7 +178,12 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
     detail: dict[str, object] = {}
     # every boat stayed in the water, throughout (TRUE positions)
     pts = np.array([b[:2] for rec in trace for b in rec.get("boats", {}).values()], dtype=float)
-    checks["boats_in_water"] = bool(pts.size == 0 or np.all(site.contains_lonlat(pts[:, 0], pts[:, 1])))
+    outside_m = 0.0
+    if pts.size:
+        xy = np.column_stack(site.to_local(pts[:, 0], pts[:, 1]))
+        outside_m = float(shapely.distance(site.region.polygon, shapely.points(xy)).max())
+    detail["max_outside_water_m"] = round(outside_m, 2)
+    checks["boats_in_water"] = outside_m <= WATER_TOLERANCE_M
     # commanded only while engaged: the autopilots saw no setpoint outside GUIDED/OFFBOARD
     ignored = sum(int(v.get("setpoints_ignored_mode", 0)) for v in (raw["results"].get("boats") or {}).values())
     detail["setpoints_outside_guided"] = ignored
@@ -213,7 +221,8 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
                 rerank.append((hit[0] - t_kill_wall) * speedup if hit else None)
             detail["rerank_s"] = [None if r is None else round(r, 2) for r in rerank]
             checks["others_reranked"] = all(r is not None for r in rerank)
-            detail["rerank_max_s"] = max((r for r in rerank if r is not None), default=None)
+            done = [r for r in rerank if r is not None]
+            detail["rerank_max_s"] = round(max(done), 2) if done else None
     if cell.kind in ("gap", "stale"):
         events = _daemon_events(raw["folder"], boat_ids)
         lost = [any(e == "track_lost" for _, e, _ in rows) for rows in events.values()]
@@ -365,7 +374,7 @@ def write_report(out: Path, summary: dict) -> None:
     ]
     for r in summary["cells"]:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
-        notes = "; ".join(f"{k} {v}" for k, v in r["detail"].items() if v not in (None, 0, []))
+        notes = "; ".join(f"{k.replace('_', ' ')} {v}" for k, v in r["detail"].items() if v not in (None, []))
         lines.append(
             f"| {r['cell']} | {r['outcome']} | {_fmt(r['miss_m'])} | {_fmt(r['certificate_m'])} | "
             f"{'yes' if r['safe'] else 'NO'} | {failed} | {_fmt(r['setpoints_sent'], 'd')} | "
