@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._kernels import u01
+from .assign import team_velocity
 from .attackers import ATTACKERS, make_attacker
 from .certified import barrier_points, certificate, formation_targets, threat_point
 from .errors import GuidanceError
@@ -392,10 +393,15 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
     delta_m, min_spacing_m : float
         Paper-law boundary layer and minimum spacing (``paper_law``).
     assign : callable, optional
-        With several intruders: ``assign(region, c, X_active) -> (n,) int``,
-        for each boat the index (into X_active) of the intruder it answers;
-        the law is then applied to each intruder's sub-team (its boats, their
-        ranks and count). With one intruder every boat answers it.
+        With several intruders: ``assign(region, c, X_active[, previous=plan])``
+        returning either ``(n,) int`` (for each boat the index into X_active
+        of the intruder it answers; ``law`` is then applied to each intruder's
+        sub-team: its boats, their ranks and count) or a
+        ``guidance.assign.Assignment`` (its own per-boat law through
+        ``guidance.assign.team_velocity``: ours holds targets on each group's
+        stretch of S). If it takes ``previous``, it gets what it returned last
+        step (None at the start and whenever the set of live intruders
+        changes), for hysteresis. With one intruder every boat answers it.
     progress : callable, optional
         ``progress(fraction)`` called now and then with the fraction of t_max done.
 
@@ -427,6 +433,8 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
     steps = _steps(t_max_s, dt_s)
     ts, cs, us, xs = [], [], [], []
     t = 0.0
+    plan, act_prev = None, None
+    takes_previous = assign is not None and _accepts_previous(assign)
     for step in range(steps + 1):
         t = step * dt_s
         # crossings at the start (an intruder placed on S)
@@ -446,13 +454,25 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
         if act.size == 1:
             U = lawf.single(C, X[act[0]])
         else:
-            who = np.asarray(assign(region, C.copy(), X[act].copy()), dtype=int).reshape(-1)
-            if who.shape != (n,) or who.min() < 0 or who.max() >= act.size:
-                raise GuidanceError(f"assign: must return {n} indices in [0, {act.size}) (got {who.tolist()})")
-            for jj, j in enumerate(act):
-                boats = np.flatnonzero(who == jj)
-                if boats.size:
-                    U[boats] = lawf.single(C[boats], X[j])
+            if act_prev is None or not np.array_equal(act_prev, act):
+                plan = None                       # the active set changed: no plan to hold
+            got = (assign(region, C.copy(), X[act].copy(), previous=plan) if takes_previous
+                   else assign(region, C.copy(), X[act].copy()))
+            if hasattr(got, "intruder") and hasattr(got, "rule"):
+                # a guidance.assign.Assignment: its own per-boat law (ours: targets on stretches)
+                plan = got
+                U = team_velocity(region, C, X[act], v_r, v_i, got, dt=dt_s,
+                                  delta_m=delta_m, min_spacing_m=min_spacing_m)
+            else:
+                who = np.asarray(got, dtype=int).reshape(-1)
+                if who.shape != (n,) or who.min() < 0 or who.max() >= act.size:
+                    raise GuidanceError(f"assign: must return {n} indices in [0, {act.size}) (got {who.tolist()})")
+                plan = who
+                for jj, j in enumerate(act):
+                    boats = np.flatnonzero(who == jj)
+                    if boats.size:
+                        U[boats] = lawf.single(C[boats], X[j])
+            act_prev = act
         ts.append(t); cs.append(C.copy()); us.append(U.copy()); xs.append(X.copy())
         Xn = X + V * dt_s
         Cn = np.maximum.accumulate(np.clip(C + U * dt_s, 0.0, L), axis=-1)   # eq. 2 against rounding
@@ -603,3 +623,13 @@ def _record_rows(region, rows, Xc, Cc, tt, miss, t_cross, s_cross, done):
     t_cross[rows] = tt
     s_cross[rows] = s
     done[rows] = True
+
+
+def _accepts_previous(fn) -> bool:
+    import inspect
+
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return "previous" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())

@@ -248,3 +248,34 @@ def test_previous_plan_survives_a_reordered_or_longer_track_list():
     assert np.all(d.group_size >= 1)
     e = assign_ours(STRAIGHT, c, X3, 3.0, 4.2, ids=[9, 4, 7], live=[True, False, True], previous=a)
     assert e.group_size[1] == 0 and e.intruder.tolist() == [2 if j == 0 else 0 for j in a.intruder.tolist()]
+
+
+def test_simulate_runs_either_rule_through_its_assign_hook():
+    """guidance.simulate with several intruders: the hook may return our Assignment (targets on
+    group stretches, with the previous plan fed back for hysteresis) or per-boat indices. Two
+    sliding intruders against 5 boats: ours answers both within eps = 5 m; the paper's rule lets
+    one escape (its group of law-17 boats is beaten by the slide, DESIGN sec. 3)."""
+    import numpy as np
+
+    from guidance import Boundary, Region
+    from guidance.assign import assign_ours, assign_paper22
+    from guidance.sim import simulate
+
+    b = Boundary([[0, 0], [100, 0]])
+    r = Region([[0, 0], [100, 0], [100, 80], [0, 80]], b)
+    seen_previous = []
+
+    def ours(reg, c, X, previous=None):
+        seen_previous.append(previous is not None)
+        return assign_ours(reg, c, X, 3.0, 4.2, previous=previous)
+
+    kw = dict(n=5, v_r=3.0, v_i=4.2, intruder_start=[[25, 40], [75, 40]], attacker="slide",
+              eps_m=5.0, dt_s=0.02, t_max_s=120, seed=2)
+    mine = simulate(r, law="certified", assign=ours, **kw)
+    paper = simulate(r, law="paper", assign=lambda reg, c, X: assign_paper22(reg, c, X), **kw)
+    print([(o.outcome, o.miss_m) for o in mine.outcomes], [(o.outcome, o.miss_m) for o in paper.outcomes])
+    assert [o.outcome for o in mine.outcomes] == ["intercepted", "intercepted"]
+    assert "escaped" in [o.outcome for o in paper.outcomes]
+    assert any(seen_previous) and not seen_previous[0]          # the plan is fed back after the first step
+    assert np.all(np.diff(mine.boats_s_m, axis=1) >= -1e-9)      # eq. 2: boats never pass each other
+    assert np.abs(mine.boats_u_m_s).max() <= 3.0 + 1e-12
