@@ -227,18 +227,8 @@ def daemon_exit_stats(log: Path) -> dict:
     return {}
 
 
-def _load_trace(path: Path) -> list[dict]:
-    out = []
-    with open(path) as f:
-        for line in f:
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                continue
-    return out
-
-
 def load_trace(path: Path) -> list[dict]:
+    """Every record of a mock trace file (JSON lines); a torn last line is skipped."""
     out = []
     with open(path) as f:
         for line in f:
