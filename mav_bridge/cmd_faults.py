@@ -329,10 +329,19 @@ def _reading(summary: dict) -> list[str]:
         base = next((r for r in rows if r["kind"] == "baseline"), None)
         unsafe = [r["cell"] for r in rows if not r["safe"]]
         exc = sum(r["unhandled_exceptions"] for r in rows)
-        if base:
-            out.append(f"- Without faults the TRUE miss is {_fmt(base['miss_m'])} m against a kinematic "
-                       f"certificate of {_fmt(base['certificate_m'])} m; the difference is the hulls' "
-                       f"acceleration and turn limits, which the certificate does not model.")
+        if base and base["miss_m"] is not None:
+            within = base["miss_m"] <= base["certificate_m"]
+            out.append(f"- Without faults the TRUE miss is {_fmt(base['miss_m'])} m against the certified law's "
+                       f"kinematic certificate of {_fmt(base['certificate_m'])} m"
+                       + (" (within it)." if within else
+                          "; the excess is the hulls' acceleration and turn limits, which the certificate "
+                          "does not model."))
+        stale = next((r for r in rows if r["kind"] == "stale"), None)
+        if stale and stale["miss_m"] is not None:
+            out.append(f"- A track that goes stale leaves the boats blind: they drop it after the track timeout "
+                       f"and return to their patrol posture (safe), and the intruder crosses "
+                       f"{_fmt(stale['miss_m'])} m from the nearest boat. No law intercepts what it cannot see; "
+                       f"the table shows it rather than hiding it.")
         if worst:
             out.append(f"- The worst cell is '{worst['cell']}' with a TRUE miss of {_fmt(worst['miss_m'])} m.")
         out.append(f"- Unhandled exceptions over all cells: {exc}.")
