@@ -92,6 +92,11 @@ class Team:
     min_spacing_m: float = 5.0
     cross_track_gain_per_s: float = 0.5
     allow_nonconvex: bool = False       #: let law = "paper" run on a non-convex R (unproven there)
+    #: predict own and team-mate positions forward by their measured age before ranking and the law
+    predict_input_age: bool = True
+    #: the boats track the line this far into the water from S, m (None: one turn radius,
+    #: v_r / 45 deg/s, so a hull that overshoots while turning stays in R)
+    standoff_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -399,6 +404,8 @@ _TABLES: dict[str, dict[str, _Field]] = {
         "min_spacing_m": _Field("float", 5.0, _LENGTH),
         "cross_track_gain_per_s": _Field("float", 0.5, _GAIN),
         "allow_nonconvex": _Field("bool", False),
+        "predict_input_age": _Field("bool", True),
+        "standoff_m": _Field("float", None, _within(0, 1e4, "metres", lo_open=False)),
     },
     "boat": {
         "id": _Field("str", check=lambda v: None if re.fullmatch(r"[A-Za-z0-9_.-]+", v)

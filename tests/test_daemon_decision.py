@@ -268,7 +268,7 @@ def test_own_position_stale_sends_nothing_and_reports_failsafe(polar):
 
 def test_stale_track_returns_to_patrol_with_an_event(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, u=V_R, track_timeout_s=5.0)
+    cfg = _cfg(frame, region, u=V_R, track_timeout_s=5.0, track_predict_s=10.0)
     own = lambda t: _fix(frame, region.boundary.point_at(100.0), t)  # noqa: E731
     tr = {42: _track(frame, region, 600.0, 200.0, 0.0, 42)}
     d1 = decide(cfg, Inputs(4.9, own(4.9), {}, tr))

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .decision import Command, DecisionConfig, DecisionState, Fix, Inputs, Track, decide, law_functions
+from .decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track, TrackGate, decide,
+                       default_standoff_m, gate_track, law_functions)
 from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
                      Engagement, Heartbeat)
 from .links import MavLink, mavlink2, parse_connection
@@ -99,6 +100,11 @@ class Clock:
     def now(self) -> float:
         return time.monotonic() * self.scale
 
+    def shared_offset_s(self) -> float:
+        """Add to :meth:`now` to get the time every daemon shares: Unix time times ``scale``
+        (boats' clocks synchronised by GPS / NTP; on one machine exactly)."""
+        return (time.time() - time.monotonic()) * self.scale
+
     async def sleep(self, dt_s: float) -> None:
         await asyncio.sleep(max(dt_s, 0.0) / self.scale)
 
@@ -137,6 +143,13 @@ _LOCK_MAX_STEP = 0.05
 #: tracking response time of the law (see DecisionConfig.law_tau_s)
 _LAW_TAU_S = 0.5
 
+#: a team-mate's published fix is stamped (time_boot_ms) with its sample time on the shared clock
+#: (Clock.shared_offset_s); a transit outside [0, this] (clocks not synchronised, a foreign sender)
+#: is not believed and the fix is aged from its arrival only
+_MAX_TRANSIT_S = 2.0
+#: a rejected AIS report: STATUSTEXT at most once per this many seconds per MMSI (the log has them all)
+_REJECT_STATUSTEXT_S = 5.0
+
 
 def decision_config(team, boat) -> DecisionConfig:
     """The decision step's configuration from a loaded team file (``mav_bridge.config``)."""
@@ -146,6 +159,9 @@ def decision_config(team, boat) -> DecisionConfig:
                                            delta_m=float(getattr(t, "delta_m", 0.0)),
                                            min_spacing_m=float(getattr(t, "min_spacing_m", 0.0)),
                                            dt_s=_LAW_TAU_S)
+    standoff = getattr(t, "standoff_m", None)
+    if standoff is None:
+        standoff = default_standoff_m(float(t.v_r_m_s))
     return DecisionConfig(
         region=site.region, frame=site.frame, own_sysid=int(boat.sysid),
         v_r_m_s=float(t.v_r_m_s), v_i_m_s=float(th.v_i_m_s),
@@ -153,7 +169,8 @@ def decision_config(team, boat) -> DecisionConfig:
         period_s=1.0 / rate, own_timeout_s=float(t.own_timeout_s), mate_timeout_s=float(t.mate_timeout_s),
         track_timeout_s=float(th.track_timeout_s),
         cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),
-        law_tau_s=_LAW_TAU_S, hold_with_position=(boat.flavour != "px4"))
+        law_tau_s=_LAW_TAU_S, hold_with_position=(boat.flavour != "px4"),
+        predict_input_age=bool(getattr(t, "predict_input_age", True)), standoff_m=float(standoff))
 
 
 def settings_from_team(team, boat) -> DaemonSettings:
@@ -182,6 +199,8 @@ class Stats:
     fixes_in: int = 0
     mates_in: int = 0
     tracks_in: int = 0
+    tracks_rejected: int = 0             # AIS reports refused by the plausibility gate
+    tracks_confirmed: int = 0            # jumps accepted after track_confirm_n agreeing reports
     #: own fix arrival -> first setpoint using it (wall seconds; last 10 000)
     latency_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
     #: wall seconds between control ticks (last 10 000)
@@ -190,7 +209,8 @@ class Stats:
     def summary(self) -> dict:
         out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoints_sent", "positions_sent",
                                              "proof_of_life_sent", "suppressed_stale", "fixes_in", "mates_in",
-                                             "tracks_in", "inputs_rejected")}
+                                             "tracks_in", "tracks_rejected", "tracks_confirmed",
+                                             "inputs_rejected")}
         if self.latency_s:
             lat = sorted(self.latency_s)
             out["latency_median_ms"] = 1e3 * statistics.median(lat)
@@ -239,6 +259,9 @@ class Daemon:
         self.heartbeat: Heartbeat | None = None
         self.mates: dict[int, Fix] = {}
         self.tracks: dict[int, Track] = {}
+        self.track_gates: dict[int, TrackGate] = {}
+        self._reject_text_s: dict[int, float] = {}
+        self.mate_transit_s: dict[int, float] = {}    # last measured transit of each mate's fix
         self.last_command: Command = Command("none")
         self.streaming_now = False
         self._stop_event: asyncio.Event | None = None
@@ -315,8 +338,27 @@ class Daemon:
             if not _valid_latlon_e7(msg.lat, msg.lon):
                 self._reject("mate", f"team-mate {src} GLOBAL_POSITION_INT lat {msg.lat} lon {msg.lon} (degE7)")
                 return
-            self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, self.clock.now())
+            now = self.clock.now()
+            transit = self._transit_s(now, int(msg.time_boot_ms))
+            if transit is not None:
+                self.mate_transit_s[src] = transit
+            self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01,
+                                  now - (transit or 0.0))
             self.stats.mates_in += 1
+
+    def _shared_ms(self, t_s: float) -> int:
+        """A daemon-clock time as the stamp of a published fix (ms on the shared clock, mod 2^32)."""
+        return int(round((t_s + self.clock.shared_offset_s()) * 1000.0)) & 0xFFFFFFFF
+
+    def _transit_s(self, now: float, stamp_ms: int) -> float | None:
+        """Seconds from a team-mate's sample (its stamp) to ``now``, or None when not believable."""
+        if not self.dcfg.predict_input_age:
+            return None
+        d = (self._shared_ms(now) - stamp_ms) & 0xFFFFFFFF
+        if d >= 1 << 31:
+            d -= 1 << 32
+        transit = d / 1000.0
+        return transit if 0.0 <= transit <= _MAX_TRANSIT_S else None
 
     def _reject(self, kind: str, text: str) -> None:
         """Count an unusable input; log it at most once per 10 s per kind."""
@@ -335,10 +377,36 @@ class Daemon:
         speed = msg.velocity * 0.01 if (flags & mavlink2.AIS_FLAGS_VALID_VELOCITY) else 0.0
         if not flags & mavlink2.AIS_FLAGS_VALID_COG or msg.COG >= 36000:
             speed = 0.0
+        has_velocity = bool(flags & mavlink2.AIS_FLAGS_VALID_VELOCITY) and bool(
+            flags & mavlink2.AIS_FLAGS_VALID_COG) and msg.COG < 36000
         cog = math.radians(msg.COG * 0.01)
-        self.tracks[int(msg.MMSI)] = Track(int(msg.MMSI), msg.lon * 1e-7, msg.lat * 1e-7,
-                                           speed * math.cos(cog), speed * math.sin(cog), self.clock.now())
+        mmsi = int(msg.MMSI)
+        now = self.clock.now()
+        report = Track(mmsi, msg.lon * 1e-7, msg.lat * 1e-7, speed * math.cos(cog), speed * math.sin(cog), now,
+                       has_velocity=has_velocity)
         self.stats.tracks_in += 1
+        try:
+            g = gate_track(self.dcfg, self.track_gates.get(mmsi), report)
+        except (ValueError, RuntimeError, ArithmeticError):     # cannot be placed in the frame
+            self._reject("ais", f"AIS_VESSEL {mmsi} lat {msg.lat} lon {msg.lon} (degE7): outside the frame")
+            return
+        self.track_gates[mmsi] = g.gate
+        self.tracks[mmsi] = g.gate.track
+        if g.verdict == "rejected":
+            self.stats.tracks_rejected += 1
+            self.event("track_rejected", f"AIS {mmsi}: implausible jump of {g.distance_m:.0f} m "
+                       f"({g.implied_speed_m_s:.1f} m/s implied, at most {g.allowed_m:.0f} m allowed): "
+                       "keeping the previous track", logging.WARNING, mmsi=mmsi, distance_m=g.distance_m,
+                       implied_speed_m_s=g.implied_speed_m_s, allowed_m=g.allowed_m, pending=len(g.gate.pending),
+                       total=self.stats.tracks_rejected)
+            if now - self._reject_text_s.get(mmsi, -1e18) >= _REJECT_STATUSTEXT_S:
+                self._reject_text_s[mmsi] = now
+                self._statustext(f"AIS {mmsi % 100000} implausible {g.implied_speed_m_s:.0f}m/s: ignored", 4)
+        elif g.verdict == "confirmed":
+            self.stats.tracks_confirmed += 1
+            self.event("track_confirmed", f"AIS {mmsi}: new position confirmed by {self.dcfg.track_confirm_n} "
+                       "consistent reports: taken", logging.WARNING, mmsi=mmsi, distance_m=g.distance_m)
+            self._statustext(f"AIS {mmsi % 100000} jump confirmed: track moved", 4)
 
     # -- send -----------------------------------------------------------------------
     def _statustext(self, text: str, severity: int) -> None:
@@ -402,8 +470,10 @@ class Daemon:
         while True:
             own, raw = self.own, self._own_raw
             if own is not None and raw is not None and self.clock.now() - own.t_s <= self.dcfg.own_timeout_s:
+                # time_boot_ms: the fix's arrival on the shared clock, so a team-mate can measure its age
                 self.team.send(self.team.mav.global_position_int_encode(
-                    self._boot_ms(), raw.lat, raw.lon, raw.alt, raw.relative_alt, raw.vx, raw.vy, raw.vz, raw.hdg))
+                    self._shared_ms(own.t_s), raw.lat, raw.lon, raw.alt, raw.relative_alt, raw.vx, raw.vy, raw.vz,
+                    raw.hdg))
             await self.clock.sleep(period)
 
     async def _streams_task(self) -> None:

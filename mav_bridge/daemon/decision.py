@@ -45,6 +45,7 @@ import shapely
 __all__ = [
     "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
     "Decision", "decide", "rank_boats", "make_setpoint", "track_target", "law_functions", "LawFunctions",
+    "TrackGate", "GateVerdict", "gate_track", "track_fresh_s", "inward_normal", "aim_point", "default_standoff_m",
 ]
 
 #: c (n,), x (2,) -> u (n,): along-track speeds of all ranked boats against intruder x
@@ -96,8 +97,24 @@ class DecisionConfig:
     #: feed-forward of their motion (targets at the track dead-reckoned ``lookahead_s`` ahead)
     targets_fn: Callable | None = None
     lookahead_s: float = 0.5
-    max_extrapolation_s: float = 1.0    # fixes and tracks are dead-reckoned at most this far
+    max_extrapolation_s: float = 1.0    # own and team-mate fixes are dead-reckoned at most this far
     hold_with_position: bool = True     # ArduPilot: True (zero velocity = "face north"); PX4: False
+    #: predict own and team-mate positions forward by their age (constant velocity, at most
+    #: ``max_extrapolation_s``); False: take them where they were reported (team file
+    #: ``[team] predict_input_age``)
+    predict_input_age: bool = True
+    #: an intruder track is predicted (constant velocity) at most this long after its last report;
+    #: older, it is stale (as is one older than ``track_timeout_s``): ``track_lost``, patrol
+    track_predict_s: float = 3.0
+    #: AIS plausibility gate (:func:`gate_track`): a report farther from the accepted track than
+    #: ``track_speed_factor * v_i * dt + track_noise_m`` is rejected, unless ``track_confirm_n``
+    #: consecutive rejected reports agree with each other (then it is the new truth)
+    track_speed_factor: float = 1.5
+    track_noise_m: float = 10.0
+    track_confirm_n: int = 3
+    #: the cross-track term aims at the line offset this far into the water from S (and holds
+    #: there), so a hull that overshoots while turning stays in R (team file ``[team] standoff_m``)
+    standoff_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -113,7 +130,11 @@ class Fix:
 
 @dataclass(frozen=True)
 class Track:
-    """An AIS intruder track, keyed by MMSI; arrival time ``t_s``."""
+    """An AIS intruder track, keyed by MMSI; arrival time ``t_s``.
+
+    ``has_velocity`` False: the report had no valid COG/SOG (vn = ve = 0);
+    :func:`gate_track` then takes the velocity from the last two reports.
+    """
 
     mmsi: int
     lon_deg: float
@@ -121,6 +142,25 @@ class Track:
     vn_m_s: float
     ve_m_s: float
     t_s: float
+    has_velocity: bool = True
+
+
+@dataclass(frozen=True)
+class TrackGate:
+    """What the plausibility gate knows of one MMSI: the accepted track and the run of
+    consecutive rejected reports that agree with each other (a candidate new truth)."""
+
+    track: Track
+    pending: tuple = ()
+    rejected: int = 0                   # reports rejected so far (this MMSI)
+
+
+class GateVerdict(NamedTuple):
+    gate: TrackGate
+    verdict: str                        # new | accepted | rejected | confirmed
+    implied_speed_m_s: float            # distance from the accepted track / interval (nan: new)
+    allowed_m: float                    # the distance the gate allowed (nan: new)
+    distance_m: float
 
 
 @dataclass(frozen=True)
@@ -194,23 +234,101 @@ def grid_to_true(frame, lon_deg, lat_deg, ve_grid, vn_grid):
     return float(np.asarray(vn)), float(np.asarray(ve))
 
 
-def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig) -> np.ndarray:
-    """Local (x, y) of a report moved on by its own velocity for min(age, max_extrapolation)."""
+def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s: float | None = None) -> np.ndarray:
+    """Local (x, y) of a report moved on by its own velocity for min(age, horizon)
+    (default horizon: ``max_extrapolation_s``)."""
     xy = np.asarray(cfg.frame.to_local(lon_deg, lat_deg), dtype=float).reshape(2)
-    dt = min(max(age_s, 0.0), cfg.max_extrapolation_s)
+    dt = min(max(age_s, 0.0), cfg.max_extrapolation_s if horizon_s is None else horizon_s)
     if dt > 0 and (vn or ve):
         ve_g, vn_g = true_to_grid(cfg.frame, lon_deg, lat_deg, vn, ve)
         xy = xy + dt * np.array([ve_g, vn_g])
     return xy
 
 
-def _try_dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig):
+def _try_dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s: float | None = None):
     """``_dead_reckon``, or None when the report cannot be placed in the frame (out of range)."""
     try:
-        xy = _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg)
+        xy = _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg, horizon_s)
     except (ValueError, RuntimeError, ArithmeticError):    # pyproj ProjError is a RuntimeError
         return None
     return xy if bool(np.all(np.isfinite(xy))) else None
+
+
+def _track_xy(cfg: DecisionConfig, t: Track):
+    return np.asarray(cfg.frame.to_local(t.lon_deg, t.lat_deg), dtype=float).reshape(2)
+
+
+def gate_track(cfg: DecisionConfig, gate: TrackGate | None, report: Track) -> GateVerdict:
+    """AIS plausibility gate: is a new report of an intruder believable against its accepted track?
+
+    An intruder cannot move faster than v_i (the threat model, DESIGN sec. 2), so
+    between the accepted track (time t0) and a report at t the distance is at most
+    v_i (t - t0) plus position noise. The gate allows
+    ``d_max = track_speed_factor * v_i * max(t - t0, 0) + track_noise_m``; a report
+    farther away is *rejected* (the accepted track stays: a spoofed jump is not taken
+    as truth). Rejected reports that agree with each other (each within ``d_max`` of
+    the previous one, same rule) accumulate; ``track_confirm_n`` of them in a row
+    *confirm* the new position (it was the accepted track that was wrong, or the
+    intruder really reappeared elsewhere): the lock-out is bounded. A previous track
+    older than ``track_timeout_s`` is forgotten (the report is *new*). A report
+    without a valid velocity gets the velocity of the last two accepted reports
+    (when at least 0.2 s apart).
+
+    Pure: no clock; times are the reports' arrival times.
+
+    Returns
+    -------
+    GateVerdict
+        ``(gate, verdict, implied_speed_m_s, allowed_m, distance_m)``; ``gate.track``
+        is the track to use.
+    """
+    nan = math.nan
+    if gate is None or report.t_s - gate.track.t_s > cfg.track_timeout_s:
+        return GateVerdict(TrackGate(report, (), 0 if gate is None else gate.rejected), "new", nan, nan, nan)
+
+    def allowed(dt):
+        return cfg.track_speed_factor * cfg.v_i_m_s * max(dt, 0.0) + cfg.track_noise_m
+
+    prev = gate.track
+    p_new = _track_xy(cfg, report)
+    dt = report.t_s - prev.t_s
+    d = float(np.hypot(*(p_new - _track_xy(cfg, prev))))
+    d_max = allowed(dt)
+    implied = d / dt if dt > 1e-6 else (0.0 if d == 0.0 else math.inf)
+    if d <= d_max:
+        return GateVerdict(TrackGate(_with_velocity(cfg, prev, report), (), gate.rejected), "accepted",
+                           implied, d_max, d)
+    pending = gate.pending
+    if pending:
+        last = pending[-1]
+        dp = float(np.hypot(*(p_new - _track_xy(cfg, last))))
+        pending = pending + (report,) if dp <= allowed(report.t_s - last.t_s) else (report,)
+    else:
+        pending = (report,)
+    if len(pending) >= cfg.track_confirm_n:
+        return GateVerdict(TrackGate(_with_velocity(cfg, pending[-2], report), (), gate.rejected + 1),
+                           "confirmed", implied, d_max, d)
+    return GateVerdict(TrackGate(prev, pending, gate.rejected + 1), "rejected", implied, d_max, d)
+
+
+def _with_velocity(cfg: DecisionConfig, prev: Track, report: Track) -> Track:
+    """``report``, its velocity from ``prev`` -> ``report`` when it has none of its own."""
+    if report.has_velocity:
+        return report
+    dt = report.t_s - prev.t_s
+    if dt < 0.2:
+        return replace(report, vn_m_s=prev.vn_m_s, ve_m_s=prev.ve_m_s)
+    dx, dy = (_track_xy(cfg, report) - _track_xy(cfg, prev)) / dt
+    vn, ve = grid_to_true(cfg.frame, report.lon_deg, report.lat_deg, dx, dy)
+    sp = math.hypot(vn, ve)
+    if sp > cfg.v_i_m_s:                  # noise over a short interval: never faster than v_i
+        vn, ve = vn * cfg.v_i_m_s / sp, ve * cfg.v_i_m_s / sp
+    return replace(report, vn_m_s=vn, ve_m_s=ve)
+
+
+def track_fresh_s(cfg: DecisionConfig) -> float:
+    """How long after its last report a track is used (predicted): min(track_timeout_s, track_predict_s)."""
+    return min(cfg.track_timeout_s, cfg.track_predict_s)
 
 
 def rank_boats(boundary, own_sysid: int, positions_xy: Mapping[int, np.ndarray]):
@@ -248,18 +366,67 @@ def rank_boats(boundary, own_sysid: int, positions_xy: Mapping[int, np.ndarray])
     return order, np.asarray([float(s[k]) for k in idx]), order.index(own_sysid)
 
 
+#: turn rate the default standoff assumes (deg/s): the mock's hull; a planing boat turns faster
+DEFAULT_TURN_RATE_DEG_S = 45.0
+
+
+def default_standoff_m(v_r_m_s: float, turn_rate_deg_s: float = DEFAULT_TURN_RATE_DEG_S) -> float:
+    """The default standoff: one turn radius r = v_r / omega of a hull at full speed.
+
+    A boat turning at omega from a heading across S onto S's tangent sweeps up to r
+    sideways; aiming at the line r into the water keeps that sweep inside R.
+
+    >>> round(default_standoff_m(10.0), 2)
+    12.73
+    """
+    return float(v_r_m_s) / math.radians(turn_rate_deg_s)
+
+
+def inward_normal(cfg: DecisionConfig, s_m: float) -> np.ndarray:
+    """Unit normal of S at ``s_m`` pointing into the water R (zeros where neither side is water)."""
+    b = cfg.region.boundary
+    t = b.tangent_at(s_m)
+    n = np.array([-t[1], t[0]])
+    foot = b.point_at(s_m)
+    probe = min(1.0, 1e-3 * b.length_m)
+    for sign in (1.0, -1.0):
+        if bool(cfg.region.contains(foot + sign * probe * n)):
+            return sign * n
+    return np.zeros(2)
+
+
+def aim_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
+    """F(s) moved ``standoff_m`` into the water along S's inward normal (less where R is narrower:
+    halved until the point is in R; F(s) itself if no offset fits)."""
+    b = cfg.region.boundary
+    foot = b.point_at(s_m)
+    d = cfg.standoff_m
+    if d <= 0:
+        return foot
+    n = inward_normal(cfg, s_m)
+    if not n.any():
+        return foot
+    for _ in range(6):
+        q = foot + d * n
+        if bool(cfg.region.contains(q)):
+            return q
+        d *= 0.5
+    return foot
+
+
 def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s_m: float | None = None,
                   force_hold: bool = False):
     """The velocity vector in the local grid for along-track speed ``u_m_s`` at ``s_m``.
 
-    v = u T(s) + k_x (F(s) - p), with T the unit tangent of S, F(s) the foot of
-    the boat on S and k_x the cross-track gain. Then, in this order:
+    v = u T(s) + k_x (A(s) - p), with T the unit tangent of S, A(s) the foot of
+    the boat on S moved ``standoff_m`` into the water (:func:`aim_point`; F(s)
+    itself with no standoff) and k_x the cross-track gain. Then, in this order:
     u is limited so the boat does not pass S's ends within one period; the sum
     is scaled down to at most v_r; if the boat is in R and the segment it would
     travel in one period leaves R, the command is replaced by a straight run to
-    the point of S it should reach, F(s + u dt) (a chord of S, inside R near S); if
+    the point of S it should reach, A(s + u dt) (a chord of S, inside R near S); if
     that also leaves R, hold. Below ``hold_speed_m_s`` (or with ``force_hold``)
-    the boat holds at F(hold_s_m) (default F(s)): a position target on
+    the boat holds at A(hold_s_m) (default A(s)): a position target on
     ArduPilot (``hold_with_position``), a velocity toward that point on PX4.
 
     Returns
@@ -275,7 +442,7 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
     s = float(np.clip(s_m, 0.0, L))
     u = float(np.clip(u_m_s, -cfg.v_r_m_s, cfg.v_r_m_s))
     u = float(np.clip(u, -s / dt, (L - s) / dt))          # never past S's ends
-    foot = b.point_at(s)
+    foot = aim_point(cfg, s)
     tangent = b.tangent_at(s)
     v = u * tangent + cfg.cross_track_gain_per_s * (foot - p)
     speed = float(np.hypot(*v))
@@ -295,13 +462,13 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
             float(shapely.distance(cfg.region.polygon, shapely.Point(q))) <= d_out + 1e-9)
 
     if not _ok(v):
-        chord = (b.point_at(s + u * dt) - p) / dt
+        chord = (aim_point(cfg, float(np.clip(s + u * dt, 0.0, L))) - p) / dt
         cs = float(np.hypot(*chord))
         if cs > cfg.v_r_m_s:
             chord = chord * (cfg.v_r_m_s / cs)
         v = chord if _ok(chord) else np.zeros(2)
         speed = float(np.hypot(*v))
-    hold_xy = b.point_at(s if hold_s_m is None else float(np.clip(hold_s_m, 0.0, L)))
+    hold_xy = aim_point(cfg, s if hold_s_m is None else float(np.clip(hold_s_m, 0.0, L)))
     if speed < cfg.hold_speed_m_s or force_hold:
         if cfg.hold_with_position:
             return "position", np.zeros(2), hold_xy, 0.0
@@ -368,7 +535,8 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         state = replace(prev, own_fresh=False, posture="stale")
         return Decision(Command("none"), state, tuple(events))
     b = cfg.region.boundary
-    p = _try_dead_reckon(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s, now - own.t_s, cfg)
+    age_h = None if cfg.predict_input_age else 0.0       # input-age compensation on / off
+    p = _try_dead_reckon(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s, now - own.t_s, cfg, age_h)
     if p is None:
         if prev.own_fresh:
             events.append(Event("failsafe", f"own position unusable ({own.lat_deg}, {own.lon_deg}): "
@@ -379,7 +547,7 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     positions = {cfg.own_sysid: p}
     for sysid, m in inputs.mates.items():
         if sysid != cfg.own_sysid and now - m.t_s <= cfg.mate_timeout_s:
-            xy = _try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s, cfg)
+            xy = _try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s, cfg, age_h)
             if xy is not None:
                 positions[sysid] = xy
     order, c, rank = rank_boats(b, cfg.own_sysid, positions)
@@ -396,9 +564,11 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     neighbours = (order[rank - 1] if rank > 0 else None, order[rank + 1] if rank + 1 < n else None)
 
     fresh, placed = [], []
+    fresh_s = track_fresh_s(cfg)
     for mmsi, t in sorted(inputs.tracks.items()):
-        if now - t.t_s <= cfg.track_timeout_s:
-            xy = _try_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg)
+        if now - t.t_s <= fresh_s:
+            # constant-velocity prediction across a gap of at most track_predict_s
+            xy = _try_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg, fresh_s)
             if xy is not None:                 # a track that cannot be placed is ignored, not fatal
                 fresh.append((mmsi, t))
                 placed.append(xy)

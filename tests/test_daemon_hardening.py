@@ -1,0 +1,346 @@
+"""Daemon hardening (issue 9): the AIS plausibility gate, the bounded constant-velocity prediction of a
+track across gaps, input-age compensation of own and team-mate fixes, and the standoff that keeps a
+turning hull in the water. Pure decision-step tests (no sockets) plus the daemon's AIS and team-mate
+handlers fed message objects on a hand-driven clock."""
+
+import logging
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance import Region
+from mav_bridge.config import load_team
+from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
+from mav_bridge.daemon.decision import (DecisionConfig, Fix, Inputs, Track, TrackGate, aim_point, decide,
+                                        default_standoff_m, gate_track, inward_normal, make_setpoint,
+                                        track_fresh_s)
+from mav_bridge.daemon.links import mavlink2
+from mav_bridge.errors import ConfigError
+from mav_bridge.geo import LocalFrame
+
+ROOT = Path(__file__).resolve().parent.parent
+SYDNEY = ROOT / "configs" / "sydney-heads"
+V_R, V_I = 10.0, 15.0
+MMSI = 503000001
+
+
+@pytest.fixture(scope="module")
+def site():
+    """S along the x axis from (0, 0) to (1000, 0); R the rectangle north of it (y in [0, 800])."""
+    frame = LocalFrame.centred(151.3, -33.83)
+    region = Region([[0, 0], [1000, 0], [1000, 800], [0, 800]], [[0, 0], [1000, 0]])
+    return frame, region
+
+
+def _cfg(frame, region, *, u=0.0, **kw):
+    L = region.boundary.length_m
+    return DecisionConfig(region=region, frame=frame, own_sysid=1, v_r_m_s=V_R, v_i_m_s=V_I,
+                          speeds_fn=lambda c, x: np.full(len(c), u),
+                          patrol_fn=lambda n: (2 * np.arange(1, n + 1) - 1) * L / (2 * n), **kw)
+
+
+def _ll(frame, xy):
+    lon, lat = frame.to_lonlat(float(xy[0]), float(xy[1]))
+    return float(lon), float(lat)
+
+
+def _track(frame, xy, t, vx=0.0, vy=0.0, *, has_velocity=True, mmsi=MMSI):
+    lon, lat = _ll(frame, xy)
+    vn, ve = frame.grid_to_true(lon, lat, vx, vy)
+    return Track(mmsi, lon, lat, float(vn), float(ve), t, has_velocity)
+
+
+def _fix(frame, xy, t, vx=0.0, vy=0.0):
+    lon, lat = _ll(frame, xy)
+    vn, ve = frame.grid_to_true(lon, lat, vx, vy)
+    return Fix(lon, lat, float(vn), float(ve), t)
+
+
+def _xy(frame, t: Track):
+    return np.array([float(v) for v in frame.to_local(t.lon_deg, t.lat_deg)])
+
+
+# -- 1. plausibility gate ------------------------------------------------------------------
+
+def test_gate_accepts_a_track_moving_at_v_i_and_rejects_a_400_m_jump(site):
+    """The campaign's spoof: 400 m in one AIS period (0.5 s) is 800 m/s, far above 1.5 v_i."""
+    frame, region = site
+    cfg = _cfg(frame, region)
+    g = gate_track(cfg, None, _track(frame, (500, 400), 0.0, 0, -V_I))
+    assert g.verdict == "new"
+    g = gate_track(cfg, g.gate, _track(frame, (500, 400 - 0.5 * V_I), 0.5, 0, -V_I))
+    assert g.verdict == "accepted" and g.implied_speed_m_s == pytest.approx(V_I, rel=0.01)
+    good = g.gate.track
+    g = gate_track(cfg, g.gate, _track(frame, (500, 792.5), 1.0, 0, -V_I))     # 400 m further out
+    assert g.verdict == "rejected" and g.gate.track == good
+    assert g.implied_speed_m_s == pytest.approx(800.0, rel=0.01) and g.allowed_m < 30.0
+
+
+def test_a_short_spoof_is_never_taken_and_the_true_track_is_accepted_after_it(site):
+    """Two spoofed reports (1 s at 2 Hz, as the campaign's cell) < track_confirm_n = 3."""
+    frame, region = site
+    cfg = _cfg(frame, region)
+    gate, y, t, kept = None, 400.0, 0.0, None
+    for k in range(10):
+        spoof = 2 <= k <= 3
+        g = gate_track(cfg, gate, _track(frame, (500, y + (400 if spoof else 0)), t, 0, -V_I))
+        assert g.verdict == ("rejected" if spoof else ("new" if k == 0 else "accepted")), k
+        gate = g.gate
+        if not spoof:
+            kept = y                           # the last true report
+        assert _xy(frame, gate.track)[1] == pytest.approx(kept, abs=0.01)
+        y -= 0.5 * V_I
+        t += 0.5
+
+
+def test_a_real_jump_is_confirmed_after_n_consistent_reports_so_the_lock_out_is_bounded(site):
+    """If the accepted track was the wrong one (or the intruder reappears elsewhere), the new position
+    is taken after track_confirm_n reports that agree with each other; not before."""
+    frame, region = site
+    cfg = _cfg(frame, region, track_confirm_n=3)
+    g = gate_track(cfg, None, _track(frame, (100, 400), 0.0))
+    verdicts = []
+    for k in range(1, 5):
+        g = gate_track(cfg, g.gate, _track(frame, (800, 400 - 5 * k), 0.5 * k, 0, -10))
+        verdicts.append(g.verdict)
+    assert verdicts == ["rejected", "rejected", "confirmed", "accepted"]
+    assert _xy(frame, g.gate.track)[0] == pytest.approx(800, abs=0.01)
+
+
+def test_scattered_implausible_reports_do_not_confirm_each_other(site):
+    frame, region = site
+    cfg = _cfg(frame, region)
+    g = gate_track(cfg, None, _track(frame, (100, 400), 0.0))
+    for k, x in enumerate((900, 500, 900, 500, 900, 500), start=1):
+        g = gate_track(cfg, g.gate, _track(frame, (x, 700), 0.5 * k))
+        assert g.verdict == "rejected"
+    assert _xy(frame, g.gate.track)[0] == pytest.approx(100, abs=0.01)
+
+
+def test_after_a_long_gap_the_allowance_grows_and_a_forgotten_track_starts_anew(site):
+    frame, region = site
+    cfg = _cfg(frame, region, track_timeout_s=5.0)
+    g0 = gate_track(cfg, None, _track(frame, (500, 600), 0.0))
+    g = gate_track(cfg, g0.gate, _track(frame, (500, 600 - 4.0 * V_I), 4.0))      # 4 s at v_i: plausible
+    assert g.verdict == "accepted"
+    g = gate_track(cfg, g0.gate, _track(frame, (100, 100), 6.0))                  # older than the timeout
+    assert g.verdict == "new"
+
+
+def test_a_report_without_velocity_gets_it_from_the_last_two_reports(site):
+    frame, region = site
+    cfg = _cfg(frame, region)
+    g = gate_track(cfg, None, _track(frame, (500, 600), 0.0, has_velocity=False))
+    g = gate_track(cfg, g.gate, _track(frame, (503, 596), 0.5, has_velocity=False))
+    t = g.gate.track
+    ve, vn = frame.true_to_grid(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s)
+    assert (float(ve), float(vn)) == pytest.approx((6.0, -8.0), abs=0.05)
+
+
+@settings(max_examples=100, deadline=None)
+@given(dt=st.floats(0.05, 4.0), speed=st.floats(0.0, V_I), heading=st.floats(0, 2 * math.pi),
+       noise=st.floats(0.0, 4.0), jump=st.floats(60.0, 2000.0))
+def test_gate_property(site, dt, speed, heading, noise, jump):
+    """DESIGN sec. 2 threat model: an intruder never exceeds v_i. A report consistent with that (plus
+    a few metres of noise) is always accepted; one farther than 1.5 v_i dt + noise allowance is
+    never taken on its own."""
+    frame, region = site
+    cfg = _cfg(frame, region)
+    g0 = gate_track(cfg, None, _track(frame, (500, 400), 0.0)).gate
+    d = np.array([math.cos(heading), math.sin(heading)])
+    ok = gate_track(cfg, g0, _track(frame, np.array([500, 400]) + (speed * dt + noise) * d, dt))
+    assert ok.verdict == "accepted"
+    far = 1.5 * V_I * dt + cfg.track_noise_m + jump
+    bad = gate_track(cfg, g0, _track(frame, np.array([500, 400]) + far * d, dt))
+    assert bad.verdict == "rejected" and bad.gate.track == g0.track
+
+
+# -- 2. prediction across gaps --------------------------------------------------------------
+
+def test_track_is_predicted_at_constant_velocity_across_a_lost_packet_then_stale(site):
+    """A lost AIS report must not freeze the law on a 1-s-old position: the certified targets keep
+    moving with the dead-reckoned intruder up to track_predict_s; after that: track_lost, patrol."""
+    frame, region = site
+    cfg = _cfg(frame, region, u=0.0, track_timeout_s=5.0, track_predict_s=3.0,
+               margin_fn=lambda c, x: (float(x[0]), float(x[1])))     # echo the placed intruder
+    own = _fix(frame, (500, 0), 0.0)
+    tr = {MMSI: _track(frame, (300, 500), 0.0, 10.0, 0.0)}           # 10 m/s along +x
+    placed = {}
+    state = None
+    for t in (0.0, 1.0, 2.0, 2.9):
+        d = decide(cfg, Inputs(t, own.__class__(own.lon_deg, own.lat_deg, 0, 0, t), {}, tr), state)
+        state = d.state
+        assert d.command.posture == "intercept"
+        placed[t] = d.command.margin_m
+    for t in (1.0, 2.0, 2.9):
+        assert placed[t] == pytest.approx(300 + 10 * t, abs=0.5)
+    d = decide(cfg, Inputs(3.1, Fix(own.lon_deg, own.lat_deg, 0, 0, 3.1), {}, tr), state)
+    assert d.command.posture == "patrol" and [e.kind for e in d.events] == ["track_lost"]
+    assert track_fresh_s(cfg) == 3.0 and track_fresh_s(_cfg(frame, region, track_timeout_s=1.0)) == 1.0
+
+
+# -- 3. input-age compensation --------------------------------------------------------------
+
+def test_input_age_compensation_moves_own_and_mates_forward_and_can_be_switched_off(site):
+    """Boats at s = 400 (own, moving +10 m/s) and 420 (mate, moving -10 m/s), both fixes 0.3 s old:
+    predicted, own is at 403 and the mate at 417 (order kept); unpredicted, as reported."""
+    frame, region = site
+    own = _fix(frame, (400, 20), 0.0, 10.0, 0.0)
+    mate = _fix(frame, (420, 20), 0.0, -10.0, 0.0)
+    for predict, want in ((True, 403.0), (False, 400.0)):
+        cfg = _cfg(frame, region, predict_input_age=predict)
+        d = decide(cfg, Inputs(0.3, own, {2: mate}, {}))
+        assert d.command.s_m == pytest.approx(want, abs=0.05)
+        assert d.command.n_boats == 2 and d.command.neighbours == (None, 2)
+    # a 1.5 m/s-fast own boat 0.9 s old vs a mate 0.3 m ahead: ranking changes only with prediction
+    own = _fix(frame, (400, 20), 0.0, 1.5, 0.0)
+    mate = _fix(frame, (401, 20), 0.6, 0.0, 0.0)
+    assert decide(_cfg(frame, region), Inputs(0.9, own, {2: mate}, {})).command.rank == 2
+    assert decide(_cfg(frame, region, predict_input_age=False), Inputs(0.9, own, {2: mate}, {})).command.rank == 1
+
+
+class _HandClock:
+    scale = 1.0
+
+    def __init__(self, t=100.0, offset=1_000.0):
+        self.t, self.offset = t, offset
+
+    def now(self):
+        return self.t
+
+    def shared_offset_s(self):
+        return self.offset
+
+
+def _daemon(tmp_path=None, **team_kw):
+    team = load_team(SYDNEY)
+    boat = team.boats[0]
+    dcfg = decision_config(team, boat)
+    if team_kw:
+        import dataclasses
+        dcfg = dataclasses.replace(dcfg, **team_kw)
+    d = Daemon(settings_from_team(team, boat), dcfg)
+    d.clock = _HandClock()
+    return d, team
+
+
+def _gpi(d, team, sysid, stamp_ms, s_m=500.0):
+    lon, lat = team.site.lonlat_at(s_m)
+    m = mavlink2.MAVLink_global_position_int_message(stamp_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                                      0, 0, 0, 0, 0, 0)
+    m._header = mavlink2.MAVLink_header(m.id, srcSystem=sysid, srcComponent=191)
+    return m
+
+
+def test_team_mate_fix_is_aged_by_its_measured_transit(caplog):
+    """The publisher stamps time_boot_ms with the fix's time on the shared clock; the receiver dates the
+    fix back by the transit (0.3 s here). Unbelievable stamps (negative, > 2 s) fall back to arrival."""
+    d, team = _daemon()
+    now = d.clock.now()
+    sent_ms = d._shared_ms(now - 0.3)
+    d._on_team(_gpi(d, team, 2, sent_ms), None)
+    assert d.mates[2].t_s == pytest.approx(now - 0.3, abs=2e-3)
+    d._on_team(_gpi(d, team, 3, d._shared_ms(now + 5.0)), None)         # sender's clock ahead
+    d._on_team(_gpi(d, team, 4, d._shared_ms(now - 30.0)), None)        # far behind / wrapped boot time
+    assert d.mates[3].t_s == now and d.mates[4].t_s == now
+    off, _ = _daemon(predict_input_age=False)
+    off._on_team(_gpi(off, team, 2, off._shared_ms(now - 0.3)), None)
+    assert off.mates[2].t_s == now
+
+
+# -- the daemon's AIS handler ---------------------------------------------------------------
+
+def _ais(team, xy, *, mmsi=MMSI, speed_m_s=0.0, cog_deg=0.0, flags=None):
+    lon, lat = team.site.to_lonlat(float(xy[0]), float(xy[1]))
+    if flags is None:
+        flags = mavlink2.AIS_FLAGS_VALID_COG | mavlink2.AIS_FLAGS_VALID_VELOCITY
+    return mavlink2.MAVLink_ais_vessel_message(mmsi, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)),
+                                               int(cog_deg * 100) % 36000, 0, int(speed_m_s * 100), 0, 0, 0, 0, 0,
+                                               0, 0, b"", b"X", 0, flags)
+
+
+def test_daemon_flags_an_implausible_ais_jump_and_keeps_the_previous_track(caplog):
+    """What the fault campaign's jump cell looks for: event=track_rejected (message 'implausible') with
+    the MMSI and the implied speed; the track used by the law does not move."""
+    d, team = _daemon()
+    start = np.array(team.site.to_local(*team.mock.intruder_start[0]), dtype=float)
+    caplog.set_level(logging.INFO, logger="mav_bridge.daemon")
+    d._on_ais(_ais(team, start))
+    kept = d.tracks[MMSI]
+    d.clock.t += 0.5
+    d._on_ais(_ais(team, start + [400.0, 0.0]))
+    assert d.tracks[MMSI] == kept and d.stats.tracks_rejected == 1
+    rec = [r for r in caplog.records if r.fields.get("event") == "track_rejected"]
+    assert len(rec) == 1 and "implausib" in rec[0].getMessage()
+    assert rec[0].fields["mmsi"] == MMSI and rec[0].fields["implied_speed_m_s"] == pytest.approx(800, rel=0.02)
+    d.clock.t += 0.5
+    d._on_ais(_ais(team, start + [5.0, 0.0]))
+    assert d.tracks[MMSI] != kept and d.stats.tracks_rejected == 1
+
+
+# -- 4. standoff ----------------------------------------------------------------------------
+
+def test_default_standoff_is_one_turn_radius():
+    assert default_standoff_m(10.0) == pytest.approx(10.0 / math.radians(45.0))
+    team = load_team(SYDNEY)
+    assert decision_config(team, team.boats[0]).standoff_m == pytest.approx(12.73, abs=0.01)
+
+
+def test_cross_track_aims_at_the_standoff_line_in_the_water(site):
+    frame, region = site
+    cfg = _cfg(frame, region, standoff_m=12.0)
+    assert inward_normal(cfg, 500.0) == pytest.approx([0.0, 1.0])
+    assert aim_point(cfg, 500.0) == pytest.approx([500.0, 12.0])
+    # a boat on S moving along S is pulled into the water, never toward the land
+    kind, v, _, _ = make_setpoint(cfg, (500.0, 0.0), 500.0, 5.0)
+    assert kind == "velocity" and v[1] > 0 and v[0] == pytest.approx(5.0)
+    # at the standoff line, no cross-track component
+    kind, v, _, _ = make_setpoint(cfg, (500.0, 12.0), 500.0, 5.0)
+    assert v == pytest.approx([5.0, 0.0])
+    # a hold is at the standoff line too
+    kind, _, hold, _ = make_setpoint(cfg, (500.0, 3.0), 500.0, 0.0, force_hold=True)
+    assert kind == "position" and hold == pytest.approx([500.0, 12.0])
+    # no standoff: the line itself
+    assert aim_point(_cfg(frame, region), 500.0) == pytest.approx([500.0, 0.0])
+
+
+def test_standoff_shrinks_where_the_water_is_narrower(site):
+    frame, _ = site
+    narrow = Region([[0, 0], [1000, 0], [1000, 5], [0, 5]], [[0, 0], [1000, 0]])
+    cfg = _cfg(frame, narrow, standoff_m=12.0)
+    a = aim_point(cfg, 500.0)
+    assert bool(narrow.contains(a)) and 0.0 < a[1] < 5.0
+
+
+# -- team-file keys -------------------------------------------------------------------------
+
+def _team_copy(tmp_path, extra: str) -> Path:
+    d = tmp_path / "site"
+    shutil.copytree(SYDNEY, d)
+    text = (d / "team.toml").read_text().replace('law = "certified"', 'law = "certified"\n' + extra, 1)
+    (d / "team.toml").write_text(text)
+    return d
+
+
+def test_team_keys_predict_input_age_and_standoff(tmp_path):
+    team = load_team(_team_copy(tmp_path, "predict_input_age = false\nstandoff_m = 4.5"))
+    assert team.team.predict_input_age is False and team.team.standoff_m == 4.5
+    dcfg = decision_config(team, team.boats[0])
+    assert dcfg.predict_input_age is False and dcfg.standoff_m == 4.5
+    d = load_team(SYDNEY)
+    assert d.team.predict_input_age is True and d.team.standoff_m is None
+
+
+@pytest.mark.parametrize("line, key", [("standoff_m = -1.0", "team.standoff_m"),
+                                       ("standoff_m = 1e9", "team.standoff_m"),
+                                       ('standoff_m = "wide"', "team.standoff_m"),
+                                       ('predict_input_age = "yes"', "team.predict_input_age")])
+def test_bad_team_keys_are_refused_naming_the_key(tmp_path, line, key):
+    with pytest.raises(ConfigError) as exc:
+        load_team(_team_copy(tmp_path, line))
+    assert key in str(exc.value)
