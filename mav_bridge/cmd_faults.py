@@ -78,6 +78,8 @@ class Cell:
     loss: float = 0.0
     latency_s: float = 0.0
     gps_noise_m: float = 0.0
+    team_overrides: dict = field(default_factory=dict)   # team-file values for this cell only
+    predict_input_age: bool = True
 
 
 def cells_for(boat_ids: list[str], *, quick: bool) -> list[Cell]:
@@ -98,6 +100,12 @@ def cells_for(boat_ids: list[str], *, quick: bool) -> list[Cell]:
         return [radio(0.3, 0.1), kill, cut]
     cells = [radio(loss, lat) for loss in (0.0, 0.1, 0.3) for lat in (0.0, 0.1, 0.3)]
     cells[0].name, cells[0].kind = "baseline (no fault)", "baseline"
+    for lat in (0.1, 0.3):                    # the effect of input-age compensation
+        c = radio(0.0, lat)
+        c.name += ", no input-age compensation"
+        c.team_overrides = {"team": {"predict_input_age": False}}
+        c.predict_input_age = False
+        cells.append(c)
     cells += [
         Cell("GPS noise 2 m", "gps", ["--gps-noise", "2"], gps_noise_m=2.0),
         kill,
@@ -241,6 +249,7 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
         "loss": cell.loss,
         "latency_s": cell.latency_s,
         "gps_noise_m": cell.gps_noise_m,
+        "predict_input_age": cell.predict_input_age,
         "unhandled_exceptions": _tracebacks(raw["folder"]),
         "safe": all(checks.values()),
         "checks": checks,
@@ -282,7 +291,8 @@ def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed:
         spec.mock_args += ["--link-cut", f"{cell.cut_boat}@{window}"]
     if cell.kind == "gap":
         spec.mock_args += ["--partition", f"intruder@{window}"]
-    raw = run_world(spec, team_cfg, base, speedup, t_max_s, _Quiet(), on_poll=on_poll)
+    raw = run_world(spec, team_cfg, base, speedup, t_max_s, _Quiet(), on_poll=on_poll,
+                    team_overrides=cell.team_overrides or None)
     trace = load_trace(raw["trace_path"])
     row = evaluate_cell(cell, raw, team_cfg, trace, speedup)
     row["folder"] = folder.name
@@ -301,7 +311,8 @@ def _plot(path: Path, rows: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    radio = [r for r in rows if r["kind"] in ("radio", "baseline")]
+    radio = [r for r in rows if r["kind"] in ("radio", "baseline") and r.get("predict_input_age", True)]
+    raw_age = [r for r in rows if r["kind"] == "radio" and not r.get("predict_input_age", True)]
     if not radio:
         return
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -309,6 +320,10 @@ def _plot(path: Path, rows: list[dict]) -> None:
         pts = sorted((r["loss"], r["miss_m"]) for r in radio if r["latency_s"] == lat and r["miss_m"] is not None)
         if pts:
             ax.plot([p[0] * 100 for p in pts], [p[1] for p in pts], "o-", label=f"latency {lat * 1000:.0f} ms")
+    for r in raw_age:
+        if r["miss_m"] is not None:
+            ax.plot(r["loss"] * 100, r["miss_m"], "x", ms=9, color="k",
+                    label=f"latency {r['latency_s'] * 1000:.0f} ms, no input-age compensation")
     cert = radio[0]["certificate_m"]
     ax.axhline(cert, color="k", ls="--", lw=1, label=f"certificate {cert:.1f} m (kinematic)")
     ax.axhline(radio[0]["eps_m"], color="#c0392b", ls=":", lw=1, label=f"eps {radio[0]['eps_m']:g} m")
@@ -336,6 +351,14 @@ def _reading(summary: dict) -> list[str]:
                        + (" (within it)." if within else
                           "; the excess is the hulls' acceleration and turn limits, which the certificate "
                           "does not model."))
+        for r in rows:
+            if r["kind"] == "radio" and not r.get("predict_input_age", True):
+                twin = next((q for q in rows if q["kind"] in ("radio", "baseline") and q.get("predict_input_age", True)
+                             and q["loss"] == r["loss"] and q["latency_s"] == r["latency_s"]), None)
+                if twin and twin["miss_m"] is not None and r["miss_m"] is not None:
+                    out.append(f"- Input-age compensation at {r['latency_s'] * 1000:.0f} ms latency: miss "
+                               f"{_fmt(twin['miss_m'])} m with it, {_fmt(r['miss_m'])} m without (one seed each: "
+                               f"a difference of a few metres is within run-to-run spread).")
         stale = next((r for r in rows if r["kind"] == "stale"), None)
         if stale and stale["miss_m"] is not None:
             out.append(f"- A track that goes stale leaves the boats blind: they drop it after the track timeout "
