@@ -357,8 +357,7 @@ def _reading(summary: dict) -> list[str]:
                              and q["loss"] == r["loss"] and q["latency_s"] == r["latency_s"]), None)
                 if twin and twin["miss_m"] is not None and r["miss_m"] is not None:
                     out.append(f"- Input-age compensation at {r['latency_s'] * 1000:.0f} ms latency: miss "
-                               f"{_fmt(twin['miss_m'])} m with it, {_fmt(r['miss_m'])} m without (one seed each: "
-                               f"a difference of a few metres is within run-to-run spread).")
+                               f"{_fmt(twin['miss_m'])} m with it, {_fmt(r['miss_m'])} m without (one run each).")
         stale = next((r for r in rows if r["kind"] == "stale"), None)
         if stale and stale["miss_m"] is not None:
             out.append(f"- A track that goes stale leaves the boats blind: they drop it after the track timeout "
