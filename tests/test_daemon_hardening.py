@@ -344,3 +344,70 @@ def test_bad_team_keys_are_refused_naming_the_key(tmp_path, line, key):
     with pytest.raises(ConfigError) as exc:
         load_team(_team_copy(tmp_path, line))
     assert key in str(exc.value)
+
+
+# -- 4b. turns near S -----------------------------------------------------------------------
+
+def test_landward_sweep_of_a_turn():
+    """A U-turn along S toward the land swings 2 r across; the same U-turn through the water, none;
+    a boat heading out to sea that turns back sweeps nothing landward during the turn."""
+    from mav_bridge.daemon.decision import _landward_sweep_m
+
+    class C:
+        turn_rate_deg_s = 45.0
+    r = 10.0 / math.radians(45.0)
+    n = np.array([0.0, 1.0])
+    assert _landward_sweep_m(C, np.array([1.0, 0.0]), n, -math.pi, 10.0) == pytest.approx(2 * r, rel=1e-3)
+    assert _landward_sweep_m(C, np.array([1.0, 0.0]), n, math.pi, 10.0) == pytest.approx(0.0, abs=1e-9)
+    assert _landward_sweep_m(C, np.array([0.0, 1.0]), n, -2.5, 10.0) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_u_turn_on_the_standoff_line_is_commanded_through_the_water(site):
+    """Boat at the standoff line (12 m out, S along +x, water +y) heading +x at 10 m/s, asked to go -x.
+    Heading (1, -1e-3) makes the shortest turn the landward (clockwise) one: 2 r = 25 m > 12 m, so the
+    command turns it toward the water (+y) first; the same boat far out is left alone."""
+    frame, region = site
+    from mav_bridge.daemon.decision import shape_turn
+    cfg = _cfg(frame, region, standoff_m=12.0)
+    h = np.array([1.0, -1e-3]) / np.hypot(1.0, 1e-3)
+    v = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 0.0]), h, 10.0)
+    assert v[1] > 9.0 and abs(v[0]) < 1.0 and np.hypot(*v) == pytest.approx(10.0)
+    far = shape_turn(cfg, (500.0, 100.0), 500.0, np.array([-10.0, 0.0]), h, 10.0)
+    assert far == pytest.approx([-10.0, 0.0])
+    # heading already toward the water side: the direct turn is left alone
+    v2 = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 0.0]), np.array([1.0, 1e-3]), 10.0)
+    assert v2 == pytest.approx([-10.0, 0.0])
+    # a slow boat (r small) may take the short way: its sweep fits in the standoff
+    v3 = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 0.0]), h, 2.0)
+    assert v3 == pytest.approx([-10.0, 0.0])
+
+
+def test_a_boat_on_S_facing_the_land_turns_before_it_accelerates(site):
+    """The demo's engage: boats start on S facing north, the land. Asked for the water at 10 m/s, the
+    command is cut to the floor speed until the heading has come round (cos of the heading error)."""
+    frame, region = site
+    from mav_bridge.daemon.decision import TURN_SPEED_FLOOR_M_S, shape_turn
+    cfg = _cfg(frame, region, standoff_m=12.0)
+    v = shape_turn(cfg, (500.0, 0.5), 500.0, np.array([0.0, 10.0]), np.array([0.0, -1.0]), 0.0)
+    assert np.hypot(*v) == pytest.approx(TURN_SPEED_FLOOR_M_S)
+    half = shape_turn(cfg, (500.0, 0.5), 500.0, np.array([0.0, 10.0]), np.array([1.0, -1.0]) / math.sqrt(2), 0.0)
+    assert np.hypot(*half) == pytest.approx(TURN_SPEED_FLOOR_M_S)          # 135 deg off: cos < 0
+    ok = shape_turn(cfg, (500.0, 0.5), 500.0, np.array([0.0, 10.0]), np.array([0.0, 1.0]), 0.0)
+    assert ok == pytest.approx([0.0, 10.0])
+    off = shape_turn(_cfg(frame, region), (500.0, 0.5), 500.0, np.array([0.0, 10.0]), np.array([0.0, -1.0]), 0.0)
+    assert off == pytest.approx([0.0, 10.0])                              # no standoff: no shaping
+
+
+def test_decide_uses_the_reported_heading(site):
+    """GLOBAL_POSITION_INT hdg reaches the decision step: facing land on S, the command is slow."""
+    frame, region = site
+    cfg = _cfg(frame, region, standoff_m=12.0)
+    lon, lat = _ll(frame, (100.0, 0.5))                  # patrol target s = 500: it has to move
+    base = dict(lon_deg=lon, lat_deg=lat, vn_m_s=0.0, ve_m_s=0.0, t_s=0.0)
+    true_north_of_grid_south = (math.degrees(math.atan2(*frame.grid_to_true(lon, lat, 0.0, -1.0)[::-1])) % 360)
+    slow = decide(cfg, Inputs(0.0, Fix(**base, hdg_deg=true_north_of_grid_south), {}, {})).command
+    fast = decide(cfg, Inputs(0.0, Fix(**base), {}, {})).command
+    assert math.hypot(slow.vn_m_s, slow.ve_m_s) <= TURN_FLOOR + 1e-9 < math.hypot(fast.vn_m_s, fast.ve_m_s)
+
+
+TURN_FLOOR = 0.5

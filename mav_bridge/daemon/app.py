@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track, TrackGate, decide,
-                       default_standoff_m, gate_track, law_functions)
+from .decision import (DEFAULT_TURN_RATE_DEG_S, Command, DecisionConfig, DecisionState, Fix, Inputs, Track,
+                       TrackGate, decide, default_standoff_m, gate_track, law_functions)
 from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
                      Engagement, Heartbeat)
 from .links import MavLink, mavlink2, parse_connection
@@ -170,7 +170,8 @@ def decision_config(team, boat) -> DecisionConfig:
         track_timeout_s=float(th.track_timeout_s),
         cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),
         law_tau_s=_LAW_TAU_S, hold_with_position=(boat.flavour != "px4"),
-        predict_input_age=bool(getattr(t, "predict_input_age", True)), standoff_m=float(standoff))
+        predict_input_age=bool(getattr(t, "predict_input_age", True)), standoff_m=float(standoff),
+        turn_rate_deg_s=DEFAULT_TURN_RATE_DEG_S)
 
 
 def settings_from_team(team, boat) -> DaemonSettings:
@@ -299,7 +300,8 @@ class Daemon:
             if not _valid_latlon_e7(msg.lat, msg.lon):
                 self._reject("position", f"own GLOBAL_POSITION_INT lat {msg.lat} lon {msg.lon} (degE7)")
                 return
-            self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now)
+            hdg = msg.hdg * 0.01 if msg.hdg != 65535 else math.nan       # UINT16_MAX: unknown
+            self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now, hdg)
             self._own_raw = msg
             self._own_rx_wall = time.perf_counter()
             self._own_used = False

@@ -46,6 +46,7 @@ __all__ = [
     "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
     "Decision", "decide", "rank_boats", "make_setpoint", "track_target", "law_functions", "LawFunctions",
     "TrackGate", "GateVerdict", "gate_track", "track_fresh_s", "inward_normal", "aim_point", "default_standoff_m",
+    "shape_turn", "own_heading_grid",
 ]
 
 #: c (n,), x (2,) -> u (n,): along-track speeds of all ranked boats against intruder x
@@ -115,17 +116,21 @@ class DecisionConfig:
     #: the cross-track term aims at the line offset this far into the water from S (and holds
     #: there), so a hull that overshoots while turning stays in R (team file ``[team] standoff_m``)
     standoff_m: float = 0.0
+    #: turn rate the hull is assumed to manage (deg/s): turn radius v / omega in :func:`shape_turn`
+    turn_rate_deg_s: float = 45.0
 
 
 @dataclass(frozen=True)
 class Fix:
-    """A position report (own boat or a team-mate), TRUE north/east velocity, arrival time."""
+    """A position report (own boat or a team-mate), TRUE north/east velocity, arrival time,
+    TRUE heading (deg; nan: unknown)."""
 
     lon_deg: float
     lat_deg: float
     vn_m_s: float
     ve_m_s: float
     t_s: float
+    hdg_deg: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -481,6 +486,94 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
     return "velocity", v, None, u
 
 
+#: a boat heading toward the land side of S while it turns is not asked for less than this (m/s):
+#: it keeps steerage while it turns instead of accelerating across S
+TURN_SPEED_FLOOR_M_S = 0.5
+
+
+def own_heading_grid(cfg: DecisionConfig, own: Fix):
+    """Own heading as a unit (east, north) grid vector: the reported heading, else the course when
+    moving faster than 0.5 m/s; None when unknown."""
+    if math.isfinite(own.hdg_deg):
+        h = math.radians(own.hdg_deg)
+        vn, ve = math.cos(h), math.sin(h)
+    elif math.hypot(own.vn_m_s, own.ve_m_s) > 0.5:
+        vn, ve = own.vn_m_s, own.ve_m_s
+    else:
+        return None
+    e, n = true_to_grid(cfg.frame, own.lon_deg, own.lat_deg, vn, ve)
+    norm = math.hypot(e, n)
+    return np.array([e / norm, n / norm]) if norm > 0 else None
+
+
+def _landward_sweep_m(cfg: DecisionConfig, h, n, turn_rad: float, speed_m_s: float) -> float:
+    """How far toward the land (against n) a hull at ``speed_m_s`` swings while it turns by
+    ``turn_rad`` (CCW positive) from heading h, on a circle of radius r = speed / omega.
+
+    With gamma the angle from n to the heading, the position along n is
+    y(theta) = sigma r (sin(gamma0 + sigma theta) - sin(gamma0)), sigma = sign(turn),
+    theta in [0, |turn|]; the sweep is max(0, -min y).
+    """
+    r = max(speed_m_s, 0.0) / math.radians(cfg.turn_rate_deg_s)
+    sigma = 1.0 if turn_rad >= 0 else -1.0
+    g0 = math.atan2(n[0] * h[1] - n[1] * h[0], n[0] * h[0] + n[1] * h[1])
+    theta = np.linspace(0.0, abs(turn_rad), 37)
+    y = sigma * r * (np.sin(g0 + sigma * theta) - math.sin(g0))
+    return float(max(0.0, -y.min()))
+
+
+def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, speed_now_m_s: float = 0.0):
+    """Keep a turning hull on the water side of S: the velocity command, shaped for the turn.
+
+    A hull does not follow a velocity command at once: it turns at a limited rate
+    omega (``turn_rate_deg_s``) on a circle of radius r = v / omega while it keeps
+    its speed v. Within 1.5 standoffs of S two rules apply, with h the boat's
+    heading, w the commanded direction, n the inward normal of S and d the boat's
+    distance from S (0 outside R):
+
+    1. a turn of more than 90 deg whose shortest way round would swing the hull
+       more than d toward the land (:func:`_landward_sweep_m`: up to 2 r for a
+       U-turn along S) is commanded the long way round: w is replaced by h turned
+       90 deg toward the water, re-evaluated every period until the direct turn
+       goes through the water;
+    2. within half a standoff of S, while h points toward the land (h . n < 0), the
+       speed is scaled by cos(w, h) (at least ``TURN_SPEED_FLOOR_M_S``), so the boat
+       turns before it accelerates across S (a boat starting on S facing the land).
+
+    Off when ``standoff_m`` is 0, when the heading is unknown, or far from S.
+
+    Returns
+    -------
+    numpy.ndarray, shape (2,)
+        The shaped (east, north) grid velocity.
+    """
+    v = np.asarray(v_grid, dtype=float).reshape(2)
+    speed = float(np.hypot(*v))
+    if cfg.standoff_m <= 0 or heading_grid is None or speed < 1e-9:
+        return v
+    b = cfg.region.boundary
+    p = np.asarray(p_xy, dtype=float).reshape(2)
+    in_r = bool(cfg.region.contains(p))
+    dist = float(np.hypot(*(p - b.point_at(s_m)))) if in_r else 0.0
+    if dist > 1.5 * cfg.standoff_m:
+        return v
+    n = inward_normal(cfg, s_m)
+    if not n.any():
+        return v
+    h = np.asarray(heading_grid, dtype=float)
+    w = v / speed
+    err = math.atan2(h[0] * w[1] - h[1] * w[0], float(h @ w))     # signed turn h -> w, CCW positive
+    side = math.copysign(1.0, h[0] * n[1] - h[1] * n[0])           # +1: the water is to the left of h
+    if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and \
+            _landward_sweep_m(cfg, h, n, err, speed_now_m_s) > dist:
+        a = side * math.pi / 2
+        w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
+        err = a
+    if float(h @ n) < 0 and dist < 0.5 * cfg.standoff_m:
+        speed = max(speed * max(math.cos(err), 0.0), min(speed, TURN_SPEED_FLOOR_M_S))
+    return speed * w
+
+
 def track_target(cfg: DecisionConfig, s_m: float, target_s_m: float, feedforward_m_s: float = 0.0):
     """Along-track speed that brings a boat at ``s_m`` to a (moving) target on S without overshoot.
 
@@ -620,6 +713,8 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         else:
             events.append(Event("track_lost", f"track {prev.target_mmsi} lost: patrol", 4))
 
+    if kind == "velocity":
+        v = shape_turn(cfg, p, float(c[rank]), v, own_heading_grid(cfg, own), math.hypot(own.vn_m_s, own.ve_m_s))
     lon, lat = cfg.frame.to_lonlat(p[0], p[1])
     if kind == "position":
         hlon, hlat = cfg.frame.to_lonlat(hold_xy[0], hold_xy[1])
