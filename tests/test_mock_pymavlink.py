@@ -176,15 +176,18 @@ def test_tlog_parses_and_holds_the_setpoints(tmp_path):
     path = tmp_path / "tlogs" / "b1.tlog"
     log = mavutil.mavlink_connection(str(path))
     setpoints, heartbeats, stamps = [], 0, []
-    while True:
-        m = log.recv_match()
-        if m is None:
-            break
-        stamps.append(m._timestamp)
-        if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
-            setpoints.append((m.vx, m.vy, m.type_mask))
-        elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
-            heartbeats += 1
+    try:
+        while True:
+            m = log.recv_match()
+            if m is None:
+                break
+            stamps.append(m._timestamp)
+            if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
+                setpoints.append((m.vx, m.vy, m.type_mask))
+            elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                heartbeats += 1
+    finally:
+        log.close()          # an unclosed log file is a ResourceWarning (an error here) when collected
     assert received == sent == len(setpoints) == 20
     assert all(s == (pytest.approx(1.5), pytest.approx(-0.5), VEL_ONLY) for s in setpoints)
     assert heartbeats >= 2
