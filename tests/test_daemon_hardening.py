@@ -3,6 +3,7 @@ track across gaps, input-age compensation of own and team-mate fixes, and the st
 turning hull in the water. Pure decision-step tests (no sockets) plus the daemon's AIS and team-mate
 handlers fed message objects on a hand-driven clock."""
 
+import dataclasses
 import logging
 import math
 import shutil
@@ -16,7 +17,7 @@ from hypothesis import strategies as st
 from guidance import Region
 from mav_bridge.config import load_team
 from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
-from mav_bridge.daemon.decision import (DecisionConfig, Fix, Inputs, Track, TrackGate, aim_point, decide,
+from mav_bridge.daemon.decision import (DecisionConfig, Fix, Inputs, Track, aim_point, decide,
                                         default_standoff_m, gate_track, inward_normal, make_setpoint,
                                         track_fresh_s)
 from mav_bridge.daemon.links import mavlink2
@@ -217,12 +218,11 @@ class _HandClock:
         return self.offset
 
 
-def _daemon(tmp_path=None, **team_kw):
+def _daemon(**team_kw):
     team = load_team(SYDNEY)
     boat = team.boats[0]
     dcfg = decision_config(team, boat)
     if team_kw:
-        import dataclasses
         dcfg = dataclasses.replace(dcfg, **team_kw)
     d = Daemon(settings_from_team(team, boat), dcfg)
     d.clock = _HandClock()
@@ -237,7 +237,7 @@ def _gpi(d, team, sysid, stamp_ms, s_m=500.0):
     return m
 
 
-def test_team_mate_fix_is_aged_by_its_measured_transit(caplog):
+def test_team_mate_fix_is_aged_by_its_measured_transit():
     """The publisher stamps time_boot_ms with the fix's time on the shared clock; the receiver dates the
     fix back by the transit (0.3 s here). Unbelievable stamps (negative, > 2 s) fall back to arrival."""
     d, team = _daemon()

@@ -9,8 +9,12 @@ What it does (DESIGN sec. 2-4):
 
 1. Freshness. Own fix older than ``own_timeout_s``: command ``none`` (send
    nothing; the autopilot's own guided timeout stops the boat). Team-mates
-   silent for more than ``mate_timeout_s`` leave the ranking; tracks older than
-   ``track_timeout_s`` are dropped.
+   silent for more than ``mate_timeout_s`` leave the ranking. Own and mate
+   fixes are predicted forward by their age (``predict_input_age``). A track is
+   predicted at constant velocity for at most min(``track_timeout_s``,
+   ``track_predict_s``) after its last report, then dropped (``track_lost``).
+   Tracks reach the step through :func:`gate_track`, the AIS plausibility gate
+   (the daemon calls it on arrival).
 2. Ranking. Own and fresh team-mate positions are projected onto S with the
    site's local frame; rank = position in arc-length order (ties by system id),
    neighbours = the adjacent fresh boats.
@@ -29,7 +33,9 @@ What it does (DESIGN sec. 2-4):
 4. Setpoint. u_i along S's tangent plus a cross-track term pulling the boat
    onto S, the whole vector capped at v_r, never past S's ends and never
    pointing out of R, converted from the local grid to TRUE north/east (meridian
-   convergence). A boat that should hold still gets a position target at its
+   convergence). The cross-track term aims at S moved ``standoff_m`` into the
+   water, and turns near S are shaped (:func:`shape_turn`) so the hull's turning
+   circle stays in R. A boat that should hold still gets a position target at its
    point of S: ArduPilot turns a zero velocity into "stop and face north".
 """
 
