@@ -206,6 +206,8 @@ class Stats:
     latency_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
     #: wall seconds between control ticks (last 10 000)
     tick_intervals_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
+    #: measured transit of team-mates' fixes (daemon-clock seconds; last 10 000)
+    mate_transit_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
 
     def summary(self) -> dict:
         out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoints_sent", "positions_sent",
@@ -222,6 +224,8 @@ class Stats:
             out["tick_interval_ms_median"] = 1e3 * float(np.median(iv))
             out["tick_jitter_ms_p99"] = 1e3 * float(np.quantile(dev, 0.99))
             out["tick_jitter_ms_max"] = 1e3 * float(dev.max())
+        if self.mate_transit_s:
+            out["mate_transit_ms_median"] = 1e3 * statistics.median(self.mate_transit_s)
         out["cpu_s"] = time.process_time()
         return out
 
@@ -344,6 +348,7 @@ class Daemon:
             transit = self._transit_s(now, int(msg.time_boot_ms))
             if transit is not None:
                 self.mate_transit_s[src] = transit
+                self.stats.mate_transit_s.append(transit)
             self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01,
                                   now - (transit or 0.0))
             self.stats.mates_in += 1
