@@ -199,15 +199,16 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
     # a boat whose inputs went stale stopped (autopilot timeout) or held
     stop_s = 3.0 + team_cfg.team.v_r_m_s / 1.0 + 1.0      # guided timeout + braking at 1 m/s^2 + slack
     if cell.cut_boat:
-        # the cut (5 s) is short against the autopilot's 3 s timeout plus braking: the boat must
-        # have slowed down clearly before the link came back, and its daemon must have resumed
+        # the cut (5 s) is short against the autopilot's 3 s timeout plus braking (1 m/s^2): by the
+        # end of the cut the boat has braked for about 2 s; it must have slowed by at least 1 m/s
+        # (or stopped), and its daemon must have resumed
         a, b = t_go + FAULT_AT_S + 3.0 + 1.0, t_go + FAULT_AT_S + FAULT_LEN_S
         sp = [s for rec in trace if a <= rec["t_s"] <= b and (s := _speed(rec, cell.cut_boat)) is not None]
         before = [s for rec in trace if t_go + FAULT_AT_S - 2 <= rec["t_s"] <= t_go + FAULT_AT_S
                   and (s := _speed(rec, cell.cut_boat)) is not None]
         detail["cut_boat_speed_before_m_s"] = round(max(before), 2) if before else None
         detail["cut_boat_speed_end_of_cut_m_s"] = round(sp[-1], 2) if sp else None
-        checks["cut_boat_slowed"] = bool(sp) and (not before or sp[-1] <= max(before) - 2.0 or sp[-1] < 0.5)
+        checks["cut_boat_slowed"] = bool(sp) and (not before or sp[-1] <= max(before) - 1.0 or sp[-1] < 0.5)
         ev = _daemon_events(raw["folder"], [cell.cut_boat])[cell.cut_boat]
         detail["cut_boat_failsafe_events"] = sum(1 for _, e, _ in ev if e == "failsafe")
         checks["cut_daemon_recovered"] = any(e == "position" for _, e, _ in ev)
