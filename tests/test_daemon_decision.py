@@ -97,7 +97,7 @@ def _track(frame, region, s_m, off_m, t, mmsi=503000001):
 
 def test_cross_track_pulls_boat_back_onto_S(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, cross_track_gain_per_s=0.5)
+    cfg = _cfg(frame, region, cross_track_gain_per_s=0.5, deadman_s=None)
     p = _water_point(region, 400.0, 6.0)              # 6 m off S, no along-track demand
     kind, v, hold, u = make_setpoint(cfg, p, 400.0, 0.0)
     foot = region.boundary.point_at(400.0)
@@ -107,11 +107,33 @@ def test_cross_track_pulls_boat_back_onto_S(polar):
 
 def test_speed_capped_at_v_r(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, cross_track_gain_per_s=2.0)
+    cfg = _cfg(frame, region, cross_track_gain_per_s=2.0, deadman_s=None)
     p = _water_point(region, 500.0, 50.0)             # far off S and full along-track demand
     kind, v, _, _ = make_setpoint(cfg, p, 500.0, V_R)
     assert kind == "velocity"
     assert np.hypot(*v) == pytest.approx(V_R)
+
+
+@pytest.mark.parametrize("off_m,u", [(6.0, 0.0), (2.0, V_R), (30.0, V_R), (0.0, 0.5 * V_R)])
+def test_a_dead_daemons_last_setpoint_cannot_carry_the_boat_across_S(polar, off_m, u):
+    """If the daemon died now, the autopilot would hold the last velocity for deadman_s (ArduPilot's
+    guided timeout) and then brake along it: the landward travel of that run stays within the boat's
+    distance from S, and the component along S is untouched."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, cross_track_gain_per_s=2.0, deadman_s=3.0, brake_accel_m_s2=1.0)
+    p = _water_point(region, 400.0, off_m)
+    free = make_setpoint(_cfg(frame, region, cross_track_gain_per_s=2.0, deadman_s=None), p, 400.0, u)[1]
+    kind, v, _, _ = make_setpoint(cfg, p, 400.0, u)
+    b = region.boundary
+    t = b.tangent_at(400.0)
+    n = np.array([-t[1], t[0]])                         # into the water (_water_point's side)
+    landward = -float(np.dot(v, n))
+    speed = float(np.hypot(*v))
+    run_m = landward * (3.0 + speed / 2.0)
+    assert run_m <= off_m + 1e-9, (off_m, v, run_m)
+    assert float(np.dot(v, t)) == pytest.approx(float(np.dot(free, t)), abs=1e-9)
+    if off_m > 0 and u == 0.0:
+        assert landward > 0                             # it still closes on S, more slowly
 
 
 def test_never_past_the_ends_of_S(polar):

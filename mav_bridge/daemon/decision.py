@@ -100,6 +100,10 @@ class DecisionConfig:
     #: deceleration the hull can be relied on for (m/s^2): along-track speed toward a target follows
     #: the braking profile sqrt(2 a e) so the boat stops at it (the mock's hull: 1 m/s^2)
     brake_accel_m_s2: float = 1.0
+    #: how long the autopilot keeps obeying the last setpoint if this daemon dies (s): ArduPilot's
+    #: guided timeout (3 s; PX4 leaves OFFBOARD after COM_OF_LOSS_T = 1 s). The landward part of
+    #: every velocity is bounded so that this run plus braking stays on the water side of S
+    deadman_s: float | None = 3.0       # None: no such bound (tests of the other terms)
     #: c (n,), x (2,) -> the law's targets c_i* (n,), when the law has them (certified); tracked with
     #: feed-forward of their motion (targets at the track dead-reckoned ``lookahead_s`` ahead)
     targets_fn: Callable | None = None
@@ -425,6 +429,27 @@ def aim_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     return foot
 
 
+def _deadman_bound(cfg: DecisionConfig, p: np.ndarray, s_m: float, v: np.ndarray) -> np.ndarray:
+    """Bound the landward component of ``v`` so that, if the daemon died now, the autopilot's run on
+    it for ``deadman_s`` and then its straight braking (``brake_accel_m_s2``) stay on the water side
+    of S: landward speed <= d / (deadman_s + |v| / 2a), d the boat's distance from S into the water.
+    The component along S is kept (a boat on its standoff line runs along S at full speed)."""
+    if cfg.deadman_s is None:
+        return v
+    n = inward_normal(cfg, s_m)
+    if not n.any():
+        return v
+    d = max(0.0, float(np.dot(p - cfg.region.boundary.point_at(s_m), n)))
+    landward = -float(np.dot(v, n))
+    if landward <= 0.0:
+        return v
+    horizon_s = cfg.deadman_s + float(np.hypot(*v)) / (2.0 * cfg.brake_accel_m_s2)
+    allowed = d / horizon_s
+    if landward <= allowed:
+        return v
+    return v + (landward - allowed) * n
+
+
 def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s_m: float | None = None,
                   force_hold: bool = False):
     """The velocity vector in the local grid for along-track speed ``u_m_s`` at ``s_m``.
@@ -433,7 +458,8 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
     the boat on S moved ``standoff_m`` into the water (:func:`aim_point`; F(s)
     itself with no standoff) and k_x the cross-track gain. Then, in this order:
     u is limited so the boat does not pass S's ends within one period; the sum
-    is scaled down to at most v_r; if the boat is in R and the segment it would
+    is scaled down to at most v_r; its landward part is bounded so that a dead
+    daemon's last setpoint cannot carry the boat across S (:func:`_deadman_bound`); if the boat is in R and the segment it would
     travel in one period leaves R, the command is replaced by a straight run to
     the point of S it should reach, A(s + u dt) (a chord of S, inside R near S); if
     that also leaves R, hold. Below ``hold_speed_m_s`` (or with ``force_hold``)
@@ -460,6 +486,8 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
     if speed > cfg.v_r_m_s:
         v = v * (cfg.v_r_m_s / speed)
         speed = cfg.v_r_m_s
+    v = _deadman_bound(cfg, p, s, v)
+    speed = float(np.hypot(*v))
     in_r = bool(cfg.region.contains(p))
     # a boat just outside R (on the land side of S: GPS noise, a hold that stopped short) may move
     # along S as long as it gets no further from the water
