@@ -25,6 +25,7 @@ from sitl_mock.intruder import AisFaults, IntruderSpec
 from sitl_mock.mav import Codec, mavlink2 as ml
 from sitl_mock.radio import AfterGo, Partition, RadioRouter
 from sitl_mock.world import BoatSpec, IntruderSetup, WorldConfig
+from waiting import wait_for as _wait
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "tests" / "data" / "demo-site"
@@ -55,14 +56,6 @@ def _world(*, ais=None, link_cuts=(), delay_s=0.0, start=(60.0, 100.0), boat_x=6
                        intruder_delay_s=delay_s)
 
 
-def _wait(pred, timeout_s, what):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def _ais_probe(bw):

@@ -16,6 +16,7 @@ import pytest
 
 from sitl_mock.harness import BackgroundWorld
 from sitl_mock.world import BoatSpec, WorldConfig
+from waiting import wait_for as _wait
 
 SPEEDUP = 2.0
 
@@ -111,14 +112,6 @@ class Client:
                 pass
 
 
-def _wait(pred, timeout_s, what):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def _true(bw):

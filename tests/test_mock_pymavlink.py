@@ -19,20 +19,13 @@ mavutil.set_dialect("ardupilotmega")
 from sitl_mock.dynamics import BoatParams
 from sitl_mock.harness import BackgroundWorld
 from sitl_mock.world import BoatSpec, WorldConfig
+from waiting import wait_for as _wait
 
 SPEEDUP = 2.0
 LAT0, LON0 = -33.8300, 151.3000
 VEL_ONLY = 0x0DC7
 
 
-def _wait(pred, timeout_s, what):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def _recv(conn, type_, timeout_s, cond=lambda m: True):

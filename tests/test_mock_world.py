@@ -15,6 +15,7 @@ from sitl_mock.harness import BackgroundWorld
 from sitl_mock.intruder import IntruderSpec
 from sitl_mock.mav import Codec, mavlink2 as ml
 from sitl_mock.world import BoatSpec, IntruderSetup, WorldConfig
+from waiting import wait_for as _wait
 
 LAT0, LON0 = -33.85, 151.30
 FRAME = LocalTangentFrame(LAT0, LON0)      # x east, y north (metres)
@@ -53,14 +54,6 @@ def _world(boat_xs, *, eps_m, gps_noise_m=0.0, knows="true", go="immediate", t_m
                        trace_path=None if tmp is None else tmp / "trace.jsonl", **kw)
 
 
-def _wait(pred, timeout_s, what):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def _outcome(bw):
