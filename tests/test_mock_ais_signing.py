@@ -3,31 +3,14 @@ every boat shares: the daemons sign their team link with their boat's key), so a
 without --accept-unsigned-ais. Sans-IO: the actor's datagrams are fed to the daemon's own team-link
 class set up exactly as the daemon sets it up (signed, link id 1, only RADIO_STATUS unsigned)."""
 
-import numpy as np
 
-from guidance.geometry import Boundary, Region
 from mav_bridge.daemon.links import MavLink, mavlink2, parse_connection
-from sitl_mock.dynamics import LocalTangentFrame
 from sitl_mock.intruder import IntruderActor, IntruderSpec, team_signing_key
 from sitl_mock.world import BoatSpec, IntruderSetup, World, WorldConfig
 
 KEY = bytes(range(1, 33))
 OTHER = bytes(range(50, 82))
-FRAME = LocalTangentFrame(-33.85, 151.30)
-S = Boundary([[0.0, 0.0], [200.0, 0.0]])
-R = Region([[0.0, 0.0], [200.0, 0.0], [200.0, 150.0], [0.0, 150.0]], [[0.0, 0.0], [200.0, 0.0]])
-MMSI = 503000001
-
-
-def to_local(lon, lat):
-    lon, lat = np.broadcast_arrays(np.asarray(lon, float), np.asarray(lat, float))
-    ne = [FRAME.to_ne(la, lo) for la, lo in zip(lat.ravel(), lon.ravel())]
-    return (np.array([p[1] for p in ne]).reshape(lat.shape), np.array([p[0] for p in ne]).reshape(lat.shape))
-
-
-def to_lonlat(x, y):
-    lat, lon = FRAME.to_latlon(float(y), float(x))
-    return lon, lat
+from mock_site import MMSI, R, S, to_local, to_lonlat  # noqa: E402
 
 
 def _actor(key):

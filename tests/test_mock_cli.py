@@ -2,9 +2,7 @@
 --exit-when-done writes results, trace and tlogs."""
 
 import json
-import re
 import selectors
-import shutil
 import signal
 import socket
 import subprocess
@@ -14,32 +12,12 @@ from pathlib import Path
 
 import pytest
 
-DEMO = Path(__file__).resolve().parent / "data" / "demo-site"
-
-
-def _free_ports(n):
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
+from mock_site import demo_team_on_free_ports
 
 
 @pytest.fixture
 def team(tmp_path):
-    shutil.copy(DEMO / "site.geojson", tmp_path / "site.geojson")
-    text = (DEMO / "team.toml").read_text()
-    old = re.findall(r'"udpout:127\.0\.0\.1:(\d+)"', text)
-    for o, p in zip(old, _free_ports(len(old))):
-        text = text.replace(f"127.0.0.1:{o}\"", f"127.0.0.1:{p}\"")
-    path = tmp_path / "team.toml"
-    path.write_text(text)
-    ports = [int(p) for p in re.findall(r'"udpout:127\.0\.0\.1:(\d+)"', text)]
-    return path, ports
+    return demo_team_on_free_ports(tmp_path)
 
 
 def _mock(*args):

@@ -6,8 +6,6 @@ simulated timestamps, never on wall-clock timings."""
 import argparse
 import json
 import math
-import re
-import shutil
 import socket
 import subprocess
 import sys
@@ -17,9 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from guidance.geometry import Boundary, Region
 from mav_bridge.errors import ConfigError, UsageError
-from sitl_mock.dynamics import LocalTangentFrame
 from sitl_mock.harness import BackgroundWorld
 from sitl_mock.intruder import AisFaults, IntruderSpec
 from sitl_mock.mav import Codec, mavlink2 as ml
@@ -28,23 +24,9 @@ from sitl_mock.world import BoatSpec, IntruderSetup, WorldConfig
 from waiting import wait_for as _wait
 
 ROOT = Path(__file__).resolve().parent.parent
-DEMO = ROOT / "tests" / "data" / "demo-site"
+from mock_site import DEMO  # noqa: E402
 LAT0, LON0 = -33.85, 151.30
-FRAME = LocalTangentFrame(LAT0, LON0)      # x east, y north (metres)
-S = Boundary([[0.0, 0.0], [200.0, 0.0]])
-R = Region([[0.0, 0.0], [200.0, 0.0], [200.0, 150.0], [0.0, 150.0]], [[0.0, 0.0], [200.0, 0.0]])
-MMSI = 503000001
-
-
-def to_local(lon, lat):
-    lon, lat = np.broadcast_arrays(np.asarray(lon, float), np.asarray(lat, float))
-    ne = [FRAME.to_ne(la, lo) for la, lo in zip(lat.ravel(), lon.ravel())]
-    return (np.array([p[1] for p in ne]).reshape(lat.shape), np.array([p[0] for p in ne]).reshape(lat.shape))
-
-
-def to_lonlat(x, y):
-    lat, lon = FRAME.to_latlon(float(y), float(x))
-    return lon, lat
+from mock_site import MMSI, R, S, demo_team_on_free_ports, to_local, to_lonlat  # noqa: E402
 
 
 def _world(*, ais=None, link_cuts=(), delay_s=0.0, start=(60.0, 100.0), boat_x=60.0, speedup=10.0):
@@ -188,28 +170,9 @@ def test_ais_stale_stops_the_broadcast_and_the_outcome_is_still_decided():
 
 
 # ---------------------------------------------------------------------------- the CLI
-def _free_ports(n):
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 @pytest.fixture
 def team(tmp_path):
-    shutil.copy(DEMO / "site.geojson", tmp_path / "site.geojson")
-    text = (DEMO / "team.toml").read_text()
-    old = re.findall(r'"udpout:127\.0\.0\.1:(\d+)"', text)
-    for o, p in zip(old, _free_ports(len(old))):
-        text = text.replace(f"127.0.0.1:{o}\"", f"127.0.0.1:{p}\"")
-    path = tmp_path / "team.toml"
-    path.write_text(text)
-    return path
+    return demo_team_on_free_ports(tmp_path)[0]
 
 
 def _build(team, faults_text, *argv, tmp):
