@@ -47,6 +47,10 @@ FAULT_LEN_S = 5.0
 WATER_TOLERANCE_M = 1.0
 
 
+#: what --only may name besides cells
+_PARTS = ("fuzz", "mutations", "soak")
+
+
 def add_arguments(parser, command):
     parser.add_argument("site", nargs="?", default="sydney-heads",
                         help="site folder (or a name under configs/); default sydney-heads")
@@ -62,7 +66,8 @@ def add_arguments(parser, command):
                         help="MAVLink frames for the fuzz (default 100,000; 10,000 with --quick; 0 = skip)")
     parser.add_argument("--soak-s", type=float, default=None,
                         help="simulated seconds of soak (default 3600; 0 with --quick; 0 = skip)")
-    parser.add_argument("--only", action="append", metavar="CELL", help="run only the named cell(s)")
+    parser.add_argument("--only", action="append", metavar="PART",
+                        help="run only the named cell(s) and parts ('fuzz', 'mutations', 'soak'); repeatable")
 
 
 @dataclass
@@ -385,8 +390,11 @@ def _reading(summary: dict) -> list[str]:
     sk = summary.get("soak")
     if sk:
         out.append(f"- Soak: {sk['sim_s']:.0f} s simulated, {sk['intruders']} intruders; daemon RSS "
-                   f"{sk['rss_start_mb']:.1f} -> {sk['rss_end_mb']:.1f} MB (max over daemons); missed periods "
-                   f"{sk['missed_periods']} of {sk['periods']}; unhandled exceptions {sk['unhandled_exceptions']}.")
+                   f"{sk['rss_start_mb']:.1f} -> {sk['rss_end_mb']:.1f} MB (max over daemons); setpoint gaps "
+                   f"beyond the {sk['gap_tolerance_s']:g} s tolerance: {sk['missed_periods']} (daemons), "
+                   f"{sk['autopilot_gaps_over_tolerance']} (autopilots; longest gap seen "
+                   f"{sk['autopilot_gap_max_s']:.2f} s) in {sk['periods']} periods; ticks late by more than "
+                   f"half a period: {sk['late_ticks']}; unhandled exceptions {sk['unhandled_exceptions']}.")
     return out
 
 
@@ -428,14 +436,22 @@ def run(args) -> int:
         raise UsageError(f"--speedup must be between 0.1 and 100 (got {args.speedup})")
     boat_ids = [b.id for b in team_cfg.boats]
     cells = cells_for(boat_ids, quick=args.quick)
-    if args.only:
-        names = {c.name for c in cells}
-        unknown = [o for o in args.only if o not in names]
-        if unknown:
-            raise UsageError(f"--only {unknown[0]!r}: no such cell (cells: {'; '.join(sorted(names))})")
-        cells = [c for c in cells if c.name in args.only]
     fuzz_frames = args.fuzz_frames if args.fuzz_frames is not None else (10_000 if args.quick else 100_000)
     soak_s = args.soak_s if args.soak_s is not None else (0.0 if args.quick else 3600.0)
+    want_mutations = True
+    if args.only:
+        names = {c.name for c in cells}
+        unknown = [o for o in args.only if o not in names and o not in _PARTS]
+        if unknown:
+            raise UsageError(f"--only {unknown[0]!r}: no such cell or part (parts: {', '.join(_PARTS)}; "
+                             f"cells: {'; '.join(sorted(names))})")
+        cells = [c for c in cells if c.name in args.only]
+        fuzz_frames = fuzz_frames if "fuzz" in args.only else 0
+        want_mutations = "mutations" in args.only
+        if "soak" in args.only:
+            soak_s = soak_s or 3600.0
+        else:
+            soak_s = 0.0
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     out = (args.out or Path("faults-report") / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -468,7 +484,7 @@ def run(args) -> int:
             from .mutations import run_config_mutations
         except ImportError:
             run_config_mutations = None
-        if run_config_mutations is not None:
+        if run_config_mutations is not None and want_mutations:
             say("config mutations...")
             summary["config_mutations"] = run_config_mutations(args.seed)
         if soak_s:

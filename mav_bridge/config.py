@@ -86,6 +86,10 @@ class Team:
     delta_m: float = 1.0                #: paper-law boundary layer, m (0 = the paper's sign law)
     engage: str = "manual"              #: "manual" (field) | "auto" (simulation)
     setpoint_rate_hz: float = 10.0
+    #: the longest interval between two setpoints the stream may show while the daemon commands, s.
+    #: A longer one is a missed period beyond tolerance (logged, counted). Default 0.5 s: half of
+    #: PX4's COM_OF_LOSS_T default (1 s), a sixth of ArduPilot's GUID_TIMEOUT (3 s)
+    setpoint_gap_tolerance_s: float = 0.5
     publish_rate_hz: float = 5.0        #: own GLOBAL_POSITION_INT on the team link
     own_timeout_s: float = 1.0          #: own position older than this: send nothing
     mate_timeout_s: float = 3.0         #: a silent team-mate leaves the ranking
@@ -359,6 +363,9 @@ MAX_SPEED_M_S = 200.0
 _SPEED = _within(0, MAX_SPEED_M_S, "m/s; 200 m/s is about 390 kn: km/h or knots given as m/s?")
 _EPS = _within(0.01, 1e6, "metres; below GPS resolution or beyond any site", lo_open=False)
 _TIMEOUT = (lambda v: _positive(v) or _within(0.05, 3600.0, "seconds", lo_open=False)(v))
+_GAP_TOLERANCE = (lambda v: _positive(v) or _within(
+    0.02, 3.0, "seconds; ArduPilot stops a boat whose velocity target is 3 s old (GUID_TIMEOUT)",
+    lo_open=False)(v))
 _SETPOINT_RATE = (lambda v: _positive(v) or _within(
     2.0, 100.0, "Hz; PX4 leaves OFFBOARD below 2 Hz, and a link carries at most about 50 Hz of setpoints",
     lo_open=False)(v))
@@ -398,6 +405,7 @@ _TABLES: dict[str, dict[str, _Field]] = {
         "delta_m": _Field("float", 1.0, _LENGTH),
         "engage": _Field("str", "manual", _one_of(ENGAGE_MODES)),
         "setpoint_rate_hz": _Field("float", 10.0, _SETPOINT_RATE),
+        "setpoint_gap_tolerance_s": _Field("float", 0.5, _GAP_TOLERANCE),
         "publish_rate_hz": _Field("float", 5.0, _RATE),
         "own_timeout_s": _Field("float", 1.0, _TIMEOUT),
         "mate_timeout_s": _Field("float", 3.0, _TIMEOUT),
@@ -1092,6 +1100,11 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
             raise ConfigError(f"missing table [{name}]", file=path, key=name)
     threat = Threat(**_read_table(doc["threat"], _TABLES["threat"], file=path, where="threat"))
     team = Team(**_read_table(doc["team"], _TABLES["team"], file=path, where="team"))
+    if team.setpoint_gap_tolerance_s < 1.5 / team.setpoint_rate_hz:
+        raise ConfigError(f"must be at least 1.5 setpoint periods ({1.5 / team.setpoint_rate_hz:g} s at "
+                          f"setpoint_rate_hz = {team.setpoint_rate_hz:g}): every normal period would count "
+                          "as missed", file=path, key="team.setpoint_gap_tolerance_s",
+                          value=team.setpoint_gap_tolerance_s)
 
     raw_boats = doc.get("boat")
     if raw_boats is None:

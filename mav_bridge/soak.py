@@ -4,8 +4,11 @@ One mock world and one daemon per boat run for ``sim_s`` simulated seconds;
 the intruder actor respawns a new intruder after each outcome (faults file
 ``[soak]``). The supervisor samples every daemon's resident memory while it
 runs and reads each daemon's exit counters (periods, missed periods) at the
-end. Reported: RSS at start and end, missed periods, unhandled exceptions,
-intruders seen and their outcomes.
+end. Reported: RSS at start and end, missed periods (setpoint gaps longer than
+the team file's ``setpoint_gap_tolerance_s``, counted by the daemons and, as
+the truth, by the mock autopilots from the setpoints they accepted), late
+control ticks (a scheduling diagnostic), unhandled exceptions, intruders seen
+and their outcomes.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import tomli_w
 
 from .loopback import RunSpec, run_world
 
-__all__ = ["run_soak"]
+__all__ = ["run_soak", "respawn_distance_m"]
 
 
 class _Quiet:
@@ -26,11 +29,21 @@ class _Quiet:
         pass
 
 
+def respawn_distance_m(site, most_m: float = 300.0) -> float:
+    """How far from S a respawned intruder appears at least: ``most_m``, or on a small site half
+    the largest distance of the water region's vertices from S (so such points exist)."""
+    from shapely.geometry import LineString, Point
+
+    s_line = LineString(site.boundary.vertices)
+    far = max(s_line.distance(Point(p)) for p in site.region.polygon.exterior.coords)
+    return round(min(most_m, 0.5 * far), 1)
+
+
 def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, seed: int) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     faults = folder / "faults.toml"
     faults.write_text(tomli_w.dumps({"soak": {"respawn": True, "delay_s": [10.0, 60.0],
-                                              "min_distance_m": 300.0}}))
+                                              "min_distance_m": respawn_distance_m(team_cfg.site)}}))
     spec = RunSpec("greedy", "certified", folder, label="soak",
                    mock_args=["--seed", str(seed), "--faults", str(faults)])
     rss: dict[str, list[tuple[float, float]]] = {}
@@ -50,6 +63,8 @@ def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, s
 
     raw = run_world(spec, team_cfg, base, speedup, sim_s, _Quiet(), on_poll=on_poll)
     stats = raw["daemon_stats"]
+    ap_stats = raw["results"].get("boats", {})
+    tol_s = float(team_cfg.team.setpoint_gap_tolerance_s)
     # RSS "at start": the first sample after a minute of simulated time (imports and caches done)
     start = {b: next((mb for t, mb in v if t >= 60.0), v[0][1]) for b, v in rss.items() if v}
     end = {b: v[-1][1] for b, v in rss.items() if v}
@@ -66,6 +81,16 @@ def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, s
         "rss_start_mb": max(start.values(), default=0.0),
         "rss_end_mb": max(end.values(), default=0.0),
         "periods": sum(int(s.get("periods", 0)) for s in stats.values()),
-        "missed_periods": sum(int(s.get("missed_periods", 0)) for s in stats.values()),
+        # ticks more than half a period late (a diagnostic of scheduling on this machine)
+        "late_ticks": sum(int(s.get("missed_periods", 0)) for s in stats.values()),
+        # the criterion: setpoint gaps beyond [team] setpoint_gap_tolerance_s, as the daemons
+        # measured them and as the autopilots saw them
+        "gap_tolerance_s": tol_s,
+        "missed_periods": sum(int(s.get("setpoint_gaps_over_tolerance", 0)) for s in stats.values()),
+        "daemon_gap_max_s": max((float(s.get("setpoint_gap_max_s", 0.0)) for s in stats.values()), default=0.0),
+        "autopilot_gaps_over_tolerance": sum(sum(1 for g in b.get("setpoint_gaps_long_s", []) if g > tol_s)
+                                             for b in ap_stats.values()),
+        "autopilot_gap_max_s": max((b.get("setpoint_gap_max_ms", 0) / 1e3 for b in ap_stats.values()),
+                                   default=0.0),
         "unhandled_exceptions": text.count("Traceback (most recent call last)"),
     }

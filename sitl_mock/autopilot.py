@@ -118,6 +118,10 @@ _MAX_RATE_HZ = 50.0
 _SUBSTEP_S = 0.05
 
 
+#: a gap in the accepted setpoint stream longer than this (simulated s) is recorded (1.5 periods at 10 Hz)
+LONG_GAP_S = 0.15
+
+
 @dataclass
 class AutopilotConfig:
     """Plain settings of one mock autopilot (no file parsing here)."""
@@ -205,7 +209,12 @@ class Autopilot:
             "setpoints_ignored_mode": 0, "setpoints_dropped_mask": 0, "setpoints_dropped_no_origin": 0,
             "setpoints_dropped_frame": 0, "setpoints_dropped_invalid": 0, "commands": 0, "handler_errors": 0, "ignored_other_target": 0,
             "refused_unsigned": 0, "refused_bad_signature": 0, "statustext": 0,
+            "setpoint_gap_max_ms": 0, "setpoint_gaps_long": 0,
         }
+        #: the setpoint stream as this autopilot saw it: gaps (simulated s) between two accepted
+        #: setpoints in one GUIDED / OFFBOARD session longer than LONG_GAP_S (the first 1000)
+        self.setpoint_gaps_long_s: list[float] = []
+        self._stream_prev_t_s: float | None = None
         #: every STATUSTEXT sent, in order
         self.statustexts: list[str] = []
         self._pending_offboard = None
@@ -279,6 +288,7 @@ class Autopilot:
         old, self.mode = self.mode, mode
         self._event(f"mode {old} -> {mode}")
         self._target_kind = None
+        self._stream_prev_t_s = None              # a new session: its first setpoint is no gap
         if mode in ("GUIDED", "LOITER") or (self.flavour == "px4" and mode in ("HOLD", "POSCTL", "OFFBOARD")):
             # hold where we are until a target arrives (Rover GUIDED enters at its stopping point)
             self._cmd = Command(target_north_m=self.state.north_m, target_east_m=self.state.east_m)
@@ -748,6 +758,18 @@ class Autopilot:
         body = m.coordinate_frame in (ml.MAV_FRAME_BODY_NED, ml.MAV_FRAME_BODY_OFFSET_NED)
         self._setpoint(m, "SET_POSITION_TARGET_LOCAL_NED", target, m.vx, m.vy, body=body)
 
+    def _note_stream(self, now: float) -> None:
+        """Measure the accepted-setpoint stream: its longest gap, and every gap over LONG_GAP_S."""
+        prev, self._stream_prev_t_s = self._stream_prev_t_s, now
+        if prev is None:
+            return
+        gap = now - prev
+        self.counters["setpoint_gap_max_ms"] = max(self.counters["setpoint_gap_max_ms"], int(round(gap * 1e3)))
+        if gap > LONG_GAP_S:
+            self.counters["setpoint_gaps_long"] += 1
+            if len(self.setpoint_gaps_long_s) < 1000:
+                self.setpoint_gaps_long_s.append(round(gap, 4))
+
     def _setpoint(self, m, name: str, target, vx: float, vy: float, *, body: bool) -> None:
         now = self._now()
         mask = m.type_mask
@@ -771,6 +793,7 @@ class Autopilot:
                 self.counters["setpoints_ignored_mode"] += 1
                 return
             self.counters["setpoints_accepted"] += 1
+            self._note_stream(now)
             self._apply_setpoint(*args)
             return
         # ArduPilot
@@ -784,6 +807,7 @@ class Autopilot:
         if not (pos_used or vel_used or yaw_used or yaw_rate_used):
             return
         self.counters["setpoints_accepted"] += 1
+        self._note_stream(now)
         self._last_setpoint_t_s = now
         if pos_used:
             self._cmd = Command(speed_m_s=self.cruise_speed_m_s, target_north_m=target[0], target_east_m=target[1])

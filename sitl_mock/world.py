@@ -360,6 +360,7 @@ class World:
         boats = {}
         for bid, ap in self.autopilots.items():
             st = dict(ap.counters)
+            st["setpoint_gaps_long_s"] = list(ap.setpoint_gaps_long_s)
             ep = self.endpoints.get(bid)
             if ep is not None:
                 st["link_cut_dropped"] = ep.dropped_link_cut

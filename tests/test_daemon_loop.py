@@ -172,6 +172,36 @@ def test_own_position_stale_sends_nothing_then_recovers(team):
     _run(body())
 
 
+def test_a_stalled_loop_is_a_missed_period_beyond_tolerance_and_a_stale_silence_is_not(team, caplog):
+    """[team] setpoint_gap_tolerance_s (0.5 s): the event loop blocked for 2 s simulated leaves a gap
+    in the setpoint stream that the daemon counts and logs as a WARNING (event=setpoint_gap). The
+    silence it keeps on purpose while its own position is stale (5 s here) is the safe state, not
+    a gap: the stream's longest gap stays far below it."""
+    import logging
+    import time
+
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True)
+        assert d.s.setpoint_gap_tolerance_s == 0.5
+        assert await _until(lambda: len(ap.setpoints) >= 10)
+        ap.send_position = False
+        await _sleep_sim(5.0)
+        ap.send_position = True
+        n = len(ap.setpoints)
+        assert await _until(lambda: len(ap.setpoints) > n + 10)
+        assert d.stats.setpoint_gap_max_s < 3.0          # the 5 s of stale silence ended the run
+        before = d.stats.setpoint_gaps_over_tolerance
+        with caplog.at_level(logging.WARNING, logger="mav_bridge"):
+            asyncio.get_running_loop().call_soon(time.sleep, 2.0 / SCALE)   # the loop stalls 2 s simulated
+            n = len(ap.setpoints)
+            assert await _until(lambda: len(ap.setpoints) > n + 10)
+        assert d.stats.setpoint_gaps_over_tolerance >= before + 1
+        assert d.stats.setpoint_gap_max_s >= 1.9
+        assert any(getattr(r, "fields", {}).get("event") == "setpoint_gap" for r in caplog.records)
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())
+
+
 def test_a_slow_position_stream_is_asked_for_10_hz(team):
     """An autopilot that sends GLOBAL_POSITION_INT at 2 Hz (ArduPilot's SRn_POSITION defaults are a
     few Hz) is asked for 10 Hz with SET_MESSAGE_INTERVAL; the fake then obeys."""

@@ -38,3 +38,36 @@ def test_quick_campaign_is_safe_throughout(tmp_path):
     cm = summary["config_mutations"]
     assert cm["crashed"] == 0 and cm["rejected"] == cm["total"] >= 100
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_only_names_cells_and_parts_and_refuses_anything_else(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "mav_bridge", "faults", "--only", "soka", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 2
+    assert "'soka'" in proc.stderr and "fuzz, mutations, soak" in proc.stderr
+    assert not list(tmp_path.iterdir())                 # nothing ran, nothing written
+
+
+def test_a_short_soak_measures_memory_and_the_setpoint_stream_at_both_ends(tmp_path):
+    """`faults --only soak`: only the soak runs (no cells, fuzz or mutations). Intruders respawn;
+    every daemon's memory is sampled; the setpoint stream is measured by the daemons and, as the
+    truth, by the mock autopilots (longest accepted-setpoint gap), against the team file's tolerance."""
+    out = tmp_path / "soak"
+    proc = subprocess.run(
+        [sys.executable, "-m", "mav_bridge", "faults", str(ROOT / "tests" / "data" / "demo-site"),
+         "--only", "soak", "--soak-s", "150", "--speedup", "4", "--out", str(out), "--json"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT)
+    print(proc.stderr[-3000:])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    assert summary["cells"] == [] and "fuzz" not in summary and "config_mutations" not in summary
+    sk = summary["soak"]
+    assert sk["unhandled_exceptions"] == 0
+    assert sk["intruders"] >= 2                           # respawned after the first outcome
+    assert sk["gap_tolerance_s"] == 0.5
+    assert len(sk["rss_mb"]) == 3 and all(v["end"] > 10 for v in sk["rss_mb"].values())
+    assert sk["periods"] > 3 * 0.8 * 150 * 10 * 0.5       # three daemons ticked at 10 Hz most of the run
+    # the autopilots saw a stream: the longest gap is at least one period (and is a real number)
+    assert 0.09 <= sk["autopilot_gap_max_s"] < 60
+    assert 0.09 <= sk["daemon_gap_max_s"] < 60
+    assert "setpoint gaps beyond the 0.5 s tolerance" in (out / "faults.md").read_text()

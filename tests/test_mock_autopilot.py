@@ -387,3 +387,27 @@ def test_fuzzed_traffic_never_breaks_the_autopilot():
     assert r.ap.counters["handler_errors"] == 0
     assert acks == commands
     assert r.cmd(400, 0) == ml.MAV_RESULT_ACCEPTED         # still answering
+
+
+def test_the_autopilot_measures_gaps_in_the_setpoint_stream_it_accepted():
+    """The soak's truth about missed setpoint periods: the mock records the longest gap between two
+    accepted setpoints of one GUIDED session and every gap over LONG_GAP_S; a mode change starts a new
+    session (the silence while the operator has the boat is no gap); refused setpoints do not count."""
+    from sitl_mock.autopilot import LONG_GAP_S
+    r = Rig()
+    r.guided()
+    r.run(1.0, every=lambda: r.velocity(1.0, 0.0))            # 20 setpoints, 0.05 s apart
+    assert r.ap.counters["setpoint_gap_max_ms"] == 50
+    assert r.ap.counters["setpoint_gaps_long"] == 0
+    r.run(0.6)                                                # a 0.65 s gap in the stream
+    r.velocity(1.0, 0.0)
+    assert r.ap.counters["setpoint_gaps_long"] == 1
+    assert r.ap.setpoint_gaps_long_s == [pytest.approx(0.65)]
+    assert r.ap.counters["setpoint_gap_max_ms"] == 650 and 0.65 > LONG_GAP_S
+    assert r.cmd(176, 1, 4) == ml.MAV_RESULT_ACCEPTED        # HOLD: setpoints refused, not streamed
+    r.run(2.0, every=lambda: r.velocity(1.0, 0.0))
+    r.guided()
+    r.velocity(1.0, 0.0)                                      # first setpoint of a new session
+    r.run(0.1, every=lambda: r.velocity(1.0, 0.0))
+    assert r.ap.counters["setpoint_gaps_long"] == 1
+    assert r.ap.counters["setpoint_gap_max_ms"] == 650

@@ -128,6 +128,9 @@ class DaemonSettings:
     #: ask the autopilot for its HEARTBEAT at this rate (SET_MESSAGE_INTERVAL; ArduPilot and PX4
     #: honour it) so an operator's mode switch is seen within 1/rate; 0 = leave the autopilot's 1 Hz
     heartbeat_request_hz: float = 20.0
+    #: a longer interval (simulated s) between two setpoints of one streaming run is a missed
+    #: period beyond tolerance (team file [team] setpoint_gap_tolerance_s)
+    setpoint_gap_tolerance_s: float = 0.5
     signing_key: bytes | None = None
     #: with a key, also take AIS_VESSEL unsigned on the team link (an AIS gateway that cannot
     #: sign). Off by default: anyone on the radio could then inject an intruder.
@@ -183,7 +186,7 @@ def settings_from_team(team, boat) -> DaemonSettings:
         team_sysids=frozenset(int(b.sysid) for b in team.boats),
         engage_auto=(str(t.engage) == "auto"),
         setpoint_rate_hz=float(t.setpoint_rate_hz), publish_rate_hz=float(t.publish_rate_hz),
-        signing_key=key)
+        setpoint_gap_tolerance_s=float(getattr(t, "setpoint_gap_tolerance_s", 0.5)), signing_key=key)
 
 
 @dataclass
@@ -191,7 +194,10 @@ class Stats:
     """Counters a benchmark or a test can read (and the daemon logs at exit)."""
 
     periods: int = 0
-    missed_periods: int = 0
+    missed_periods: int = 0              # control ticks more than half a period late (diagnostic)
+    #: intervals between two setpoints of one streaming run longer than setpoint_gap_tolerance_s
+    setpoint_gaps_over_tolerance: int = 0
+    setpoint_gap_max_s: float = 0.0      # the longest such interval, simulated s
     setpoints_sent: int = 0
     positions_sent: int = 0
     suppressed_stale: int = 0
@@ -210,7 +216,8 @@ class Stats:
     mate_transit_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
 
     def summary(self) -> dict:
-        out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoints_sent", "positions_sent",
+        out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoint_gaps_over_tolerance",
+                                             "setpoint_gap_max_s", "setpoints_sent", "positions_sent",
                                              "proof_of_life_sent", "suppressed_stale", "fixes_in", "mates_in",
                                              "tracks_in", "tracks_rejected", "tracks_confirmed",
                                              "inputs_rejected")}
@@ -278,6 +285,7 @@ class Daemon:
         self._hb_times: deque = deque(maxlen=8)
         self._fix_times: deque = deque(maxlen=8)
         self._last_work_s = 0.0
+        self._stream_prev_t_s: float | None = None   # the last setpoint of the current streaming run
         self._rejected_logged: dict[str, float] = {}
         self._running = False
         self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
@@ -586,6 +594,8 @@ class Daemon:
             self._setpoint(Command("velocity", 0.0, 0.0))
             self.stats.proof_of_life_sent += 1
         self.streaming_now = stream and not self.dry_run
+        self._note_stream(now, sent=(stream or self.engagement.proof_of_life) and cmd.kind != "none"
+                          and not self.dry_run)
         if telemetry:
             self._telemetry(cmd)
             if self.dry_run and cmd.kind != "none":
@@ -595,6 +605,26 @@ class Daemon:
         if self.dry_run and cmd.kind != "none":
             self.event("setpoint", "would send", logging.DEBUG, kind=cmd.kind, vn_m_s=cmd.vn_m_s,
                        ve_m_s=cmd.ve_m_s, posture=cmd.posture)
+
+    def _note_stream(self, now: float, *, sent: bool) -> None:
+        """Measure the setpoint stream: a gap beyond the tolerance after a setpoint of a streaming run
+        is counted and logged (the first ten, then every hundredth), whether or not this tick sends
+        (a stalled daemon may wake to a stale own position). A tick that sends nothing on purpose
+        (not engaged, own position stale) one period after the last setpoint ends the run: that
+        silence is the safe state, not a gap."""
+        prev, self._stream_prev_t_s = self._stream_prev_t_s, (now if sent else None)
+        if prev is None:
+            return
+        gap = now - prev
+        st = self.stats
+        st.setpoint_gap_max_s = max(st.setpoint_gap_max_s, gap)
+        if gap > self.s.setpoint_gap_tolerance_s:
+            st.setpoint_gaps_over_tolerance += 1
+            n = st.setpoint_gaps_over_tolerance
+            if n <= 10 or n % 100 == 0:
+                self.event("setpoint_gap", f"setpoint stream gap {gap:.2f} s > tolerance "
+                           f"{self.s.setpoint_gap_tolerance_s:g} s", logging.WARNING, gap_s=round(gap, 3),
+                           count=n, last_work_ms=round(1e3 * self._last_work_s, 1))
 
     def _engage(self, now: float) -> None:
         """Advance the engagement state machine; report its events, send its commands."""
