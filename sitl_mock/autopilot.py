@@ -55,7 +55,7 @@ import math
 from dataclasses import dataclass, field
 
 from . import dynamics
-from .dynamics import BoatParams, BoatState, Command, GpsNoise, LocalTangentFrame, wrap_pi
+from .dynamics import BoatParams, BoatState, Command, GpsNoise, wrap_pi
 from .mav import Codec, mavlink2 as ml
 
 __all__ = ["AutopilotConfig", "Autopilot", "AutopilotEndpoint", "ARDUPILOT_MODES", "PX4_MODES",

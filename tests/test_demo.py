@@ -6,7 +6,6 @@ child process survives the demo (normal end and Ctrl-C).
 """
 
 import json
-import os
 import signal
 import subprocess
 import sys
