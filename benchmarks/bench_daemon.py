@@ -269,7 +269,7 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path) -> dict:
     probe_late, probe_ticks = (int(v) for v in probe.communicate(timeout=30)[0].split())
     sums = [_exit_summary(lg, "stats") for lg in logs]
     cpu = [(b.user + b.system - a.user - a.system) / (w1 - w0) for a, b in zip(c0, c1)]
-    missed = [int(s.get("missed_periods", -1)) for s in sums]
+    missed = [int(s.get("late_ticks", -1)) for s in sums]
     jit = [float(s.get("tick_jitter_ms_p99", math.nan)) for s in sums]
     periods = [int(s.get("periods", 0)) for s in sums]
     ok = (all(0 <= m <= 0.01 * p for m, p in zip(missed, periods)) and all(p >= 0.95 * 10 * seconds for p in periods)
@@ -321,9 +321,10 @@ def main(argv=None) -> int:
               f"(rc {r['rc']})")
         print(f"daemon's own view: fix -> setpoint median {d.get('latency_median_ms', math.nan):.2f} ms, "
               f"p99 {d.get('latency_p99_ms', math.nan):.2f} ms; tick jitter p99 "
-              f"{d.get('tick_jitter_ms_p99', math.nan):.2f} ms; missed periods {d.get('missed_periods')}")
+              f"{d.get('tick_jitter_ms_p99', math.nan):.2f} ms; late ticks {d.get('late_ticks')}, "
+              f"setpoint gaps beyond tolerance {d.get('setpoint_gaps_over_tolerance')}")
     if args.only in (None, "scale"):
-        print("boats in real time (mock + N daemons, 10 Hz, <= 1 % missed periods in the window):")
+        print("boats in real time (mock + N daemons, 10 Hz, <= 1 % ticks late by more than half a period in the window):")
         rs = bench_scale(args.seconds, args.max_boats)
         good = [r["n"] for r in rs if r["ok"]]
         print(f"largest N in real time: {max(good) if good else 0}")

@@ -11,7 +11,7 @@ import asyncio
 import time
 
 from sitl_mock.autopilot import Autopilot, AutopilotConfig
-from sitl_mock.clock import ManualClock, SimClock
+from sitl_mock.clock import ManualClock
 from sitl_mock.dynamics import BoatParams, BoatState, Command, step
 from sitl_mock.mav import Codec, mavlink2 as ml
 from sitl_mock.radio import LinkFaults, RadioRouter
@@ -85,4 +85,7 @@ def main():
 
 
 if __name__ == "__main__":
+    import argparse
+
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     main()

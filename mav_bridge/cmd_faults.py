@@ -408,9 +408,9 @@ def write_report(out: Path, summary: dict) -> None:
         f"mock and daemons at {summary['speedup']:g}x. Misses are TRUE (from the mock). Timed faults start "
         f"{FAULT_AT_S:g} s after the intruder sets off. Command: `{summary['command']}`.",
         "",
-        "| cell | outcome | miss (m) | certificate (m) | safe | failed checks | setpoints sent | missed periods "
-        "| radio lost | exceptions | notes |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| cell | outcome | miss (m) | certificate (m) | safe | failed checks | setpoints sent "
+        "| setpoint gaps > tolerance (daemons / autopilots) | late ticks | radio lost | exceptions | notes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary["cells"]:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
@@ -418,7 +418,8 @@ def write_report(out: Path, summary: dict) -> None:
         lines.append(
             f"| {r['cell']} | {r['outcome']} | {_fmt(r['miss_m'])} | {_fmt(r['certificate_m'])} | "
             f"{'yes' if r['safe'] else 'NO'} | {failed} | {_fmt(r['setpoints_sent'], 'd')} | "
-            f"{_fmt(r['missed_periods'], 'd')} | {_fmt(r['radio_packets_lost'], 'd')} | "
+            f"{_fmt(r['missed_periods'], 'd')} / {_fmt(r.get('autopilot_gaps_over_tolerance'), 'd')} | "
+            f"{_fmt(r.get('late_ticks'), 'd')} | {_fmt(r['radio_packets_lost'], 'd')} | "
             f"{r['unhandled_exceptions']} | {notes or '-'} |")
     lines += ["", "## Reading", "", *_reading(summary), "", "![miss vs loss and latency](faults.png)", ""]
     (out / "faults.md").write_text("\n".join(lines))

@@ -89,7 +89,12 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
     accepted = _sum_key(boats_stats, ("setpoints_accepted",))
     dstats = daemon_stats or {}
     sent = _sum_key(dstats, ("setpoints_sent",))
-    missed = _sum_key(dstats, ("missed_periods",))
+    late = _sum_key(dstats, ("late_ticks",))            # ticks > half a period late (diagnostic)
+    missed = _sum_key(dstats, ("setpoint_gaps_over_tolerance",))
+    tol_s = float(getattr(team_cfg.team, "setpoint_gap_tolerance_s", 0.5))
+    ap_gaps = None
+    if boats_stats and all("setpoint_gaps_long_s" in b for b in boats_stats.values()):
+        ap_gaps = sum(sum(1 for g in b["setpoint_gaps_long_s"] if g > tol_s) for b in boats_stats.values())
     intruders = []
     for rec in results.get("intruders", []):
         intruders.append({
@@ -120,7 +125,9 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
         "setpoints_sent": sent,
         "setpoints_received": received,
         "setpoints_accepted": accepted,
-        "missed_periods": missed,
+        "missed_periods": missed,                 # setpoint gaps beyond the tolerance, by the daemons
+        "autopilot_gaps_over_tolerance": ap_gaps,  # the same, as the autopilots saw the stream
+        "late_ticks": late,
         "radio_packets_lost": lost,
         "intruders": intruders,
     }

@@ -82,7 +82,7 @@ def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, s
         "rss_end_mb": max(end.values(), default=0.0),
         "periods": sum(int(s.get("periods", 0)) for s in stats.values()),
         # ticks more than half a period late (a diagnostic of scheduling on this machine)
-        "late_ticks": sum(int(s.get("missed_periods", 0)) for s in stats.values()),
+        "late_ticks": sum(int(s.get("late_ticks", 0)) for s in stats.values()),
         # the criterion: setpoint gaps beyond [team] setpoint_gap_tolerance_s, as the daemons
         # measured them and as the autopilots saw them
         "gap_tolerance_s": tol_s,

@@ -11,8 +11,8 @@ Tasks (DESIGN sec. 4, 7):
   state change, NAMED_VALUE_FLOAT (margin, s_m, rank, target) at 1 Hz.
 - ``publish``: own GLOBAL_POSITION_INT (own system id) on the team link at 5 Hz.
 - ``streams``: asks the autopilot for GLOBAL_POSITION_INT when none arrives.
-- SIGUSR1 logs the counters (``event=stats``: periods, missed periods, latency,
-  tick jitter, CPU) and starts new ones.
+- SIGUSR1 logs the counters (``event=stats``: periods, late ticks, setpoint gaps
+  beyond the tolerance, latency, tick jitter, CPU) and starts new ones.
 - ``stop``: waits for SIGINT/SIGTERM (or :meth:`Daemon.stop`), then the loop
   holds the boat (position target on ArduPilot, zero velocity on PX4), switches
   to HOLD if it engaged by itself, closes the links and returns 0.
@@ -194,7 +194,7 @@ class Stats:
     """Counters a benchmark or a test can read (and the daemon logs at exit)."""
 
     periods: int = 0
-    missed_periods: int = 0              # control ticks more than half a period late (diagnostic)
+    late_ticks: int = 0                  # control ticks more than half a period late (diagnostic)
     #: intervals between two setpoints of one streaming run longer than setpoint_gap_tolerance_s
     setpoint_gaps_over_tolerance: int = 0
     setpoint_gap_max_s: float = 0.0      # the longest such interval, simulated s
@@ -216,7 +216,7 @@ class Stats:
     mate_transit_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
 
     def summary(self) -> dict:
-        out = {k: getattr(self, k) for k in ("periods", "missed_periods", "setpoint_gaps_over_tolerance",
+        out = {k: getattr(self, k) for k in ("periods", "late_ticks", "setpoint_gaps_over_tolerance",
                                              "setpoint_gap_max_s", "setpoints_sent", "positions_sent",
                                              "proof_of_life_sent", "suppressed_stale", "fixes_in", "mates_in",
                                              "tracks_in", "tracks_rejected", "tracks_confirmed",
@@ -523,7 +523,8 @@ class Daemon:
         after the fix arrives, so a setpoint leaves a few milliseconds after the position it
         answers instead of up to one period later. The rate stays fixed: a correction is
         at most ``_LOCK_MAX_STEP`` of a period per tick. A tick later than half a period is a
-        missed period (counted; the schedule skips ahead, it never bursts).
+        late tick (counted; the schedule skips ahead, it never bursts); the gap it leaves in the
+        setpoint stream is measured against the tolerance by ``_note_stream``.
         """
         period = 1.0 / self.s.setpoint_rate_hz
         tele_every = max(1, int(round(self.s.setpoint_rate_hz / self.s.telemetry_rate_hz)))
@@ -535,7 +536,7 @@ class Daemon:
             late = now - next_t
             if late > 0.5 * period:
                 skipped = int(late / period + 0.5)
-                self.stats.missed_periods += max(skipped, 1)
+                self.stats.late_ticks += max(skipped, 1)
                 next_t += skipped * period
                 self.event("late", "control tick late", logging.DEBUG, late_ms=1e3 * late / self.clock.scale,
                            last_work_ms=1e3 * self._last_work_s)

@@ -1,0 +1,25 @@
+"""The benchmarks are not run in CI (they measure speed, and take minutes), but they must stay
+runnable: each parses, and each answers --help with exit 0 (argument parsing and imports)."""
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+BENCH = pathlib.Path(__file__).resolve().parent.parent / "benchmarks"
+SCRIPTS = sorted(BENCH.glob("bench_*.py"))
+
+
+def test_there_are_benchmarks():
+    assert len(SCRIPTS) >= 4
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=lambda p: p.name)
+def test_benchmark_parses_and_answers_help(path):
+    ast.parse(path.read_text(), filename=str(path))
+    proc = subprocess.run([sys.executable, str(path), "--help"], capture_output=True, text=True, timeout=120,
+                          cwd=BENCH.parent)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "usage" in proc.stdout.lower()
