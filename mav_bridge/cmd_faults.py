@@ -412,6 +412,8 @@ def write_report(out: Path, summary: dict) -> None:
         "| setpoint gaps > tolerance (daemons / autopilots) | late ticks | radio lost | exceptions | notes |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    if not summary["cells"]:
+        lines[-3:] = ["No cells were run (`--only` named none)."]
     for r in summary["cells"]:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
         notes = "; ".join(f"{k.replace('_', ' ')} {v}" for k, v in r["detail"].items() if v not in (None, []))
@@ -421,7 +423,8 @@ def write_report(out: Path, summary: dict) -> None:
             f"{_fmt(r['missed_periods'], 'd')} / {_fmt(r.get('autopilot_gaps_over_tolerance'), 'd')} | "
             f"{_fmt(r.get('late_ticks'), 'd')} | {_fmt(r['radio_packets_lost'], 'd')} | "
             f"{r['unhandled_exceptions']} | {notes or '-'} |")
-    lines += ["", "## Reading", "", *_reading(summary), "", "![miss vs loss and latency](faults.png)", ""]
+    plot = ["![miss vs loss and latency](faults.png)", ""] if (out / "faults.png").exists() else []
+    lines += ["", "## Reading", "", *_reading(summary), "", *plot]
     (out / "faults.md").write_text("\n".join(lines))
 
 
