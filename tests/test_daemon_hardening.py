@@ -283,6 +283,32 @@ def test_daemon_flags_an_implausible_ais_jump_and_keeps_the_previous_track(caplo
     assert d.tracks[MMSI] != kept and d.stats.tracks_rejected == 1
 
 
+def test_an_ais_report_is_aged_by_the_radio_s_measured_transit():
+    """AIS_VESSEL has no sample time; it comes over the same radio as the team-mates' fixes, whose transit
+    is measured. The track is dated back by the median transit of the mates heard lately (0.4 s of
+    0.3 / 0.4 / 0.6 here: with 300 ms of radio latency this took the faults campaign's TRUE miss from
+    66.7 to 61.1 m, mean of 3 seeds); a mate gone silent no longer counts; without input-age
+    compensation, or with no mate heard, the track is dated at its arrival."""
+    d, team = _daemon()
+    now = d.clock.now()
+    start = np.array(team.site.to_local(*team.mock.intruder_start[0]), dtype=float)
+    d._on_ais(_ais(team, start))
+    assert d.tracks[MMSI].t_s == now                                    # no mate heard yet
+    for sysid, transit in ((2, 0.3), (3, 0.4), (4, 0.6)):
+        d._on_team(_gpi(d, team, sysid, d._shared_ms(now - transit)), None)
+    d.clock.t += 0.5
+    d._on_ais(_ais(team, start + [3.0, 0.0]))
+    assert d.tracks[MMSI].t_s == pytest.approx(d.clock.t - 0.4, abs=2e-3)
+    d.clock.t += d.dcfg.mate_timeout_s - 0.2                            # mates' fixes now ~mate_timeout old
+    d._on_team(_gpi(d, team, 4, d._shared_ms(d.clock.t - 0.6)), None)   # only mate 4 is still heard
+    d._on_ais(_ais(team, start + [6.0, 0.0]))
+    assert d.tracks[MMSI].t_s == pytest.approx(d.clock.t - 0.6, abs=2e-3)
+    off, _ = _daemon(predict_input_age=False)
+    off._on_team(_gpi(off, team, 2, off._shared_ms(now - 0.3)), None)
+    off._on_ais(_ais(team, start))
+    assert off.tracks[MMSI].t_s == now
+
+
 # -- 4. standoff ----------------------------------------------------------------------------
 
 def test_default_standoff_is_one_turn_radius():

@@ -375,6 +375,13 @@ class Daemon:
         transit = d / 1000.0
         return transit if 0.0 <= transit <= _MAX_TRANSIT_S else None
 
+    def _radio_transit_s(self, now: float) -> float:
+        """The team radio's transit now: the median of the last measured transit of every team-mate
+        heard within the team-mate timeout (0 when none, or input-age compensation is off)."""
+        recent = [self.mate_transit_s[src] for src, fix in self.mates.items()
+                  if src in self.mate_transit_s and now - fix.t_s <= self.dcfg.mate_timeout_s]
+        return float(statistics.median(recent)) if recent else 0.0
+
     def _reject(self, kind: str, text: str) -> None:
         """Count an unusable input; log it at most once per 10 s per kind."""
         self.stats.inputs_rejected += 1
@@ -397,8 +404,10 @@ class Daemon:
         cog = math.radians(msg.COG * 0.01)
         mmsi = int(msg.MMSI)
         now = self.clock.now()
-        report = Track(mmsi, msg.lon * 1e-7, msg.lat * 1e-7, speed * math.cos(cog), speed * math.sin(cog), now,
-                       has_velocity=has_velocity)
+        # AIS_VESSEL carries no sample time: its age is estimated as the radio's measured transit
+        # (the median over team-mates heard lately; 0 without input-age compensation)
+        report = Track(mmsi, msg.lon * 1e-7, msg.lat * 1e-7, speed * math.cos(cog), speed * math.sin(cog),
+                       now - self._radio_transit_s(now), has_velocity=has_velocity)
         self.stats.tracks_in += 1
         try:
             g = gate_track(self.dcfg, self.track_gates.get(mmsi), report)
