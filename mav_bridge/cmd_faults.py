@@ -395,6 +395,11 @@ def _reading(summary: dict) -> list[str]:
                    f"{sk['autopilot_gaps_over_tolerance']} (autopilots; longest gap seen "
                    f"{sk['autopilot_gap_max_s']:.2f} s) in {sk['periods']} periods; ticks late by more than "
                    f"half a period: {sk['late_ticks']}; unhandled exceptions {sk['unhandled_exceptions']}.")
+        if sk.get("misses_m"):
+            m = sk["misses_m"]
+            out.append(f"- Soak misses (TRUE): {m[0]:.1f}-{m[-1]:.1f} m, median {m[len(m) // 2]:.1f} m over {len(m)} "
+                       "intruders that reached S. The certificate does not bound them: a respawned intruder sets "
+                       "off 10-60 s after it appears, often before the boats are back in formation.")
     return out
 
 

@@ -71,12 +71,18 @@ def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, s
     outcomes: dict[str, int] = {}
     for rec in raw["results"].get("intruders", []):
         outcomes[rec.get("outcome")] = outcomes.get(rec.get("outcome"), 0) + 1
+    misses = sorted(round(float(r["miss_m"]), 1) for r in raw["results"].get("intruders", [])
+                    if r.get("miss_m") is not None)
     text = "".join(p.read_text(errors="replace") for p in folder.glob("*.log"))
     return {
         "sim_s": sim_s,
+        "speedup": speedup,
         "wall_s": round(raw["wall_s"], 1),
         "intruders": sum(outcomes.values()),
         "outcomes": outcomes,
+        # TRUE misses of the intruders that reached S. Not bounded by the certificate: a respawned
+        # intruder sets off 10-60 s after it appears, often before the boats are back in formation
+        "misses_m": misses,
         "rss_mb": {b: {"start": round(start[b], 1), "end": round(end[b], 1)} for b in end},
         "rss_start_mb": max(start.values(), default=0.0),
         "rss_end_mb": max(end.values(), default=0.0),

@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from guidance import Region
 from mav_bridge.daemon.decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track,
-                                        decide, law_functions, make_setpoint, rank_boats, track_target)
+                                        decide, law_functions, make_setpoint, rank_boats, track_fresh_s,
+                                        track_target)
 from mav_bridge.geo import GEOD, LocalFrame
 
 V_R = 10.0
@@ -355,6 +356,36 @@ def test_dead_reckoning_moves_a_track_by_its_velocity(polar):
     decide(cfg, Inputs(0.5, _fix(frame, region.boundary.point_at(100.0), 0.5), {}, {1: tr}))
     moved = got["x"] - xy
     assert np.hypot(*moved) == pytest.approx(5.0, rel=1e-3)
+
+
+def test_a_track_s_transit_adds_to_its_prediction_but_not_to_its_staleness(polar):
+    """A track that arrived 0.5 s ago after 0.3 s in transit is used 0.8 s of motion further on;
+    one that arrived just inside the freshness window is still used (its transit does not shorten
+    the hold-over), just past it, it is dropped. Without input-age compensation the transit is ignored."""
+    frame, region, _ = polar
+    got = {}
+
+    def law(c, x):
+        got["x"] = np.array(x)
+        return np.zeros(len(c))
+
+    xy = _water_point(region, 500.0, 300.0)
+    lon, lat = (float(v) for v in frame.to_lonlat(*xy))
+    tr = Track(1, lon, lat, 10.0 / math.sqrt(2), 10.0 / math.sqrt(2), 0.0, transit_s=0.3)
+    own = region.boundary.point_at(100.0)
+    cfg = _cfg(frame, region, law=(law, lambda n: np.zeros(n), None))
+    decide(cfg, Inputs(0.5, _fix(frame, own, 0.5), {}, {1: tr}))
+    assert np.hypot(*(got["x"] - xy)) == pytest.approx(8.0, rel=1e-3)
+    fresh_s = track_fresh_s(cfg)
+    got.clear()
+    decide(cfg, Inputs(fresh_s - 0.01, _fix(frame, own, fresh_s - 0.01), {}, {1: tr}))
+    assert "x" in got and np.hypot(*(got["x"] - xy)) == pytest.approx(10.0 * (fresh_s + 0.29), rel=1e-3)
+    got.clear()
+    d = decide(cfg, Inputs(fresh_s + 0.01, _fix(frame, own, fresh_s + 0.01), {}, {1: tr}))
+    assert "x" not in got and d.command.posture != "intercept"
+    off = _cfg(frame, region, law=(law, lambda n: np.zeros(n), None), predict_input_age=False)
+    decide(off, Inputs(0.5, _fix(frame, own, 0.5), {}, {1: tr}))
+    assert np.hypot(*(got["x"] - xy)) == pytest.approx(5.0, rel=1e-3)
 
 
 def test_certified_law_through_decide_moves_toward_its_formation_target(polar):

@@ -238,19 +238,20 @@ def _gpi(d, team, sysid, stamp_ms, s_m=500.0):
 
 
 def test_team_mate_fix_is_aged_by_its_measured_transit():
-    """The publisher stamps time_boot_ms with the fix's time on the shared clock; the receiver dates the
-    fix back by the transit (0.3 s here). Unbelievable stamps (negative, > 2 s) fall back to arrival."""
+    """The publisher stamps time_boot_ms with the fix's time on the shared clock; the receiver keeps the
+    arrival time (the mate's silence counts from it) and the measured transit (0.3 s here), over which
+    the position is predicted. Unbelievable stamps (negative, > 2 s) count as no transit."""
     d, team = _daemon()
     now = d.clock.now()
     sent_ms = d._shared_ms(now - 0.3)
     d._on_team(_gpi(d, team, 2, sent_ms), None)
-    assert d.mates[2].t_s == pytest.approx(now - 0.3, abs=2e-3)
+    assert d.mates[2].t_s == now and d.mates[2].transit_s == pytest.approx(0.3, abs=2e-3)
     d._on_team(_gpi(d, team, 3, d._shared_ms(now + 5.0)), None)         # sender's clock ahead
     d._on_team(_gpi(d, team, 4, d._shared_ms(now - 30.0)), None)        # far behind / wrapped boot time
-    assert d.mates[3].t_s == now and d.mates[4].t_s == now
+    assert d.mates[3].transit_s == 0.0 and d.mates[4].transit_s == 0.0
     off, _ = _daemon(predict_input_age=False)
     off._on_team(_gpi(off, team, 2, off._shared_ms(now - 0.3)), None)
-    assert off.mates[2].t_s == now
+    assert off.mates[2].t_s == now and off.mates[2].transit_s == 0.0
 
 
 # -- the daemon's AIS handler ---------------------------------------------------------------
@@ -285,28 +286,28 @@ def test_daemon_flags_an_implausible_ais_jump_and_keeps_the_previous_track(caplo
 
 def test_an_ais_report_is_aged_by_the_radio_s_measured_transit():
     """AIS_VESSEL has no sample time; it comes over the same radio as the team-mates' fixes, whose transit
-    is measured. The track is dated back by the median transit of the mates heard lately (0.4 s of
-    0.3 / 0.4 / 0.6 here: with 300 ms of radio latency this took the faults campaign's TRUE miss from
-    66.7 to 61.1 m, mean of 3 seeds); a mate gone silent no longer counts; without input-age
-    compensation, or with no mate heard, the track is dated at its arrival."""
+    is measured. The track's age on arrival is the median transit of the mates heard lately (0.4 s of
+    0.3 / 0.4 / 0.6 here); a mate gone silent no longer counts; without input-age compensation, or
+    with no mate heard, it is 0. Freshness still counts from arrival."""
     d, team = _daemon()
     now = d.clock.now()
     start = np.array(team.site.to_local(*team.mock.intruder_start[0]), dtype=float)
     d._on_ais(_ais(team, start))
-    assert d.tracks[MMSI].t_s == now                                    # no mate heard yet
+    assert d.tracks[MMSI].t_s == now and d.tracks[MMSI].transit_s == 0.0   # no mate heard yet
     for sysid, transit in ((2, 0.3), (3, 0.4), (4, 0.6)):
         d._on_team(_gpi(d, team, sysid, d._shared_ms(now - transit)), None)
     d.clock.t += 0.5
     d._on_ais(_ais(team, start + [3.0, 0.0]))
-    assert d.tracks[MMSI].t_s == pytest.approx(d.clock.t - 0.4, abs=2e-3)
+    assert d.tracks[MMSI].t_s == d.clock.t                              # freshness counts from arrival
+    assert d.tracks[MMSI].transit_s == pytest.approx(0.4, abs=2e-3)
     d.clock.t += d.dcfg.mate_timeout_s - 0.2                            # mates' fixes now ~mate_timeout old
     d._on_team(_gpi(d, team, 4, d._shared_ms(d.clock.t - 0.6)), None)   # only mate 4 is still heard
     d._on_ais(_ais(team, start + [6.0, 0.0]))
-    assert d.tracks[MMSI].t_s == pytest.approx(d.clock.t - 0.6, abs=2e-3)
+    assert d.tracks[MMSI].transit_s == pytest.approx(0.6, abs=2e-3)
     off, _ = _daemon(predict_input_age=False)
     off._on_team(_gpi(off, team, 2, off._shared_ms(now - 0.3)), None)
     off._on_ais(_ais(team, start))
-    assert off.tracks[MMSI].t_s == now
+    assert off.tracks[MMSI].transit_s == 0.0
 
 
 # -- 4. standoff ----------------------------------------------------------------------------

@@ -64,6 +64,8 @@ def test_a_short_soak_measures_memory_and_the_setpoint_stream_at_both_ends(tmp_p
     sk = summary["soak"]
     assert sk["unhandled_exceptions"] == 0
     assert sk["intruders"] >= 2                           # respawned after the first outcome
+    decided = sk["outcomes"].get("escaped", 0) + sk["outcomes"].get("intercepted", 0)
+    assert len(sk["misses_m"]) == decided >= 1 and all(m >= 0 for m in sk["misses_m"])
     assert sk["gap_tolerance_s"] == 0.5
     assert len(sk["rss_mb"]) == 3 and all(v["end"] > 10 for v in sk["rss_mb"].values())
     assert sk["periods"] > 3 * 0.8 * 150 * 10 * 0.5       # three daemons ticked at 10 Hz most of the run

@@ -357,8 +357,8 @@ class Daemon:
             if transit is not None:
                 self.mate_transit_s[src] = transit
                 self.stats.mate_transit_s.append(transit)
-            self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01,
-                                  now - (transit or 0.0))
+            self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now,
+                                  transit_s=transit or 0.0)
             self.stats.mates_in += 1
 
     def _shared_ms(self, t_s: float) -> int:
@@ -407,7 +407,7 @@ class Daemon:
         # AIS_VESSEL carries no sample time: its age is estimated as the radio's measured transit
         # (the median over team-mates heard lately; 0 without input-age compensation)
         report = Track(mmsi, msg.lon * 1e-7, msg.lat * 1e-7, speed * math.cos(cog), speed * math.sin(cog),
-                       now - self._radio_transit_s(now), has_velocity=has_velocity)
+                       now, has_velocity=has_velocity, transit_s=self._radio_transit_s(now))
         self.stats.tracks_in += 1
         try:
             g = gate_track(self.dcfg, self.track_gates.get(mmsi), report)

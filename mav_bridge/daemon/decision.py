@@ -133,7 +133,9 @@ class DecisionConfig:
 @dataclass(frozen=True)
 class Fix:
     """A position report (own boat or a team-mate), TRUE north/east velocity, arrival time,
-    TRUE heading (deg; nan: unknown)."""
+    TRUE heading (deg; nan: unknown), and the measured transit before arrival (s): the fix was
+    sampled at ``t_s - transit_s``. Freshness counts from the arrival (a mate is silent when it
+    is not heard); the position is predicted over arrival age + transit."""
 
     lon_deg: float
     lat_deg: float
@@ -141,11 +143,15 @@ class Fix:
     ve_m_s: float
     t_s: float
     hdg_deg: float = math.nan
+    transit_s: float = 0.0
 
 
 @dataclass(frozen=True)
 class Track:
-    """An AIS intruder track, keyed by MMSI; arrival time ``t_s``.
+    """An AIS intruder track, keyed by MMSI; arrival time ``t_s``; ``transit_s`` its estimated
+    age on arrival (AIS_VESSEL has no sample time: the daemon uses the radio's measured transit).
+    Freshness and the gate count from arrival; the law's position is predicted over arrival age
+    + transit.
 
     ``has_velocity`` False: the report had no valid COG/SOG (vn = ve = 0);
     :func:`gate_track` then takes the velocity from the last two reports.
@@ -158,6 +164,7 @@ class Track:
     ve_m_s: float
     t_s: float
     has_velocity: bool = True
+    transit_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -663,7 +670,8 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
         return Decision(Command("none"), state, tuple(events))
     b = cfg.region.boundary
     age_h = None if cfg.predict_input_age else 0.0       # input-age compensation on / off
-    p = _try_dead_reckon(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s, now - own.t_s, cfg, age_h)
+    p = _try_dead_reckon(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s, now - own.t_s + own.transit_s, cfg,
+                         age_h)
     if p is None:
         if prev.own_fresh:
             events.append(Event("failsafe", f"own position unusable ({own.lat_deg}, {own.lon_deg}): "
@@ -674,7 +682,8 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     positions = {cfg.own_sysid: p}
     for sysid, m in inputs.mates.items():
         if sysid != cfg.own_sysid and now - m.t_s <= cfg.mate_timeout_s:
-            xy = _try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s, cfg, age_h)
+            xy = _try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s + m.transit_s, cfg,
+                                  age_h)
             if xy is not None:
                 positions[sysid] = xy
     order, c, rank = rank_boats(b, cfg.own_sysid, positions)
@@ -695,7 +704,9 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     for mmsi, t in sorted(inputs.tracks.items()):
         if now - t.t_s <= fresh_s:
             # constant-velocity prediction across a gap of at most track_predict_s
-            xy = _try_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s, cfg, fresh_s)
+            transit_s = t.transit_s if cfg.predict_input_age else 0.0
+            xy = _try_dead_reckon(t.lon_deg, t.lat_deg, t.vn_m_s, t.ve_m_s, now - t.t_s + transit_s, cfg,
+                                  fresh_s + transit_s)
             if xy is not None:                 # a track that cannot be placed is ignored, not fatal
                 fresh.append((mmsi, t))
                 placed.append(xy)
