@@ -101,6 +101,8 @@ class Team:
     #: the boats track the line this far into the water from S, m (None: one turn radius,
     #: v_r / 45 deg/s, so a hull that overshoots while turning stays in R)
     standoff_m: float | None = None
+    #: aim points and holds stay at least this far from the coast (R's boundary less S), m
+    shore_clearance_m: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -414,6 +416,7 @@ _TABLES: dict[str, dict[str, _Field]] = {
         "allow_nonconvex": _Field("bool", False),
         "predict_input_age": _Field("bool", True),
         "standoff_m": _Field("float", None, _within(0, 1e4, "metres", lo_open=False)),
+        "shore_clearance_m": _Field("float", 5.0, _within(0, 1e3, "metres", lo_open=False)),
     },
     "boat": {
         "id": _Field("str", check=lambda v: None if re.fullmatch(r"[A-Za-z0-9_.-]+", v)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -334,6 +335,49 @@ def test_cross_track_aims_at_the_standoff_line_in_the_water(site):
     assert kind == "position" and hold == pytest.approx([500.0, 12.0])
     # no standoff: the line itself
     assert aim_point(_cfg(frame, region), 500.0) == pytest.approx([500.0, 0.0])
+
+
+def _coast(region):
+    return region.polygon.boundary.difference(region.boundary.line.buffer(1e-6))
+
+
+@pytest.mark.parametrize("folder", [SYDNEY, ROOT / "configs" / "harbour-breakwater", ROOT / "tests" / "data" / "demo-site"])
+def test_aim_points_keep_the_shore_clearance_at_the_ends_of_S(folder):
+    """[team] shore_clearance_m (5 m): at S's ends the standoff line meets a headland. Every aim point
+    (hence every hold, every cross-track pull) is in R and at least the clearance from the coast,
+    where R is that wide; on sydney-heads the end of S used to aim 0.06 m from the coast, and with
+    2 m of GPS noise a boat went 1.19 m onto land in the faults campaign."""
+    team = load_team(folder)
+    cfg = decision_config(team, team.boats[0])
+    assert cfg.shore_clearance_m == 5.0
+    region, L = cfg.region, cfg.region.boundary.length_m
+    coast = _coast(region)
+    for s_m in np.linspace(0.0, L, 101):
+        q = aim_point(cfg, float(s_m))
+        assert bool(region.contains(q))
+        assert coast.distance(shapely.Point(*q)) >= 5.0 - 1e-6, (folder.name, s_m)
+    kind, _, hold, _ = make_setpoint(cfg, region.boundary.point_at(L), L, 0.0, force_hold=True)
+    assert kind == "position" and coast.distance(shapely.Point(*hold)) >= 5.0 - 1e-6
+    # off, the old behaviour: on sydney-heads the end of S aims (almost) at the coast
+    if folder == SYDNEY:
+        bare = dataclasses.replace(cfg, shore_clearance_m=0.0)
+        assert coast.distance(shapely.Point(*aim_point(bare, L))) < 0.5
+    # in mid-S, far from any coast, the clearance changes nothing
+    assert aim_point(cfg, L / 2) == pytest.approx(aim_point(dataclasses.replace(cfg, shore_clearance_m=0.0), L / 2))
+
+
+def test_shore_clearance_gives_way_where_the_water_is_too_narrow(site):
+    """Water 4 m wide off S has no point 5 m from the coast: the aim point falls back to the standoff
+    rule (in R); 8 m wide, the standoff line is pulled to 5 m from the far shore."""
+    frame, _ = site
+    narrow = Region([[0, 0], [1000, 0], [1000, 4], [0, 4]], [[0, 0], [1000, 0]])
+    cfg = _cfg(frame, narrow, standoff_m=3.0, shore_clearance_m=5.0)
+    assert aim_point(cfg, 500.0) == pytest.approx([500.0, 3.0])
+    assert bool(narrow.contains(aim_point(cfg, 0.0)))
+    wider = Region([[0, 0], [1000, 0], [1000, 8], [0, 8]], [[0, 0], [1000, 0]])
+    cfg = _cfg(frame, wider, standoff_m=4.0, shore_clearance_m=5.0)
+    assert aim_point(cfg, 500.0) == pytest.approx([500.0, 3.0])
+    assert aim_point(cfg, 0.0) == pytest.approx([5.0, 3.0])
 
 
 def test_standoff_shrinks_where_the_water_is_narrower(site):

@@ -47,11 +47,13 @@ from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
 import shapely
+import shapely.ops
 
 __all__ = [
     "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
     "Decision", "decide", "rank_boats", "make_setpoint", "track_target", "law_functions", "LawFunctions",
-    "TrackGate", "GateVerdict", "gate_track", "track_fresh_s", "inward_normal", "aim_point", "default_standoff_m",
+    "TrackGate", "GateVerdict", "gate_track", "track_fresh_s", "inward_normal", "aim_point", "clear_water",
+    "default_standoff_m",
     "shape_turn", "own_heading_grid",
 ]
 
@@ -126,6 +128,11 @@ class DecisionConfig:
     #: the cross-track term aims at the line offset this far into the water from S (and holds
     #: there), so a hull that overshoots while turning stays in R (team file ``[team] standoff_m``)
     standoff_m: float = 0.0
+    #: aim points (cross-track, chord, holds) are kept at least this far from the coast, the part of
+    #: R's boundary that is not S (team file ``[team] shore_clearance_m``). At S's ends the standoff
+    #: line runs into a headland; without it a boat sent to s = 0 aimed at the corner itself, and
+    #: 2 m of GPS noise took it 1.2 m onto land in the faults campaign
+    shore_clearance_m: float = 0.0
     #: turn rate the hull is assumed to manage (deg/s): turn radius v / omega in :func:`shape_turn`
     turn_rate_deg_s: float = 45.0
 
@@ -417,9 +424,52 @@ def inward_normal(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     return np.zeros(2)
 
 
+_CLEAR_WATER: dict = {}
+
+
+def clear_water(region, clearance_m: float):
+    """The part of R at least ``clearance_m`` from the coast (R's boundary less S), prepared for
+    point tests; None when nothing of R is that far from the coast (a channel narrower than twice
+    the clearance) or the clearance is 0. Cached per (region, clearance)."""
+    if clearance_m <= 0:
+        return None
+    key = (id(region), float(clearance_m))
+    hit = _CLEAR_WATER.get(key)
+    if hit is not None and hit[0] is region:
+        return hit[1]
+    coast = region.polygon.boundary.difference(region.boundary.line.buffer(10.0 * region.tolerance_m + 1e-9))
+    clear = region.polygon if coast.is_empty else region.polygon.difference(coast.buffer(clearance_m))
+    if clear.is_empty or clear.area <= 0:
+        clear = None
+    else:
+        shapely.prepare(clear)
+    if len(_CLEAR_WATER) > 64:
+        _CLEAR_WATER.clear()
+    _CLEAR_WATER[key] = (region, clear)
+    return clear
+
+
 def aim_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     """F(s) moved ``standoff_m`` into the water along S's inward normal (less where R is narrower:
-    halved until the point is in R; F(s) itself if no offset fits)."""
+    halved until the point is in R; F(s) itself if no offset fits), then, when that point is closer
+    than ``shore_clearance_m`` to the coast (near S's ends, at a headland), the nearest point that
+    is not. A point that would have to move farther than the clearance plus the standoff (narrow water,
+    another basin) stays where it was."""
+    q = _standoff_point(cfg, s_m)
+    clear = clear_water(cfg.region, cfg.shore_clearance_m)
+    if clear is None:
+        return q
+    pt = shapely.Point(float(q[0]), float(q[1]))
+    if clear.contains(pt):
+        return q
+    near = shapely.ops.nearest_points(clear, pt)[0]
+    moved = np.array([near.x, near.y], dtype=float)
+    if float(np.hypot(*(moved - q))) > cfg.shore_clearance_m + cfg.standoff_m + 1e-9:
+        return q
+    return moved
+
+
+def _standoff_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     b = cfg.region.boundary
     foot = b.point_at(s_m)
     d = cfg.standoff_m
