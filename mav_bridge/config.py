@@ -103,6 +103,8 @@ class Team:
     standoff_m: float | None = None
     #: aim points and holds stay at least this far from the coast (R's boundary less S), m
     shore_clearance_m: float = 5.0
+    #: how far a boat's GNSS fix may be off, m: a margin where the daemon decides how near S it may swing
+    position_error_m: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -417,6 +419,7 @@ _TABLES: dict[str, dict[str, _Field]] = {
         "predict_input_age": _Field("bool", True),
         "standoff_m": _Field("float", None, _within(0, 1e4, "metres", lo_open=False)),
         "shore_clearance_m": _Field("float", 5.0, _within(0, 1e3, "metres", lo_open=False)),
+        "position_error_m": _Field("float", 2.0, _within(0, 100, "metres", lo_open=False)),
     },
     "boat": {
         "id": _Field("str", check=lambda v: None if re.fullmatch(r"[A-Za-z0-9_.-]+", v)

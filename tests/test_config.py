@@ -159,7 +159,7 @@ def test_defaults_are_the_interfaces_defaults(tmp_path):
             t.mate_timeout_s, t.min_spacing_m, t.cross_track_gain_per_s, t.allow_nonconvex) == (
         "certified", 1.0, "manual", 10.0, 5.0, 1.0, 3.0, 5.0, 0.5, False)
     assert cfg.threat.track_timeout_s == 5.0
-    assert t.setpoint_gap_tolerance_s == 0.5 and t.shore_clearance_m == 5.0
+    assert t.setpoint_gap_tolerance_s == 0.5 and t.shore_clearance_m == 5.0 and t.position_error_m == 2.0
     assert cfg.boats[0].flavour == "ardupilot" and cfg.boats[0].signing_key() is None
     m = cfg.mock
     assert (m.speedup, m.attacker, m.intruder_mmsi, m.ground_station) == (1.0, "greedy", 503000001, "")
@@ -261,6 +261,7 @@ def test_paper_law_allowed_on_nonconvex_when_asked(tmp_path):
     ("min_spacing_m = -1", "team.min_spacing_m", "must be >= 0"),
     ("shore_clearance_m = -2", "team.shore_clearance_m", "must be >= 0"),
     ("shore_clearance_m = 5000", "team.shore_clearance_m", "must be <= 1000"),
+    ("position_error_m = -1", "team.position_error_m", "must be >= 0"),
     ('v_r_m_s2 = 3', "team.v_r_m_s2", "did you mean 'v_r_m_s'"),
     ("allow_nonconvex = 1", "team.allow_nonconvex", "true or false"),
 ])

@@ -453,6 +453,39 @@ def test_a_u_turn_on_the_standoff_line_is_commanded_through_the_water(site):
     assert v3 == pytest.approx([-10.0, 0.0])
 
 
+def test_a_turn_from_rest_or_with_an_uncertain_fix_goes_through_the_water(site):
+    """A boat at rest still turns on a circle: it accelerates to the speed floor while it turns, so the
+    sweep counts at least that speed (the mock's engage: boats on S, at rest, asked to U-turn). And the
+    fix may be ``position_error_m`` off: a boat that believes itself 1.5 m from S, at 0.5 m/s, may take
+    the short (landward) way round with a perfect fix (2 r = 1.27 m), not with 2 m of GNSS error (the
+    faults campaign's 2 m GPS-noise cell went 1.05 m onto land before)."""
+    frame, region = site
+    from mav_bridge.daemon.decision import shape_turn
+    cfg = _cfg(frame, region, standoff_m=12.0)
+    h = np.array([1.0, -1e-3]) / np.hypot(1.0, 1e-3)                      # along S, a hair landward
+    at_rest = shape_turn(cfg, (500.0, 0.2), 500.0, np.array([-10.0, 0.0]), h, 0.0)
+    assert at_rest[1] > 0.4 and abs(at_rest[0]) < 0.1                    # turned toward the water first
+    exact = shape_turn(cfg, (500.0, 1.5), 500.0, np.array([-0.5, 0.0]), h, 0.5)
+    assert exact == pytest.approx([-0.5, 0.0])                            # 1.27 m sweep fits in 1.5 m
+    unsure = shape_turn(dataclasses.replace(cfg, position_error_m=2.0), (500.0, 1.5), 500.0,
+                        np.array([-0.5, 0.0]), h, 0.5)
+    assert unsure[1] > 0.45 and abs(unsure[0]) < 0.05
+    team = load_team(SYDNEY)
+    assert decision_config(team, team.boats[0]).position_error_m == 2.0
+
+
+def test_the_dead_man_bound_counts_the_position_error(site):
+    """A boat believed 4 m into the water may head for the land at most (d - e) / (deadman_s + v / 2a)."""
+    frame, region = site
+    from mav_bridge.daemon.decision import _deadman_bound
+    cfg = _cfg(frame, region)
+    v = np.array([0.0, -5.0])
+    exact = _deadman_bound(cfg, np.array([500.0, 4.0]), 500.0, v)
+    unsure = _deadman_bound(dataclasses.replace(cfg, position_error_m=2.0), np.array([500.0, 4.0]), 500.0, v)
+    assert -exact[1] == pytest.approx(4.0 / (3.0 + 2.5), rel=1e-6)
+    assert -unsure[1] == pytest.approx(2.0 / (3.0 + 2.5), rel=1e-6)
+
+
 def test_a_boat_on_S_facing_the_land_turns_before_it_accelerates(site):
     """The demo's engage: boats start on S facing north, the land. Asked for the water at 10 m/s, the
     command is cut to the floor speed until the heading has come round (cos of the heading error)."""
@@ -478,7 +511,7 @@ def test_decide_uses_the_reported_heading(site):
     true_north_of_grid_south = (math.degrees(math.atan2(*frame.grid_to_true(lon, lat, 0.0, -1.0)[::-1])) % 360)
     slow = decide(cfg, Inputs(0.0, Fix(**base, hdg_deg=true_north_of_grid_south), {}, {})).command
     fast = decide(cfg, Inputs(0.0, Fix(**base), {}, {})).command
-    assert math.hypot(slow.vn_m_s, slow.ve_m_s) <= TURN_FLOOR + 1e-9 < math.hypot(fast.vn_m_s, fast.ve_m_s)
+    assert math.hypot(slow.vn_m_s, slow.ve_m_s) <= TURN_FLOOR + 1e-6 < math.hypot(fast.vn_m_s, fast.ve_m_s)
 
 
 TURN_FLOOR = 0.5

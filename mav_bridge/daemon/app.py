@@ -174,7 +174,8 @@ def decision_config(team, boat) -> DecisionConfig:
         cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),
         law_tau_s=_LAW_TAU_S, hold_with_position=(boat.flavour != "px4"),
         predict_input_age=bool(getattr(t, "predict_input_age", True)), standoff_m=float(standoff),
-        shore_clearance_m=float(getattr(t, "shore_clearance_m", 5.0)), turn_rate_deg_s=DEFAULT_TURN_RATE_DEG_S)
+        shore_clearance_m=float(getattr(t, "shore_clearance_m", 5.0)),
+        position_error_m=float(getattr(t, "position_error_m", 2.0)), turn_rate_deg_s=DEFAULT_TURN_RATE_DEG_S)
 
 
 def settings_from_team(team, boat) -> DaemonSettings:

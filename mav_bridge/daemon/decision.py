@@ -133,6 +133,10 @@ class DecisionConfig:
     #: line runs into a headland; without it a boat sent to s = 0 aimed at the corner itself, and
     #: 2 m of GPS noise took it 1.2 m onto land in the faults campaign
     shore_clearance_m: float = 0.0
+    #: how far the boat's own position fix may be off (m; team file ``[team] position_error_m``):
+    #: taken off its distance from S where the daemon decides how close to the land it may swing
+    #: (the turn side in :func:`shape_turn`, the dead-man bound)
+    position_error_m: float = 0.0
     #: turn rate the hull is assumed to manage (deg/s): turn radius v / omega in :func:`shape_turn`
     turn_rate_deg_s: float = 45.0
 
@@ -496,7 +500,7 @@ def _deadman_bound(cfg: DecisionConfig, p: np.ndarray, s_m: float, v: np.ndarray
     n = inward_normal(cfg, s_m)
     if not n.any():
         return v
-    d = max(0.0, float(np.dot(p - cfg.region.boundary.point_at(s_m), n)))
+    d = max(0.0, float(np.dot(p - cfg.region.boundary.point_at(s_m), n)) - cfg.position_error_m)
     landward = -float(np.dot(v, n))
     if landward <= 0.0:
         return v
@@ -623,8 +627,9 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
     distance from S (0 outside R):
 
     1. a turn of more than 90 deg whose shortest way round would swing the hull
-       more than d toward the land (:func:`_landward_sweep_m`: up to 2 r for a
-       U-turn along S) is commanded the long way round: w is replaced by h turned
+       more than d - e toward the land (:func:`_landward_sweep_m`: up to 2 r for a
+       U-turn along S, r at the current speed or the speed floor of rule 2, whichever is
+       more; e = ``position_error_m``) is commanded the long way round: w is replaced by h turned
        90 deg toward the water, re-evaluated every period until the direct turn
        goes through the water;
     2. within half a standoff of S, while h points toward the land (h . n < 0), the
@@ -655,8 +660,12 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
     w = v / speed
     err = math.atan2(h[0] * w[1] - h[1] * w[0], float(h @ w))     # signed turn h -> w, CCW positive
     side = math.copysign(1.0, h[0] * n[1] - h[1] * n[0])           # +1: the water is to the left of h
+    # the hull turns at least at the speed floor rule 2 allows it (a boat at rest accelerates while
+    # it turns), and the room it has is its distance less the position error it may be off by
+    turn_speed = max(speed_now_m_s, min(speed, TURN_SPEED_FLOOR_M_S))
+    room = max(0.0, dist - cfg.position_error_m)
     if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and \
-            _landward_sweep_m(cfg, h, n, err, speed_now_m_s) > dist:
+            _landward_sweep_m(cfg, h, n, err, turn_speed) > room:
         a = side * math.pi / 2
         w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
         err = a
