@@ -448,9 +448,16 @@ def test_a_u_turn_on_the_standoff_line_is_commanded_through_the_water(site):
     # heading already toward the water side: the direct turn is left alone
     v2 = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 0.0]), np.array([1.0, 1e-3]), 10.0)
     assert v2 == pytest.approx([-10.0, 0.0])
-    # a slow boat (r small) may take the short way: its sweep fits in the standoff
+    # a slow boat (r small) may take the short way: its sweep fits in the standoff; it may not speed
+    # up in the turn beyond the speed whose U-turn still fits: omega d / 2 = 4.7 m/s
     v3 = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 0.0]), h, 2.0)
-    assert v3 == pytest.approx([-10.0, 0.0])
+    assert v3 == pytest.approx([-math.radians(45.0) * 12.0 / 2.0, 0.0])
+    # heading straight at the land: no side is better, the direct turn is left to the hull (rule 2 slows
+    # it only within half a standoff); before, the side test flipped the command every period
+    for tilt in (1e-3, -1e-3):
+        hl = np.array([tilt, -1.0]) / np.hypot(1.0, tilt)
+        v4 = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 1.0]), hl, 4.0)
+        assert v4 == pytest.approx([-10.0, 1.0])
 
 
 def test_a_turn_from_rest_or_with_an_uncertain_fix_goes_through_the_water(site):

@@ -584,6 +584,8 @@ def make_setpoint(cfg: DecisionConfig, p_xy, s_m: float, u_m_s: float, *, hold_s
 #: a boat heading toward the land side of S while it turns is not asked for less than this (m/s):
 #: it keeps steerage while it turns instead of accelerating across S
 TURN_SPEED_FLOOR_M_S = 0.5
+#: a heading within this of straight at the land (deg) has no better side to turn to
+LANDWARD_CONE_DEG = 20.0
 
 
 def own_heading_grid(cfg: DecisionConfig, own: Fix):
@@ -629,9 +631,13 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
     1. a turn of more than 90 deg whose shortest way round would swing the hull
        more than d - e toward the land (:func:`_landward_sweep_m`: up to 2 r for a
        U-turn along S, r at the current speed or the speed floor of rule 2, whichever is
-       more; e = ``position_error_m``) is commanded the long way round: w is replaced by h turned
-       90 deg toward the water, re-evaluated every period until the direct turn
-       goes through the water;
+       more; e = ``position_error_m``) is commanded the long way round: w is replaced by
+       h turned 90 deg toward the water, re-evaluated every period until the direct turn
+       goes through the water. When the short way fits, the speed is held to the speed
+       whose U-turn would still fit (omega (d - e) / 2, at least the floor, or the current
+       speed) so the hull does not accelerate into a wider circle. Not while the boat
+       heads within ``LANDWARD_CONE_DEG`` of straight at the land: there both ways are
+       alike, and choosing by side made the command flip every period;
     2. within half a standoff of S, while h points toward the land (h . n < 0), the
        speed is scaled by cos(w, h) (at least ``TURN_SPEED_FLOOR_M_S``), so the boat
        turns before it accelerates across S (a boat starting on S facing the land).
@@ -664,11 +670,19 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
     # it turns), and the room it has is its distance less the position error it may be off by
     turn_speed = max(speed_now_m_s, min(speed, TURN_SPEED_FLOOR_M_S))
     room = max(0.0, dist - cfg.position_error_m)
-    if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and \
-            _landward_sweep_m(cfg, h, n, err, turn_speed) > room:
-        a = side * math.pi / 2
-        w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
-        err = a
+    # heading (nearly) straight at the land, both ways round are alike and the side test flips with
+    # every degree of heading: leave the turn to the direct way (rule 2 slows the boat)
+    at_land = float(h @ n) < -math.cos(math.radians(LANDWARD_CONE_DEG))
+    if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and not at_land:
+        if _landward_sweep_m(cfg, h, n, err, turn_speed) > room:
+            a = side * math.pi / 2
+            w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
+            err = a
+        else:
+            # the short way fits at the speed the hull has now; it must not speed up in the turn beyond
+            # the speed whose U-turn (2 r) still fits (a hull accelerates while it turns)
+            v_fit = max(TURN_SPEED_FLOOR_M_S, math.radians(cfg.turn_rate_deg_s) * room / 2.0)
+            speed = min(speed, max(v_fit, speed_now_m_s))
     if float(h @ n) < 0 and dist < 0.5 * cfg.standoff_m:
         speed = max(speed * max(math.cos(err), 0.0), min(speed, TURN_SPEED_FLOOR_M_S))
     return speed * w
