@@ -60,7 +60,10 @@ def add_arguments(parser, command):
     parser.add_argument("--json", action="store_true", help="print faults.json on stdout")
     parser.add_argument("--out", type=Path, default=None,
                         help="report folder (default ./faults-report/<UTC timestamp>/)")
-    parser.add_argument("--speedup", type=float, default=8.0, help="mock and daemon clock scale (default 8)")
+    # 4x: at 8x the mock and five daemons use ~1.9 of this machine's 2 cores, and the starved mock
+    # thinned the boats' own fixes by half in some runs (see the README's reliability section)
+    parser.add_argument("--speedup", type=float, default=4.0,
+                        help="mock and daemon clock scale (default 4; at 8x five boats saturate 2 cores)")
     parser.add_argument("--seed", type=int, default=1, help="seed of every cell (default 1)")
     parser.add_argument("--fuzz-frames", type=int, default=None,
                         help="MAVLink frames for the fuzz (default 100,000; 10,000 with --quick; 0 = skip)")

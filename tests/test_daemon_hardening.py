@@ -305,6 +305,10 @@ def test_an_ais_report_is_aged_by_the_radio_s_measured_transit():
     d._on_team(_gpi(d, team, 4, d._shared_ms(d.clock.t - 0.6)), None)   # only mate 4 is still heard
     d._on_ais(_ais(team, start + [6.0, 0.0]))
     assert d.tracks[MMSI].transit_s == pytest.approx(0.6, abs=2e-3)
+    # a mate's transit includes its publishing lag (1.8 s is still believed): a track's is capped
+    d._on_team(_gpi(d, team, 4, d._shared_ms(d.clock.t - 1.8)), None)
+    d._on_ais(_ais(team, start + [9.0, 0.0]))
+    assert d.tracks[MMSI].transit_s == d.dcfg.max_extrapolation_s == 1.0
     off, _ = _daemon(predict_input_age=False)
     off._on_team(_gpi(off, team, 2, off._shared_ms(now - 0.3)), None)
     off._on_ais(_ais(team, start))

@@ -378,10 +378,15 @@ class Daemon:
 
     def _radio_transit_s(self, now: float) -> float:
         """The team radio's transit now: the median of the last measured transit of every team-mate
-        heard within the team-mate timeout (0 when none, or input-age compensation is off)."""
+        heard within the team-mate timeout (0 when none, or input-age compensation is off), at most
+        ``max_extrapolation_s``. A mate's measured transit includes its own publishing lag, which an
+        AIS report does not have (8x faults runs on a saturated 2-core machine measured 1.4-1.5 s for
+        about 0.7 s of radio delay)."""
         recent = [self.mate_transit_s[src] for src, fix in self.mates.items()
                   if src in self.mate_transit_s and now - fix.t_s <= self.dcfg.mate_timeout_s]
-        return float(statistics.median(recent)) if recent else 0.0
+        if not recent:
+            return 0.0
+        return min(float(statistics.median(recent)), self.dcfg.max_extrapolation_s)
 
     def _reject(self, kind: str, text: str) -> None:
         """Count an unusable input; log it at most once per 10 s per kind."""
