@@ -21,6 +21,7 @@ import json
 import math
 import re
 import signal
+import statistics
 import sys
 import time
 import tomllib
@@ -400,7 +401,7 @@ def _reading(summary: dict) -> list[str]:
                    f"half a period: {sk['late_ticks']}; unhandled exceptions {sk['unhandled_exceptions']}.")
         if sk.get("misses_m"):
             m = sk["misses_m"]
-            out.append(f"- Soak misses (TRUE): {m[0]:.1f}-{m[-1]:.1f} m, median {m[len(m) // 2]:.1f} m over {len(m)} "
+            out.append(f"- Soak misses (TRUE): {m[0]:.1f}-{m[-1]:.1f} m, median {statistics.median(m):.1f} m over {len(m)} "
                        "intruders that reached S. The certificate does not bound them: a respawned intruder sets "
                        "off 10-60 s after it appears, often before the boats are back in formation.")
     return out
@@ -503,7 +504,8 @@ def run(args) -> int:
             from .soak import run_soak
 
             say(f"soak: {soak_s:.0f} s simulated...")
-            summary["soak"] = run_soak(team_cfg, base, out / "soak", args.speedup, soak_s, args.seed)
+            summary["soak"] = run_soak(team_cfg, base, out / "soak", args.speedup, soak_s, args.seed,
+                                       progress=say)
     except ChildFailed as exc:
         say(f"usv-intercept faults: FAILED: {exc}")
         write_report(out, summary)

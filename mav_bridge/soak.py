@@ -39,7 +39,12 @@ def respawn_distance_m(site, most_m: float = 300.0) -> float:
     return round(min(most_m, 0.5 * far), 1)
 
 
-def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, seed: int) -> dict:
+def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, seed: int,
+             progress=None) -> dict:
+    """Run the soak; ``progress(text)``, when given, hears how far it is (simulated seconds, the
+    daemons' largest resident memory) every tenth of the expected wall time, but at least once a
+    minute and at most every 5 s."""
+    progress_every_s = max(5.0, min(60.0, sim_s / speedup / 10.0))
     folder.mkdir(parents=True, exist_ok=True)
     faults = folder / "faults.toml"
     faults.write_text(tomli_w.dumps({"soak": {"respawn": True, "delay_s": [10.0, 60.0],
@@ -47,7 +52,7 @@ def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, s
     spec = RunSpec("greedy", "certified", folder, label="soak",
                    mock_args=["--seed", str(seed), "--faults", str(faults)])
     rss: dict[str, list[tuple[float, float]]] = {}
-    last = {"t": 0.0}
+    last = {"t": 0.0, "said": time.monotonic()}
 
     def on_poll(ctx):
         now = time.monotonic()
@@ -60,6 +65,11 @@ def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, s
             except psutil.Error:
                 continue
             rss.setdefault(bid, []).append((ctx.sim_t_s or 0.0, mb))
+        if progress is not None and now - last["said"] >= progress_every_s:
+            last["said"] = now
+            latest = [v[-1][1] for v in rss.values() if v]
+            mem = f", daemons' memory up to {max(latest):.1f} MB" if latest else ""
+            progress(f"soak: {ctx.sim_t_s or 0.0:.0f} / {sim_s:.0f} s simulated{mem}")
 
     raw = run_world(spec, team_cfg, base, speedup, sim_s, _Quiet(), on_poll=on_poll)
     stats = raw["daemon_stats"]

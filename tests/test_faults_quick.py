@@ -8,6 +8,7 @@ boat stop, the others re-rank after the kill), 0 fuzz crashes, every mutation re
 """
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -73,3 +74,5 @@ def test_a_short_soak_measures_memory_and_the_setpoint_stream_at_both_ends(tmp_p
     assert 0.09 <= sk["autopilot_gap_max_s"] < 60
     assert 0.09 <= sk["daemon_gap_max_s"] < 60
     assert "setpoint gaps beyond the 0.5 s tolerance" in (out / "faults.md").read_text()
+    # a long run shows how far it is (here about every 5 s of the ~40 s wall)
+    assert re.search(r"soak: \d+ / 150 s simulated, daemons' memory up to [\d.]+ MB", proc.stderr)

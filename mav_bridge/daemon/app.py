@@ -358,6 +358,8 @@ class Daemon:
             if transit is not None:
                 self.mate_transit_s[src] = transit
                 self.stats.mate_transit_s.append(transit)
+            else:                                   # an unbelievable stamp: no transit known for it now
+                self.mate_transit_s.pop(src, None)
             self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now,
                                   transit_s=transit or 0.0)
             self.stats.mates_in += 1

@@ -42,6 +42,7 @@ What it does (DESIGN sec. 2-4):
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, NamedTuple
 
@@ -428,49 +429,67 @@ def inward_normal(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     return np.zeros(2)
 
 
-_CLEAR_WATER: dict = {}
+#: region -> {(clearance, standoff): (clear, inner)}: built on first use, dropped with the region
+_CLEAR_WATER: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _clear_targets(region, clearance_m: float, standoff_m: float):
+    """(clear, inner): the part of R at least ``clearance_m`` from the coast (R's boundary less S),
+    and the part of that at least (almost) ``standoff_m`` from S too (None when empty); None when the
+    clearance is 0 or nothing of R is that far from the coast. Prepared for point tests."""
+    if clearance_m <= 0:
+        return None
+    per_region = _CLEAR_WATER.setdefault(region, {})
+    key = (float(clearance_m), float(standoff_m))
+    if key in per_region:
+        return per_region[key]
+    coast = region.polygon.boundary.difference(region.boundary.line.buffer(10.0 * region.tolerance_m + 1e-9))
+    clear = region.polygon if coast.is_empty else region.polygon.difference(coast.buffer(clearance_m))
+    out = None
+    if not clear.is_empty and clear.area > 0:
+        inner = clear.difference(region.boundary.line.buffer(0.999 * standoff_m)) if standoff_m > 0 else clear
+        inner = None if inner.is_empty or inner.area <= 0 else inner
+        for g in (clear, inner):
+            if g is not None:
+                shapely.prepare(g)
+        out = (clear, inner)
+    per_region[key] = out
+    return out
 
 
 def clear_water(region, clearance_m: float):
     """The part of R at least ``clearance_m`` from the coast (R's boundary less S), prepared for
     point tests; None when nothing of R is that far from the coast (a channel narrower than twice
-    the clearance) or the clearance is 0. Cached per (region, clearance)."""
-    if clearance_m <= 0:
-        return None
-    key = (id(region), float(clearance_m))
-    hit = _CLEAR_WATER.get(key)
-    if hit is not None and hit[0] is region:
-        return hit[1]
-    coast = region.polygon.boundary.difference(region.boundary.line.buffer(10.0 * region.tolerance_m + 1e-9))
-    clear = region.polygon if coast.is_empty else region.polygon.difference(coast.buffer(clearance_m))
-    if clear.is_empty or clear.area <= 0:
-        clear = None
-    else:
-        shapely.prepare(clear)
-    if len(_CLEAR_WATER) > 64:
-        _CLEAR_WATER.clear()
-    _CLEAR_WATER[key] = (region, clear)
-    return clear
+    the clearance) or the clearance is 0. Cached per region."""
+    got = _clear_targets(region, clearance_m, 0.0)
+    return None if got is None else got[0]
 
 
 def aim_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     """F(s) moved ``standoff_m`` into the water along S's inward normal (less where R is narrower:
-    halved until the point is in R; F(s) itself if no offset fits), then, when that point is closer
-    than ``shore_clearance_m`` to the coast (near S's ends, at a headland), the nearest point that
-    is not. A point that would have to move farther than the clearance plus the standoff (narrow water,
-    another basin) stays where it was."""
+    halved until the point, and the straight way to it, are in R; F(s) itself if no offset fits),
+    then, when that point is closer than ``shore_clearance_m`` to the coast (near S's ends, at a
+    headland), the nearest point that is not: one still a standoff from S if there is one within
+    reach, else the nearest clear point. A move is taken only if it is at most twice the clearance
+    plus the standoff and the straight way to it is in R (narrow water, another basin: no move)."""
     q = _standoff_point(cfg, s_m)
-    clear = clear_water(cfg.region, cfg.shore_clearance_m)
-    if clear is None:
+    if not np.all(np.isfinite(q)):
+        return q
+    targets = _clear_targets(cfg.region, cfg.shore_clearance_m, cfg.standoff_m)
+    if targets is None:
         return q
     pt = shapely.Point(float(q[0]), float(q[1]))
-    if clear.contains(pt):
+    if targets[0].contains(pt):
         return q
-    near = shapely.ops.nearest_points(clear, pt)[0]
-    moved = np.array([near.x, near.y], dtype=float)
-    if float(np.hypot(*(moved - q))) > cfg.shore_clearance_m + cfg.standoff_m + 1e-9:
-        return q
-    return moved
+    reach = 2.0 * (cfg.shore_clearance_m + cfg.standoff_m) + 1e-9
+    for poly in (targets[1], targets[0]):
+        if poly is None:
+            continue
+        near = shapely.ops.nearest_points(poly, pt)[0]
+        moved = np.array([near.x, near.y], dtype=float)
+        if float(np.hypot(*(moved - q))) <= reach and bool(cfg.region.segments_inside(q, moved)[0]):
+            return moved
+    return q
 
 
 def _standoff_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
@@ -484,7 +503,7 @@ def _standoff_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
         return foot
     for _ in range(6):
         q = foot + d * n
-        if bool(cfg.region.contains(q)):
+        if bool(cfg.region.contains(q)) and bool(cfg.region.segments_inside(foot, q)[0]):
             return q
         d *= 0.5
     return foot
@@ -633,11 +652,12 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
        U-turn along S, r at the current speed or the speed floor of rule 2, whichever is
        more; e = ``position_error_m``) is commanded the long way round: w is replaced by
        h turned 90 deg toward the water, re-evaluated every period until the direct turn
-       goes through the water. When the short way fits, the speed is held to the speed
-       whose U-turn would still fit (omega (d - e) / 2, at least the floor, or the current
-       speed) so the hull does not accelerate into a wider circle. Not while the boat
-       heads within ``LANDWARD_CONE_DEG`` of straight at the land: there both ways are
-       alike, and choosing by side made the command flip every period;
+       goes through the water. Not while the boat heads within ``LANDWARD_CONE_DEG`` of
+       straight at the land: there both ways are alike, and choosing by side made the
+       command flip every period. Whenever the direct turn is kept, its speed is held to
+       what keeps the rest of its landward swing within d - e (the swing grows with the
+       speed; at least the floor), so the hull does not accelerate into a wider circle
+       half-way round;
     2. within half a standoff of S, while h points toward the land (h . n < 0), the
        speed is scaled by cos(w, h) (at least ``TURN_SPEED_FLOOR_M_S``), so the boat
        turns before it accelerates across S (a boat starting on S facing the land).
@@ -673,16 +693,17 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
     # heading (nearly) straight at the land, both ways round are alike and the side test flips with
     # every degree of heading: leave the turn to the direct way (rule 2 slows the boat)
     at_land = float(h @ n) < -math.cos(math.radians(LANDWARD_CONE_DEG))
-    if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and not at_land:
-        if _landward_sweep_m(cfg, h, n, err, turn_speed) > room:
-            a = side * math.pi / 2
-            w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
-            err = a
-        else:
-            # the short way fits at the speed the hull has now; it must not speed up in the turn beyond
-            # the speed whose U-turn (2 r) still fits (a hull accelerates while it turns)
-            v_fit = max(TURN_SPEED_FLOOR_M_S, math.radians(cfg.turn_rate_deg_s) * room / 2.0)
-            speed = min(speed, max(v_fit, speed_now_m_s))
+    if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and not at_land and \
+            _landward_sweep_m(cfg, h, n, err, turn_speed) > room:
+        a = side * math.pi / 2
+        w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
+        err = a
+    else:
+        # the direct turn: its landward swing grows with the speed (r = v / omega), and a hull speeds
+        # up while it turns; hold the speed to what still keeps the rest of the swing in the room
+        per_m_s = _landward_sweep_m(cfg, h, n, err, 1.0)
+        if per_m_s > 1e-9:
+            speed = min(speed, max(TURN_SPEED_FLOOR_M_S, room / per_m_s))
     if float(h @ n) < 0 and dist < 0.5 * cfg.standoff_m:
         speed = max(speed * max(math.cos(err), 0.0), min(speed, TURN_SPEED_FLOOR_M_S))
     return speed * w
