@@ -49,7 +49,7 @@ WATER_TOLERANCE_M = 1.0
 
 
 #: what --only may name besides cells
-_PARTS = ("fuzz", "mutations", "soak")
+_PARTS = ("fuzz", "mutations", "signing", "soak")
 
 
 def add_arguments(parser, command):
@@ -71,7 +71,7 @@ def add_arguments(parser, command):
     parser.add_argument("--soak-s", type=float, default=None,
                         help="simulated seconds of soak (default 3600; 0 with --quick; 0 = skip)")
     parser.add_argument("--only", action="append", metavar="PART",
-                        help="run only the named cell(s) and parts ('fuzz', 'mutations', 'soak'); repeatable")
+                        help="run only the named cell(s) and parts ('fuzz', 'mutations', 'signing', 'soak'); repeatable")
 
 
 @dataclass
@@ -386,7 +386,30 @@ def _reading(summary: dict) -> list[str]:
                        f"{summary['mate_timeout_s']:g} s).")
     fz = summary.get("fuzz")
     if fz:
-        out.append(f"- Fuzz: {fz.get('frames', 0):,} hostile frames, {fz.get('crashes', '?')} crashes.")
+        line = f"- Fuzz: {fz.get('frames', 0):,} hostile frames, {fz.get('crashes', '?')} crashes"
+        sp = fz.get("setpoint_period_during_fuzz") or {}
+        if sp.get("intervals"):
+            scale = (fz.get("daemon") or {}).get("clock_scale", 1.0)
+            line += (f"; the daemon's setpoint stream during it (clock {scale:g}x, nominal "
+                     f"{sp['nominal_s'] * 1e3:.0f} ms): median {sp['median_s'] * 1e3:.0f} ms, p99 "
+                     f"{sp['p99_s'] * 1e3:.0f} ms, longest {sp['max_s'] * 1e3:.0f} ms, {sp['gaps']} of "
+                     f"{sp['intervals']} intervals longer than 1.5 periods")
+        out.append(line + ".")
+    sg = summary.get("signing")
+    if sg:
+        h, a, r, ap = sg["team"]["third_party"], sg["team"]["ais"], sg["team"]["replay"], sg["autopilot"]
+        out.append(
+            f"- Signing (both links keyed, a third party without the key on the team radio): of {h['sent']} unsigned "
+            f"or wrongly signed setpoints, commands and forged team-mate positions, the daemon's team link refused "
+            f"{h['refused_by_team_link']}; its autopilot stayed {'armed' if h['autopilot_armed'] else 'DISARMED'} "
+            f"in {h['autopilot_mode']}, the team-mate {h['mate_offset_m']:.0f} m from its true position (the forgery "
+            f"{h['forged_mate_offset_m']:.0f} m). Of {a['sent']} forged AIS tracks, {a['refused_by_team_link']} refused"
+            f" ({'TAKEN' if a['track_taken'] else 'none taken'}). Of {r['sent']} replayed signed packets of a stopped "
+            f"team-mate, {r['refused_by_team_link']} refused, {r['positions_taken']} positions taken. On the "
+            f"autopilot link, of {ap['replayed']} replayed setpoints, one from a stream recorded 2 min earlier and "
+            f"one unsigned, {ap['accepted_total_after'] - ap['genuine_after_replay_accepted']} accepted "
+            f"({ap['refused_bad_signature']} refused for an old or bad signature, {ap['refused_unsigned']} "
+            f"unsigned); the genuine stream went on.")
     cm = summary.get("config_mutations")
     if cm:
         out.append(f"- Configuration mutations: {cm['rejected']}/{cm['total']} rejected with exit 2 and one "
@@ -451,7 +474,7 @@ def run(args) -> int:
     cells = cells_for(boat_ids, quick=args.quick)
     fuzz_frames = args.fuzz_frames if args.fuzz_frames is not None else (10_000 if args.quick else 100_000)
     soak_s = args.soak_s if args.soak_s is not None else (0.0 if args.quick else 3600.0)
-    want_mutations = True
+    want_mutations = want_signing = True
     if args.only:
         names = {c.name for c in cells}
         unknown = [o for o in args.only if o not in names and o not in _PARTS]
@@ -461,6 +484,7 @@ def run(args) -> int:
         cells = [c for c in cells if c.name in args.only]
         fuzz_frames = fuzz_frames if "fuzz" in args.only else 0
         want_mutations = "mutations" in args.only
+        want_signing = "signing" in args.only
         if "soak" in args.only:
             soak_s = soak_s or 3600.0
         else:
@@ -491,7 +515,9 @@ def run(args) -> int:
             from .fuzz import run_fuzz
 
             say(f"fuzz: {fuzz_frames:,} frames into the daemon's and the mock's input paths...")
-            summary["fuzz"] = run_fuzz(fuzz_frames, args.seed)
+            # at the field's own clock (1x): the frames and the daemon share one event loop here, and
+            # at 5x a 10 ms hiccup of it was half a setpoint period
+            summary["fuzz"] = run_fuzz(fuzz_frames, args.seed, clock_scale=1.0)
             say(f"fuzz: {json.dumps(summary['fuzz'], default=str)[:400]}")
         try:
             from .mutations import run_config_mutations
@@ -500,6 +526,11 @@ def run(args) -> int:
         if run_config_mutations is not None and want_mutations:
             say("config mutations...")
             summary["config_mutations"] = run_config_mutations(args.seed)
+        if want_signing:
+            from .signing_check import run_signing_check
+
+            say("signing: a third party without the key on the team radio...")
+            summary["signing"] = run_signing_check(site_dir)
         if soak_s:
             from .soak import run_soak
 

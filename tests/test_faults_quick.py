@@ -36,8 +36,18 @@ def test_quick_campaign_is_safe_throughout(tmp_path):
     assert cells["kill"]["checks"]["others_reranked"]
     assert cells["kill"]["detail"]["rerank_max_s"] <= summary["mate_timeout_s"] + 2.0
     assert summary["fuzz"]["crashes"] == 0 and summary["fuzz"]["frames"] == 10_000
+    # the setpoint stream during the fuzz is measured at the field's clock and reported
+    sp = summary["fuzz"]["setpoint_period_during_fuzz"]
+    assert summary["fuzz"]["daemon"]["clock_scale"] == 1.0 and sp["intervals"] > 20
+    assert 0.05 < sp["median_s"] < 0.2                  # it kept streaming at about its 10 Hz
+    assert "setpoint stream during it (clock 1x, nominal 100 ms)" in (out / "faults.md").read_text()
     cm = summary["config_mutations"]
     assert cm["crashed"] == 0 and cm["rejected"] == cm["total"] >= 100
+    # signing against a third party: everything it sent refused, nothing of it taken
+    sg = summary["signing"]["team"]
+    assert sg["third_party"]["refused_by_team_link"] >= sg["third_party"]["sent"] > 0
+    assert not sg["ais"]["track_taken"] and sg["replay"]["positions_taken"] == 0
+    assert "- Signing (both links keyed" in (out / "faults.md").read_text()
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 
@@ -45,7 +55,7 @@ def test_only_names_cells_and_parts_and_refuses_anything_else(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "mav_bridge", "faults", "--only", "soka", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2
-    assert "'soka'" in proc.stderr and "fuzz, mutations, soak" in proc.stderr
+    assert "'soka'" in proc.stderr and "fuzz, mutations, signing, soak" in proc.stderr
     assert not list(tmp_path.iterdir())                 # nothing ran, nothing written
 
 
