@@ -41,7 +41,7 @@ def add_arguments(parser, command):
     parser.add_argument("--only", action="store_true", help="run only --law, without the comparison law")
     parser.add_argument("--speedup", type=float, default=None,
                         help="simulated seconds per wall second for the mock and the daemons "
-                             "(default: the site's [mock] speedup, else 8)")
+                             "(default: the site's [mock] speedup, else 4; at 8x five boats saturate 2 cores)")
     parser.add_argument("--out", type=Path, default=None,
                         help="report folder (default ./demo-report/<UTC timestamp>/)")
     parser.add_argument("--t-max", type=float, default=None, dest="t_max_s",
@@ -96,7 +96,7 @@ def run(args) -> int:
         base = tomllib.load(f)
     mock_cfg = team_cfg.mock
     speedup = args.speedup if args.speedup is not None else (
-        mock_cfg.speedup if mock_cfg.speedup and mock_cfg.speedup != 1.0 else 8.0)
+        mock_cfg.speedup if mock_cfg.speedup and mock_cfg.speedup != 1.0 else 4.0)
     if not (math.isfinite(speedup) and 0.1 <= speedup <= 100):
         raise UsageError(f"--speedup must be between 0.1 and 100 (got {speedup})")
     attacks = args.attackers or list(DEFAULT_ATTACKS) + (
