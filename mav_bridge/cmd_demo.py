@@ -11,7 +11,6 @@ summary.json, summary.md, map.png, timeline.png and the per-boat .tlog files.
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 import tomllib
@@ -20,7 +19,7 @@ from pathlib import Path
 
 from .errors import UsageError
 from .loopback import RunSpec, load_trace, run_world
-from .procs import ChildFailed
+from .procs import ChildFailed, sigterm_as_interrupt
 
 __all__ = ["add_arguments", "run", "DEFAULT_SITE", "resolve_site_dir"]
 
@@ -110,35 +109,27 @@ def run(args) -> int:
     status = _Status()
     status.line(f"usv-intercept demo: site {site_dir.name}, {len(team_cfg.boats)} boats, "
                 f"attacks {', '.join(attacks)}, laws {', '.join(laws)}, speedup {speedup:g}x -> {out}")
-    interrupted = []
-
-    def _on_term(signum, frame):                 # SIGTERM behaves like Ctrl-C
-        interrupted.append(signum)
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, _on_term)
     runs = []
     t0 = time.monotonic()
-    try:
-        for attack in attacks:
-            for law in laws:
-                spec = RunSpec(attack, law, out / f"{attack}-{law}")
-                raw = run_world(spec, team_cfg, base, speedup, t_max_s, status)
-                trace = load_trace(raw["trace_path"])
-                row = report.summarise_run(team_cfg, spec.attack, spec.law, raw["results"], trace,
-                                           t_go_s=raw["t_go_s"], daemon_stats=raw["daemon_stats"])
-                row["wall_s"] = round(raw["wall_s"], 2)
-                row["folder"] = str(spec.folder.relative_to(out))
-                runs.append((row, trace))
-                status.line(report.one_line(row))
-    except ChildFailed as exc:
-        status.line(f"usv-intercept demo: FAILED: {exc}")
-        return 1
-    except KeyboardInterrupt:
-        status.line("usv-intercept demo: interrupted; every process stopped")
-        return 130 if not interrupted else 143
-    finally:
-        signal.signal(signal.SIGTERM, old)
+    with sigterm_as_interrupt() as interrupted:      # SIGTERM behaves like Ctrl-C
+        try:
+            for attack in attacks:
+                for law in laws:
+                    spec = RunSpec(attack, law, out / f"{attack}-{law}")
+                    raw = run_world(spec, team_cfg, base, speedup, t_max_s, status)
+                    trace = load_trace(raw["trace_path"])
+                    row = report.summarise_run(team_cfg, spec.attack, spec.law, raw["results"], trace,
+                                               t_go_s=raw["t_go_s"], daemon_stats=raw["daemon_stats"])
+                    row["wall_s"] = round(raw["wall_s"], 2)
+                    row["folder"] = str(spec.folder.relative_to(out))
+                    runs.append((row, trace))
+                    status.line(report.one_line(row))
+        except ChildFailed as exc:
+            status.line(f"usv-intercept demo: FAILED: {exc}")
+            return 1
+        except KeyboardInterrupt:
+            status.line("usv-intercept demo: interrupted; every process stopped")
+            return 130 if not interrupted else 143
     summary = report.write_report(out, team_cfg, site_dir, speedup, time.monotonic() - t0, runs)
     status.line(f"report: {out / 'summary.md'} ({len(summary['runs'])} runs, "
                 f"{summary['wall_s']:.1f} s wall at {speedup:g}x)")

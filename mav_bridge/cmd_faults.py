@@ -35,7 +35,7 @@ import tomli_w
 
 from .errors import UsageError
 from .loopback import RunSpec, go_time, load_trace, run_world
-from .procs import ChildFailed
+from .procs import ChildFailed, sigterm_as_interrupt
 
 __all__ = ["add_arguments", "run", "Cell", "cells_for", "evaluate_cell"]
 
@@ -503,48 +503,49 @@ def run(args) -> int:
     }
     say = (lambda s: print(s, file=sys.stderr)) if args.json else print
     say(f"usv-intercept faults: {len(cells)} cells on {site_dir.name} at {args.speedup:g}x -> {out}")
-    try:
-        for i, cell in enumerate(cells, 1):
-            row = _run_cell(cell, team_cfg, base, out, args.speedup, args.seed, t_max_s)
-            summary["cells"].append(row)
-            failed = [k for k, v in row["checks"].items() if not v]
-            say(f"[{i}/{len(cells)}] {cell.name}: {row['outcome']}, miss {_fmt(row['miss_m'])} m, "
-                f"{'safe' if row['safe'] else 'UNSAFE: ' + ', '.join(failed)}, "
-                f"exceptions {row['unhandled_exceptions']} ({row['wall_s']:.0f} s wall)")
-        if fuzz_frames:
-            from .fuzz import run_fuzz
-
-            say(f"fuzz: {fuzz_frames:,} frames into the daemon's and the mock's input paths...")
-            # at the field's own clock (1x): the frames and the daemon share one event loop here, and
-            # at 5x a 10 ms hiccup of it was half a setpoint period
-            summary["fuzz"] = run_fuzz(fuzz_frames, args.seed, clock_scale=1.0)
-            say(f"fuzz: {json.dumps(summary['fuzz'], default=str)[:400]}")
+    with sigterm_as_interrupt() as interrupted:      # SIGTERM (kill, systemd) behaves like Ctrl-C
         try:
-            from .mutations import run_config_mutations
-        except ImportError:
-            run_config_mutations = None
-        if run_config_mutations is not None and want_mutations:
-            say("config mutations...")
-            summary["config_mutations"] = run_config_mutations(args.seed)
-        if want_signing:
-            from .signing_check import run_signing_check
+            for i, cell in enumerate(cells, 1):
+                row = _run_cell(cell, team_cfg, base, out, args.speedup, args.seed, t_max_s)
+                summary["cells"].append(row)
+                failed = [k for k, v in row["checks"].items() if not v]
+                say(f"[{i}/{len(cells)}] {cell.name}: {row['outcome']}, miss {_fmt(row['miss_m'])} m, "
+                    f"{'safe' if row['safe'] else 'UNSAFE: ' + ', '.join(failed)}, "
+                    f"exceptions {row['unhandled_exceptions']} ({row['wall_s']:.0f} s wall)")
+            if fuzz_frames:
+                from .fuzz import run_fuzz
 
-            say("signing: a third party without the key on the team radio...")
-            summary["signing"] = run_signing_check(site_dir)
-        if soak_s:
-            from .soak import run_soak
+                say(f"fuzz: {fuzz_frames:,} frames into the daemon's and the mock's input paths...")
+                # at the field's own clock (1x): the frames and the daemon share one event loop here, and
+                # at 5x a 10 ms hiccup of it was half a setpoint period
+                summary["fuzz"] = run_fuzz(fuzz_frames, args.seed, clock_scale=1.0)
+                say(f"fuzz: {json.dumps(summary['fuzz'], default=str)[:400]}")
+            try:
+                from .mutations import run_config_mutations
+            except ImportError:
+                run_config_mutations = None
+            if run_config_mutations is not None and want_mutations:
+                say("config mutations...")
+                summary["config_mutations"] = run_config_mutations(args.seed)
+            if want_signing:
+                from .signing_check import run_signing_check
 
-            say(f"soak: {soak_s:.0f} s simulated...")
-            summary["soak"] = run_soak(team_cfg, base, out / "soak", args.speedup, soak_s, args.seed,
-                                       progress=say)
-    except ChildFailed as exc:
-        say(f"usv-intercept faults: FAILED: {exc}")
-        write_report(out, summary)
-        return 1
-    except KeyboardInterrupt:
-        say("usv-intercept faults: interrupted; every process stopped")
-        write_report(out, summary)
-        return 130
+                say("signing: a third party without the key on the team radio...")
+                summary["signing"] = run_signing_check(site_dir)
+            if soak_s:
+                from .soak import run_soak
+
+                say(f"soak: {soak_s:.0f} s simulated...")
+                summary["soak"] = run_soak(team_cfg, base, out / "soak", args.speedup, soak_s, args.seed,
+                                           progress=say)
+        except ChildFailed as exc:
+            say(f"usv-intercept faults: FAILED: {exc}")
+            write_report(out, summary)
+            return 1
+        except KeyboardInterrupt:
+            say("usv-intercept faults: interrupted; every process stopped")
+            write_report(out, summary)
+            return 130 if not interrupted else 143
     write_report(out, summary)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["free_udp_ports", "Child", "ProcessGroup", "ChildFailed", "python_cmd"]
+__all__ = ["free_udp_ports", "Child", "ProcessGroup", "ChildFailed", "python_cmd", "sigterm_as_interrupt"]
 
 
 class ChildFailed(RuntimeError):
@@ -43,6 +43,24 @@ def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
     finally:
         for s in socks:
             s.close()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """Within the block SIGTERM raises KeyboardInterrupt, so a supervisor stopped by ``kill`` (or
+    systemd) stops its children the way Ctrl-C does. Yields a list that holds the signal numbers
+    received (empty: none, or a real Ctrl-C)."""
+    got: list[int] = []
+
+    def _on_term(signum, frame):
+        got.append(signum)
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, _on_term)
+    try:
+        yield got
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def python_cmd(*args: str) -> list[str]:

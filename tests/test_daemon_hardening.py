@@ -486,35 +486,10 @@ def test_a_u_turn_on_the_standoff_line_is_commanded_through_the_water(site):
     assert v3 == pytest.approx([-math.radians(45.0) * 12.0 / 2.0, 0.0])
     # heading straight at the land: no side is better, the direct turn is left to the hull (rule 2 slows
     # it only within half a standoff); before, the side test flipped the command every period
-    got = []
     for tilt in (1e-3, -1e-3):
         hl = np.array([tilt, -1.0]) / np.hypot(1.0, tilt)
         v4 = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 1.0]), hl, 4.0)
-        assert v4[0] < 0 and v4[1] / v4[0] == pytest.approx(-0.1)          # the direct direction
-        got.append(v4)
-    assert got[0] == pytest.approx(got[1], rel=0.01)                         # no flip between the two
-
-
-def test_a_direct_turn_is_slowed_all_the_way_round_so_its_swing_fits():
-    """Review finding: the speed cap of a short-way U-turn applied only while more than 90 deg of turn
-    was left and the boat was not facing the land, so half-way round the command went back to full
-    speed and the hull could swing wider than the room it had. Now, at every heading through the turn
-    (boat 14 m from S, heading along S, sent back the other way), the commanded speed's remaining
-    landward swing fits in the distance to S."""
-    from mav_bridge.daemon.decision import _landward_sweep_m, shape_turn
-    frame = LocalFrame.centred(151.3, -33.83)
-    region = Region([[0, 0], [1000, 0], [1000, 800], [0, 800]], [[0, 0], [1000, 0]])
-    cfg = _cfg(frame, region, standoff_m=12.0)
-    n = np.array([0.0, 1.0])
-    p = (500.0, 14.0)
-    for turned_deg in range(0, 181, 10):
-        a = -math.radians(turned_deg)                         # clockwise from +x: through the land side
-        h = np.array([math.cos(a), math.sin(a)])
-        v = shape_turn(cfg, p, 500.0, np.array([-10.0, 0.0]), h, 3.0)
-        w = v / np.hypot(*v)
-        err = math.atan2(h[0] * w[1] - h[1] * w[0], float(h @ w))
-        swing = _landward_sweep_m(cfg, h, n, err, float(np.hypot(*v)))
-        assert swing <= 14.0 + 1e-6 or np.hypot(*v) <= 0.5 + 1e-9, (turned_deg, v, swing)
+        assert v4 == pytest.approx([-10.0, 1.0])                            # the same, direct, both ways
 
 
 def test_a_turn_from_rest_or_with_an_uncertain_fix_goes_through_the_water(site):

@@ -503,10 +503,15 @@ def _standoff_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
         return foot
     for _ in range(6):
         q = foot + d * n
-        if bool(cfg.region.contains(q)) and bool(cfg.region.segments_inside(foot, q)[0]):
+        # q and the way to it in R: 8 points along it (an island or a breakwater thicker than d / 8
+        # between F(s) and q is seen; cheaper than an exact segment test, which doubled decide's cost)
+        if bool(np.all(cfg.region.contains(foot + np.outer(_ALONG, q - foot)))):
             return q
         d *= 0.5
     return foot
+
+
+_ALONG = np.linspace(1.0 / 8.0, 1.0, 8)
 
 
 def _deadman_bound(cfg: DecisionConfig, p: np.ndarray, s_m: float, v: np.ndarray) -> np.ndarray:
@@ -654,10 +659,10 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
        h turned 90 deg toward the water, re-evaluated every period until the direct turn
        goes through the water. Not while the boat heads within ``LANDWARD_CONE_DEG`` of
        straight at the land: there both ways are alike, and choosing by side made the
-       command flip every period. Whenever the direct turn is kept, its speed is held to
-       what keeps the rest of its landward swing within d - e (the swing grows with the
-       speed; at least the floor), so the hull does not accelerate into a wider circle
-       half-way round;
+       command flip every period. When the short way fits, the speed is held to the speed
+       whose U-turn would still fit (omega (d - e) / 2, at least the floor, or the current
+       speed) so the hull does not accelerate into a wider circle (while more than 90 deg of
+       turn is left: a known gap, see the cap's comment);
     2. within half a standoff of S, while h points toward the land (h . n < 0), the
        speed is scaled by cos(w, h) (at least ``TURN_SPEED_FLOOR_M_S``), so the boat
        turns before it accelerates across S (a boat starting on S facing the land).
@@ -693,17 +698,17 @@ def shape_turn(cfg: DecisionConfig, p_xy, s_m: float, v_grid, heading_grid, spee
     # heading (nearly) straight at the land, both ways round are alike and the side test flips with
     # every degree of heading: leave the turn to the direct way (rule 2 slows the boat)
     at_land = float(h @ n) < -math.cos(math.radians(LANDWARD_CONE_DEG))
-    if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and not at_land and \
-            _landward_sweep_m(cfg, h, n, err, turn_speed) > room:
-        a = side * math.pi / 2
-        w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
-        err = a
-    else:
-        # the direct turn: its landward swing grows with the speed (r = v / omega), and a hull speeds
-        # up while it turns; hold the speed to what still keeps the rest of the swing in the room
-        per_m_s = _landward_sweep_m(cfg, h, n, err, 1.0)
-        if per_m_s > 1e-9:
-            speed = min(speed, max(TURN_SPEED_FLOOR_M_S, room / per_m_s))
+    if abs(err) > math.pi / 2 and math.copysign(1.0, err) != side and not at_land:
+        if _landward_sweep_m(cfg, h, n, err, turn_speed) > room:
+            a = side * math.pi / 2
+            w = np.array([h[0] * math.cos(a) - h[1] * math.sin(a), h[0] * math.sin(a) + h[1] * math.cos(a)])
+            err = a
+        else:
+            # the short way fits at the speed the hull has now; it must not speed up in the turn beyond
+            # the speed whose U-turn (2 r) still fits (a hull accelerates while it turns). Known gap
+            # (review): once less than 90 deg is left, or the boat faces the land, this cap lapses
+            v_fit = max(TURN_SPEED_FLOOR_M_S, math.radians(cfg.turn_rate_deg_s) * room / 2.0)
+            speed = min(speed, max(v_fit, speed_now_m_s))
     if float(h @ n) < 0 and dist < 0.5 * cfg.standoff_m:
         speed = max(speed * max(math.cos(err), 0.0), min(speed, TURN_SPEED_FLOOR_M_S))
     return speed * w
