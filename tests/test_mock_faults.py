@@ -93,7 +93,8 @@ def test_relative_link_cut_drops_both_ways_only_from_t_go_plus_offset():
                     break
                 sock.sendto(gcs.encode(ml.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)), ("127.0.0.1", port))
                 try:
-                    while True:
+                    t_drain = time.monotonic() + 0.2         # a stream that never pauses cannot hold us
+                    while time.monotonic() < t_drain:
                         data, _ = sock.recvfrom(4096)
                         heard_at += [m.time_boot_ms / 1000 for m in gcs.decode(data)
                                      if m.get_type() == "GLOBAL_POSITION_INT"]

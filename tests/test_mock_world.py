@@ -161,7 +161,10 @@ def test_autopilot_link_cut_window():
                 sock.sendto(gcs.encode(ml.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)), ("127.0.0.1", port))
                 sent_at.append(t)
                 try:
-                    while True:
+                    # drain what came, but for at most 0.2 s wall: a stream that never pauses for the
+                    # 20 ms socket timeout (a slow host, a fast world) must not keep the test here
+                    t_drain = time.monotonic() + 0.2
+                    while time.monotonic() < t_drain:
                         data, _ = sock.recvfrom(4096)
                         heard_at += [m.time_boot_ms / 1000 for m in gcs.decode(data)
                                      if m.get_type() == "GLOBAL_POSITION_INT"]
