@@ -53,8 +53,7 @@ import shapely.ops
 __all__ = [
     "DecisionConfig", "Fix", "Track", "Inputs", "Command", "DecisionState", "Event",
     "Decision", "decide", "rank_boats", "make_setpoint", "track_target", "law_functions", "LawFunctions",
-    "TrackGate", "GateVerdict", "gate_track", "track_fresh_s", "inward_normal", "aim_point", "clear_water",
-    "default_standoff_m",
+    "TrackGate", "GateVerdict", "gate_track", "track_fresh_s", "inward_normal", "aim_point", "default_standoff_m",
     "shape_turn", "own_heading_grid",
 ]
 
@@ -455,14 +454,6 @@ def _clear_targets(region, clearance_m: float, standoff_m: float):
         out = (clear, inner)
     per_region[key] = out
     return out
-
-
-def clear_water(region, clearance_m: float):
-    """The part of R at least ``clearance_m`` from the coast (R's boundary less S), prepared for
-    point tests; None when nothing of R is that far from the coast (a channel narrower than twice
-    the clearance) or the clearance is 0. Cached per region."""
-    got = _clear_targets(region, clearance_m, 0.0)
-    return None if got is None else got[0]
 
 
 def aim_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
