@@ -118,7 +118,9 @@ def test_relative_link_cut_drops_both_ways_only_from_t_go_plus_offset():
     # the relative partition: AIS reaches the other links before and after the window, never in it
     ais_t = [t for t, *_ in heard]
     assert any(t < a for t in ais_t) and any(t >= b for t in ais_t)
-    assert not [t for t in ais_t if a <= t < b]
+    # the probe stamps a message when it runs, a little after the router decided on it (at 5x a couple
+    # of ms of wall time is ~10 ms simulated: CI saw one routed before a stamped at a + 0.011)
+    assert not [t for t in ais_t if a + 0.05 <= t < b]
     assert res["radio"]["probe"]["partitioned"] >= 3
     assert res["windows"]["partition"] == [{"groups": [["intruder"]], "start_s": pytest.approx(a, abs=1e-3),
                                             "end_s": pytest.approx(b, abs=1e-3)}]
