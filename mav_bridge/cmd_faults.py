@@ -13,6 +13,12 @@ soak (intruders arriving at random for an hour of simulated time) complete it.
 
 Writes faults.json, faults.md (a table and a short reading) and faults.png
 (miss against radio loss and latency).
+
+The campaign checks its own harness: a host too slow for the speed-up shows
+first in the mock, which then reads its sockets late, so its autopilots act
+on setpoints seconds old (measured from the setpoints' own stamps, see
+``sitl_mock.autopilot``). Such a run is discarded (kept on disk, listed in the
+row) and the cell is run again at half the speed-up, down to 1x.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ from __future__ import annotations
 import json
 import math
 import re
+import shlex
+import shutil
 import signal
 import statistics
 import sys
@@ -37,7 +45,7 @@ from .errors import UsageError
 from .loopback import RunSpec, go_time, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
 
-__all__ = ["add_arguments", "run", "Cell", "cells_for", "evaluate_cell"]
+__all__ = ["add_arguments", "run", "Cell", "cells_for", "evaluate_cell", "harness_ok"]
 
 ATTACK = "greedy"
 LAW = "certified"
@@ -46,6 +54,10 @@ FAULT_AT_S = 15.0
 FAULT_LEN_S = 5.0
 #: a TRUE boat position this far outside the water polygon fails the cell (hull length, GPS)
 WATER_TOLERANCE_M = 1.0
+#: a run whose autopilots handled setpoints this much later (simulated s) than at its start, or
+#: whose mock clock lost this much to stalls, did not keep up with its speed-up (see harness_ok)
+HARNESS_DELAY_LIMIT_S = 0.5
+HARNESS_CLOCK_LAG_LIMIT_S = 1.0
 
 
 #: what --only may name besides cells
@@ -191,6 +203,7 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
     row = report.summarise_run(team_cfg, ATTACK, LAW, raw["results"], trace,
                                t_go_s=raw["t_go_s"], daemon_stats=raw["daemon_stats"])
     t_go = raw["t_go_s"] or 0.0
+    harness = dict(raw["results"].get("harness") or {})
     checks: dict[str, bool] = {}
     detail: dict[str, object] = {}
     # every boat stayed in the water, throughout (TRUE positions)
@@ -265,8 +278,28 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
         "checks": checks,
         "detail": detail,
         "wall_s": round(raw["wall_s"], 1),
+        "speedup": speedup,
+        "harness": harness,
+        "harness_ok": harness_ok(harness),
     })
     return row
+
+
+def harness_ok(harness: dict) -> bool:
+    """Whether the mock kept up with its speed-up in a run (``results.json`` key ``harness``).
+
+    An overloaded host shows first in the mock: it reads its sockets late, so the autopilots act on
+    setpoints seconds old, a loop delay no real autopilot has; the boats then weave and can cross
+    S. A run whose setpoint delay grew by more than ``HARNESS_DELAY_LIMIT_S`` or whose clock lost
+    more than ``HARNESS_CLOCK_LAG_LIMIT_S`` to stalls measured the host, not the daemon.
+
+    >>> harness_ok({"setpoint_delay_growth_s": 0.13, "clock_lag_s": 0.0})
+    True
+    >>> harness_ok({"setpoint_delay_growth_s": 10.98, "clock_lag_s": 0.0})
+    False
+    """
+    return (float(harness.get("setpoint_delay_growth_s", 0.0)) <= HARNESS_DELAY_LIMIT_S
+            and float(harness.get("clock_lag_s", 0.0)) <= HARNESS_CLOCK_LAG_LIMIT_S)
 
 
 def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed: int, t_max_s: float) -> dict:
@@ -306,6 +339,31 @@ def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed:
     trace = load_trace(raw["trace_path"])
     row = evaluate_cell(cell, raw, team_cfg, trace, speedup)
     row["folder"] = folder.name
+    return row
+
+
+def _run_cell_kept_up(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed: int, t_max_s: float,
+                      say) -> dict:
+    """Run a cell; while the mock could not keep up (:func:`harness_ok`), run it again at half the
+    speed-up (not below 1x). The discarded runs stay on disk and in the row (``overloaded_runs``)."""
+    discarded: list[dict] = []
+    while True:
+        row = _run_cell(cell, team_cfg, base, out, speedup, seed, t_max_s)
+        if row["harness_ok"] or speedup <= 1.0:
+            break
+        h = row["harness"]
+        keep = out / f"{row['folder']}-overloaded-{speedup:g}x"
+        shutil.rmtree(keep, ignore_errors=True)
+        (out / row["folder"]).rename(keep)
+        discarded.append({"speedup": speedup, "folder": keep.name, "outcome": row["outcome"],
+                          "miss_m": row["miss_m"], "safe": row["safe"], "harness": h})
+        slower = max(1.0, speedup / 2.0)
+        say(f"  {row['cell']}: the host did not keep up at {speedup:g}x (setpoints handled "
+            f"{h.get('setpoint_delay_growth_s', 0):.2f} s late, clock lost {h.get('clock_lag_s', 0):.2f} s; "
+            f"this run gave {row['outcome']}, miss {_fmt(row['miss_m'])} m, {'safe' if row['safe'] else 'UNSAFE'}): "
+            f"discarded, kept in {keep.name}; again at {slower:g}x")
+        speedup = slower
+    row["overloaded_runs"] = discarded
     return row
 
 
@@ -377,6 +435,16 @@ def _reading(summary: dict) -> list[str]:
         if worst:
             out.append(f"- The worst cell is '{worst['cell']}' with a TRUE miss of {_fmt(worst['miss_m'])} m.")
         out.append(f"- Unhandled exceptions over all cells: {exc}.")
+        slow = [r for r in rows if r.get("overloaded_runs")]
+        if slow:
+            out.append(f"- The host did not keep up with the speed-up in {len(slow)} cell(s) "
+                       f"({', '.join(r['cell'] for r in slow)}): those runs were discarded and the cells run again "
+                       "slower (speed-up column). In a discarded run the mock's autopilots acted on setpoints "
+                       "seconds old, which no real autopilot does; their misses and safety are in faults.json "
+                       "(overloaded_runs) and their logs are kept.")
+        invalid = [r["cell"] for r in rows if not r.get("harness_ok", True)]
+        if invalid:
+            out.append(f"- NOT VALID, the host was too slow even at 1x: {', '.join(invalid)}.")
         out.append("- Every boat stayed safe in every cell." if not unsafe else
                    f"- Safety checks failed in: {', '.join(unsafe)} (see the checks column and faults.json).")
         kill = next((r for r in rows if r["kind"] == "kill"), None)
@@ -430,6 +498,18 @@ def _reading(summary: dict) -> list[str]:
     return out
 
 
+def _speed_cell(r: dict) -> str:
+    """The speed-up a row's result was measured at, its harness figure, and any discarded runs."""
+    h = r.get("harness") or {}
+    text = f"{r.get('speedup', '-'):g}x ({h.get('setpoint_delay_growth_s', 0):.2f})" if "speedup" in r else "-"
+    if not r.get("harness_ok", True):
+        text += " HOST TOO SLOW: not valid"
+    for d in r.get("overloaded_runs") or []:
+        text += (f"; {d['speedup']:g}x discarded ({d['harness'].get('setpoint_delay_growth_s', 0):.2f} s late: "
+                 f"miss {_fmt(d['miss_m'])} m, {'safe' if d['safe'] else 'UNSAFE'})")
+    return text
+
+
 def write_report(out: Path, summary: dict) -> None:
     (out / "faults.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     _plot(out / "faults.png", summary["cells"])
@@ -437,12 +517,15 @@ def write_report(out: Path, summary: dict) -> None:
         f"# Fault campaign: {summary['site']}",
         "",
         f"{summary['boats']} boats, law {LAW}, attack {ATTACK}, seed {summary['seed']}, "
-        f"mock and daemons at {summary['speedup']:g}x. Misses are TRUE (from the mock). Timed faults start "
+        f"mock and daemons at {summary['speedup']:g}x; a cell the host could not keep up with (its autopilots "
+        f"handled setpoints more than {HARNESS_DELAY_LIMIT_S:g} s later than at the start) was run again at half "
+        f"the speed-up, and the speed-up column says so. Misses are TRUE (from the mock). Timed faults start "
         f"{FAULT_AT_S:g} s after the intruder sets off. Command: `{summary['command']}`.",
         "",
         "| cell | outcome | miss (m) | certificate (m) | safe | failed checks | setpoints sent "
-        "| setpoint gaps > tolerance (daemons / autopilots) | late ticks | radio lost | exceptions | notes |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| setpoint gaps > tolerance (daemons / autopilots) | late ticks | radio lost | exceptions "
+        "| speed-up (setpoint delay growth, s) | notes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     if not summary["cells"]:
         lines[-3:] = ["No cells were run (`--only` named none)."]
@@ -454,7 +537,7 @@ def write_report(out: Path, summary: dict) -> None:
             f"{'yes' if r['safe'] else 'NO'} | {failed} | {_fmt(r['setpoints_sent'], 'd')} | "
             f"{_fmt(r['missed_periods'], 'd')} / {_fmt(r.get('autopilot_gaps_over_tolerance'), 'd')} | "
             f"{_fmt(r.get('late_ticks'), 'd')} | {_fmt(r['radio_packets_lost'], 'd')} | "
-            f"{r['unhandled_exceptions']} | {notes or '-'} |")
+            f"{r['unhandled_exceptions']} | {_speed_cell(r)} | {notes or '-'} |")
     plot = ["![miss vs loss and latency](faults.png)", ""] if (out / "faults.png").exists() else []
     lines += ["", "## Reading", "", *_reading(summary), "", *plot]
     (out / "faults.md").write_text("\n".join(lines))
@@ -498,7 +581,7 @@ def run(args) -> int:
     summary = {
         "site": site_dir.name, "boats": len(boat_ids), "seed": args.seed, "speedup": args.speedup,
         "mate_timeout_s": team_cfg.team.mate_timeout_s,
-        "command": "usv-intercept faults " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["faults"] else sys.argv[1:]),
+        "command": "usv-intercept faults " + shlex.join(sys.argv[2:] if sys.argv[1:2] == ["faults"] else sys.argv[1:]),
         "cells": [],
     }
     say = (lambda s: print(s, file=sys.stderr)) if args.json else print
@@ -506,7 +589,7 @@ def run(args) -> int:
     with sigterm_as_interrupt() as interrupted:      # SIGTERM (kill, systemd) behaves like Ctrl-C
         try:
             for i, cell in enumerate(cells, 1):
-                row = _run_cell(cell, team_cfg, base, out, args.speedup, args.seed, t_max_s)
+                row = _run_cell_kept_up(cell, team_cfg, base, out, args.speedup, args.seed, t_max_s, say)
                 summary["cells"].append(row)
                 failed = [k for k, v in row["checks"].items() if not v]
                 say(f"[{i}/{len(cells)}] {cell.name}: {row['outcome']}, miss {_fmt(row['miss_m'])} m, "
@@ -550,5 +633,6 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     say(f"report: {out / 'faults.md'}")
-    bad = [r["cell"] for r in summary["cells"] if not r["safe"] or r["unhandled_exceptions"]]
+    bad = [r["cell"] for r in summary["cells"]
+           if not r["safe"] or r["unhandled_exceptions"] or not r.get("harness_ok", True)]
     return 1 if bad or (summary.get("fuzz") or {}).get("crashes") else 0

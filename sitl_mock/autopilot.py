@@ -209,8 +209,14 @@ class Autopilot:
             "setpoints_ignored_mode": 0, "setpoints_dropped_mask": 0, "setpoints_dropped_no_origin": 0,
             "setpoints_dropped_frame": 0, "setpoints_dropped_invalid": 0, "commands": 0, "handler_errors": 0, "ignored_other_target": 0,
             "refused_unsigned": 0, "refused_bad_signature": 0, "statustext": 0,
-            "setpoint_gap_max_ms": 0, "setpoint_gaps_long": 0,
+            "setpoint_gap_max_ms": 0, "setpoint_gaps_long": 0, "setpoint_delay_growth_ms": 0,
         }
+        #: harness self-check: how much older than the first ones setpoints are when handled. A
+        #: setpoint's sender stamp (time_boot_ms) against the simulated clock (plus the time the
+        #: clock lost to stalls) has an unknown fixed offset; its growth is queueing: the mock
+        #: reading its socket late (a starved host), which no real autopilot does for seconds
+        self._delay_base_s: float | None = None
+        self._delay_stamp_ms = -1
         #: the setpoint stream as this autopilot saw it: gaps (simulated s) between two accepted
         #: setpoints in one GUIDED / OFFBOARD session longer than LONG_GAP_S (the first 1000)
         self.setpoint_gaps_long_s: list[float] = []
@@ -770,8 +776,20 @@ class Autopilot:
             if len(self.setpoint_gaps_long_s) < 1000:
                 self.setpoint_gaps_long_s.append(round(gap, 4))
 
+    def _note_delay(self, now: float, stamp_ms: int) -> None:
+        """Track the growth of (simulated clock + its stall lag - sender stamp) over the run."""
+        o = now + float(getattr(self.clock, "lag_s", 0.0)) - stamp_ms / 1000.0
+        if self._delay_base_s is None or stamp_ms + 1000 < self._delay_stamp_ms:
+            self._delay_base_s = o                  # first setpoint, or a sender that rebooted
+        self._delay_stamp_ms = stamp_ms
+        self._delay_base_s = min(self._delay_base_s, o)
+        grow_ms = int(round((o - self._delay_base_s) * 1e3))
+        if grow_ms > self.counters["setpoint_delay_growth_ms"]:
+            self.counters["setpoint_delay_growth_ms"] = grow_ms
+
     def _setpoint(self, m, name: str, target, vx: float, vy: float, *, body: bool) -> None:
         now = self._now()
+        self._note_delay(now, int(m.time_boot_ms))
         mask = m.type_mask
         pos_used = target is not None
         # as in ArduPilot: any bit of a group set means the whole group is ignored

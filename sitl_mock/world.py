@@ -38,6 +38,9 @@ from .tlog import TlogWriter
 __all__ = ["BoatSpec", "IntruderSetup", "WorldConfig", "World"]
 
 LOG = logging.getLogger("sitl_mock")
+#: a setpoint handled this much later (simulated s) than the first ones were: the mock is reading its
+#: sockets late, the host cannot keep up with the speed-up (logged once; results carry the figure)
+OVERLOAD_DELAY_S = 0.5
 
 
 @dataclass
@@ -170,6 +173,8 @@ class World:
         self._next_trace_s = 0.0
         self._started = False
         self._closed = False
+        self._step_max_s = 0.0              #: the largest physics step taken (simulated s)
+        self._overload_logged = False
         self._done_at_s: float | None = None
         self.epoch_s = time.time()       # wall time of simulated 0, for tlog stamps only
 
@@ -265,6 +270,14 @@ class World:
         """Advance everything by ``dt_s`` (the clock already shows the new time)."""
         if dt_s <= 0:
             return
+        self._step_max_s = max(self._step_max_s, dt_s)
+        if not self._overload_logged:
+            growth_s = max((ap.counters["setpoint_delay_growth_ms"] for ap in self.autopilots.values()), default=0) / 1e3
+            if growth_s > OVERLOAD_DELAY_S:
+                self._overload_logged = True
+                self.log.warning("t=%8.2f world: HOST OVERLOADED: setpoints are handled %.2f s later than at the "
+                                 "start (the mock reads its sockets late); results at %gx are not representative, "
+                                 "use a lower --speedup", self.clock.now_s(), growth_s, self.clock.speedup)
         now = self.clock.now_s()
         for bid, ap in self.autopilots.items():
             out = ap.update(dt_s)
@@ -368,8 +381,18 @@ class World:
             boats[bid] = st
         return {"t_s": round(self.clock.now_s(), 3),
                 "t_go_s": None if self._go_at_s is None else round(self._go_at_s, 3),
+                "harness": self.harness(),
                 "intruders": self.actor.results() if self.actor is not None else [],
                 "radio": self.router.summary(), "boats": boats, "windows": self.fault_windows()}
+
+    def harness(self) -> dict:
+        """Did the mock keep up with its speed-up? Simulated seconds its clock refused to follow
+        (stalls longer than a step), its largest physics step, and the largest growth of the delay
+        with which an autopilot handled setpoints (its socket read late: an overloaded host)."""
+        growth_ms = max((int(ap.counters.get("setpoint_delay_growth_ms", 0)) for ap in self.autopilots.values()),
+                        default=0)
+        return {"speedup": self.clock.speedup, "clock_lag_s": round(float(getattr(self.clock, "lag_s", 0.0)), 3),
+                "step_max_s": round(self._step_max_s, 4), "setpoint_delay_growth_s": growth_ms / 1000.0}
 
     def fault_windows(self) -> dict:
         """Link cuts, partitions and per-link radio fault windows in absolute simulated seconds."""

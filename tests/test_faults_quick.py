@@ -33,6 +33,8 @@ def test_quick_campaign_is_safe_throughout(tmp_path):
         assert c["unhandled_exceptions"] == 0, c["cell"]
         assert c["outcome"] in ("intercepted", "escaped"), c["cell"]
         assert c["safe"], (c["cell"], c["checks"], c["detail"])
+        # the result was measured with a harness that kept up (a slow CI host re-runs a cell slower)
+        assert c["harness_ok"] and c["speedup"] <= 4, (c["cell"], c["harness"], c.get("overloaded_runs"))
     assert cells["kill"]["checks"]["others_reranked"]
     assert cells["kill"]["detail"]["rerank_max_s"] <= summary["mate_timeout_s"] + 2.0
     assert summary["fuzz"]["crashes"] == 0 and summary["fuzz"]["frames"] == 10_000

@@ -411,3 +411,51 @@ def test_the_autopilot_measures_gaps_in_the_setpoint_stream_it_accepted():
     r.run(0.1, every=lambda: r.velocity(1.0, 0.0))
     assert r.ap.counters["setpoint_gaps_long"] == 1
     assert r.ap.counters["setpoint_gap_max_ms"] == 650
+
+
+def _stamped_velocity(r, stamp_ms):
+    return r.send(ml.MAVLink_set_position_target_global_int_message(
+        stamp_ms, 1, 1, 6, VEL_ONLY, 0, 0, 0, 1.0, 0.0, 0, 0, 0, 0, 0, 0))
+
+
+def test_setpoint_delay_growth_measures_a_backlog_not_the_clock_offset():
+    """Harness self-check (issue 9): the growth of (clock - sender stamp) over a run is the extra
+    delay with which setpoints are handled; a fixed offset between the clocks is not counted, a
+    backlog is, and a sender that reboots (its stamps restart) starts a new baseline."""
+    r = Rig()
+    r.guided()
+    # a sender whose clock is 123.4 s ahead, handled promptly: no growth
+    for _ in range(20):
+        r.clock.advance(0.1)
+        _stamped_velocity(r, int(round((r.clock.now_s() + 123.4) * 1000)))
+    assert r.ap.counters["setpoint_delay_growth_ms"] <= 1
+    # then each setpoint handled 0.1 s later than the one before (the socket read late): 2 s of backlog
+    sent_s = r.clock.now_s() + 123.4
+    for i in range(20):
+        r.clock.advance(0.2)
+        sent_s += 0.1
+        _stamped_velocity(r, int(round(sent_s * 1000)))
+    assert 1900 <= r.ap.counters["setpoint_delay_growth_ms"] <= 2100
+    # a rebooted sender (stamps restart near 0) is a new baseline, not a jump of the delay
+    r2 = Rig()
+    r2.guided()
+    for stamp in (500_000, 500_100, 500_200, 100, 200, 300):
+        r2.clock.advance(0.1)
+        _stamped_velocity(r2, stamp)
+    assert r2.ap.counters["setpoint_delay_growth_ms"] <= 1
+
+
+def test_setpoint_delay_counts_the_time_the_clock_lost_to_stalls():
+    """A stalled mock clock runs behind the senders' clocks; the stall it refused to follow is added
+    back, so a late read during a stall still shows as delay."""
+    from sitl_mock.clock import SimClock
+    wall = iter([0.0] + [0.1 * i for i in range(1, 100)])
+    clk = SimClock(1.0, max_step_s=0.25, wall=lambda: next(wall))
+    ap = Autopilot(AutopilotConfig(sysid=1, boat=BoatParams(max_speed_m_s=5.0)), BoatState.at(LAT0, LON0), clk)
+    ap._note_delay(clk.now_s(), 0)
+    clk.tick()                       # 0.1 s
+    ap._note_delay(clk.now_s(), 100)
+    assert ap.counters["setpoint_delay_growth_ms"] == 0
+    clk.lag_s += 2.0                 # a 2 s stall the clock did not follow
+    ap._note_delay(clk.now_s(), 100)  # the same stamp handled after it
+    assert ap.counters["setpoint_delay_growth_ms"] == 2000
