@@ -489,7 +489,12 @@ def _reading(summary: dict) -> list[str]:
                    f"beyond the {sk['gap_tolerance_s']:g} s tolerance: {sk['missed_periods']} (daemons), "
                    f"{sk['autopilot_gaps_over_tolerance']} (autopilots; longest gap seen "
                    f"{sk['autopilot_gap_max_s']:.2f} s) in {sk['periods']} periods; ticks late by more than "
-                   f"half a period: {sk['late_ticks']}; unhandled exceptions {sk['unhandled_exceptions']}.")
+                   f"half a period: {sk['late_ticks']}; unhandled exceptions {sk['unhandled_exceptions']}."
+                   + (f" The mock kept up at {sk['speedup']:g}x (setpoints handled at most "
+                      f"{sk['harness']['setpoint_delay_growth_s']:.2f} s later than at the start)."
+                      if sk.get("harness") and harness_ok(sk["harness"]) else
+                      f" THE HOST DID NOT KEEP UP at {sk['speedup']:g}x (harness {sk['harness']}): not valid."
+                      if sk.get("harness") else ""))
         if sk.get("misses_m"):
             m = sk["misses_m"]
             out.append(f"- Soak misses (TRUE): {m[0]:.1f}-{m[-1]:.1f} m, median {statistics.median(m):.1f} m over {len(m)} "

@@ -109,4 +109,6 @@ def run_soak(team_cfg, base: dict, folder: Path, speedup: float, sim_s: float, s
         "autopilot_gap_max_s": max((b.get("setpoint_gap_max_ms", 0) / 1e3 for b in ap_stats.values()),
                                    default=0.0),
         "unhandled_exceptions": text.count("Traceback (most recent call last)"),
+        # did the mock keep up with the speed-up (sitl_mock World.harness; cmd_faults.harness_ok)
+        "harness": raw["results"].get("harness") or {},
     }
