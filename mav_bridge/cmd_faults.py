@@ -55,8 +55,10 @@ FAULT_LEN_S = 5.0
 #: a TRUE boat position this far outside the water polygon fails the cell (hull length, GPS)
 WATER_TOLERANCE_M = 1.0
 #: a run whose autopilots handled setpoints this much later (simulated s) than at its start, or
-#: whose mock clock lost this much to stalls, did not keep up with its speed-up (see harness_ok)
-HARNESS_DELAY_LIMIT_S = 0.5
+#: whose mock clock lost this much to stalls, did not keep up with its speed-up (see harness_ok).
+#: Measured here: 0.07 s at 2x, up to 0.13 s at 4x on a quiet host; 0.39 s in a 4x GPS-noise run
+#: (miss 104.6 m; the same cell at 2x: 0.07 s, 60.6 m); 0.39-0.69 s at 8x
+HARNESS_DELAY_LIMIT_S = 0.25
 HARNESS_CLOCK_LAG_LIMIT_S = 1.0
 
 

@@ -40,7 +40,7 @@ __all__ = ["BoatSpec", "IntruderSetup", "WorldConfig", "World"]
 LOG = logging.getLogger("sitl_mock")
 #: a setpoint handled this much later (simulated s) than the first ones were: the mock is reading its
 #: sockets late, the host cannot keep up with the speed-up (logged once; results carry the figure)
-OVERLOAD_DELAY_S = 0.5
+OVERLOAD_DELAY_S = 0.25
 
 
 @dataclass

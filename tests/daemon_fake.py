@@ -46,6 +46,9 @@ class FakeAutopilot(asyncio.DatagramProtocol):
         self.commands: list = []            # (sim_t, msg) of COMMAND_LONG
         self.rejected = 0                   # packets refused (bad signature, unsigned) or bad bytes
         self.send_position = True
+        #: stamp positions this much before they are sent (s): raise it gradually for a link whose
+        #: queue grows (a message sampled at t arrives at t + lag)
+        self.pos_stamp_lag_s = 0.0
         self.hb_period_s = 1.0
         self.pos_period_s = pos_period_s
         self.mode_changes: list = []        # (sim_t, custom_mode, by)
@@ -167,7 +170,8 @@ class FakeAutopilot(asyncio.DatagramProtocol):
         while True:
             if self.send_position:
                 self.send(self.mav.global_position_int_encode(
-                    int(self.now() * 1000) & 0xFFFFFFFF, int(round(self.lat * 1e7)), int(round(self.lon * 1e7)),
+                    int((self.now() - self.pos_stamp_lag_s) * 1000) & 0xFFFFFFFF, int(round(self.lat * 1e7)),
+                    int(round(self.lon * 1e7)),
                     0, 0, int(round(self.vn * 100)), int(round(self.ve * 100)), 0, 0))
             await self.sleep(self.pos_period_s)
 

@@ -5,6 +5,7 @@ grid -> TRUE north conversion is exercised where it matters: a UTM zone far
 from its central meridian at high latitude (meridian convergence ~4.7 deg).
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -287,6 +288,21 @@ def test_own_position_stale_sends_nothing_and_reports_failsafe(polar):
     assert d3.command.kind == "none" and d3.events == ()
     d4 = decide(cfg, Inputs(None or 0.0, None, {}, {}))
     assert d4.command.kind == "none"
+
+
+def test_own_fix_that_arrived_late_is_as_old_as_its_measured_delay(polar):
+    """The own fix's transit is the autopilot link's measured delay (stamps.BacklogMeter): it counts
+    against own_timeout_s from the sample, not the arrival (an own fix 1.2 s old that just arrived
+    is stale), and a smaller delay is not (the fix is used)."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, own_timeout_s=1.0)
+    own = dataclasses.replace(_fix(frame, region.boundary.point_at(100.0), 0.0), t_s=5.0, transit_s=1.2)
+    d = decide(cfg, Inputs(5.0, own, {}, {}))
+    assert d.command == Command("none")
+    d = decide(cfg, Inputs(5.0, dataclasses.replace(own, transit_s=0.3), {}, {}))
+    assert d.command.kind != "none"
+    d = decide(cfg, Inputs(5.8, dataclasses.replace(own, transit_s=0.3), {}, {}))
+    assert d.command == Command("none")           # 0.8 s since arrival + 0.3 s of delay
 
 
 def test_stale_track_returns_to_patrol_with_an_event(polar):

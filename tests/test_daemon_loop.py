@@ -428,3 +428,32 @@ def test_a_forged_far_future_timestamp_does_not_lock_out_the_signed_stream():
     unsigned = mavlink2.MAVLink(None, 1, 1)
     rx.feed(bytes(unsigned.heartbeat_encode(11, 3, 0, 15, 4).pack(unsigned)), datagram=True)
     assert len(got) == 2 and rx.parse_errors == 3
+
+
+def test_own_fixes_that_arrive_ever_later_go_stale_by_their_stamps_then_recover(team):
+    """A queue on the autopilot link (a reader that fell behind, a serial link over its bandwidth):
+    the fixes keep arriving every period, but each was sampled longer ago (their stamps advance at
+    half the rate). Counted from arrival they would look fresh for ever; by their stamps they are
+    more than own_timeout_s old after about 2 s, so the daemon stops commanding (the autopilot's
+    guided timeout stops the boat), logs the episode and recovers when the queue drains."""
+    async def body():
+        d, ap, hub, task = await _start(team, auto=True)
+        assert await _until(lambda: len(ap.setpoints) >= 10)
+        while ap.pos_stamp_lag_s < 2.5:          # the backlog grows by 0.5 s per second
+            await _sleep_sim(0.1)
+            ap.pos_stamp_lag_s += 0.05
+        t_late = ap.now()
+        await _sleep_sim(1.5)                     # still 2.5 s behind, fixes still arriving
+        sent = [t for t, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" and t > t_late]
+        assert sent == [], "setpoints on fixes 2.5 s old"
+        assert d.stats.fixes_in > 0 and d.stats.suppressed_stale > 0
+        assert d.stats.own_fix_delay_max_s >= 2.0
+        texts = [m.text for m in hub.messages if m.get_type() == "STATUSTEXT"]
+        assert any("late" in t for t in texts) and any("stale" in t for t in texts)
+        # the queue drains at once (fresh stamps again): a jump forward of the stamps, not a reboot
+        ap.pos_stamp_lag_s = 0.0
+        n = len(ap.setpoints)
+        assert await _until(lambda: len(ap.setpoints) > n + 5)
+        assert d.stats.summary()["own_fix_delay_max_s"] >= 2.0
+        assert await _stop(d, ap, hub, task) == 0
+    _run(body())

@@ -24,7 +24,7 @@ def _row(folder, speedup, growth_s, *, safe=True, miss=61.0):
             "harness_ok": harness_ok(h), "folder": folder}
 
 
-@pytest.mark.parametrize("growth_s, lag_s, ok", [(0.0, 0.0, True), (0.5, 1.0, True), (0.51, 0.0, False),
+@pytest.mark.parametrize("growth_s, lag_s, ok", [(0.0, 0.0, True), (0.25, 1.0, True), (0.26, 0.0, False),
                                                   (0.1, 1.5, False)])
 def test_harness_ok_limits(growth_s, lag_s, ok):
     assert harness_ok({"setpoint_delay_growth_s": growth_s, "clock_lag_s": lag_s}) is ok

@@ -19,7 +19,10 @@ Tasks (DESIGN sec. 4, 7):
 
 Inputs are timestamped on arrival with the daemon's clock (``time.monotonic()``
 times ``clock_scale``: with ``--clock-scale X`` every rate and timeout runs X
-times faster, to match a mock running at ``--speedup X``).
+times faster, to match a mock running at ``--speedup X``). The autopilot's
+fixes also carry its stamp (``time_boot_ms``); how much later than the link's
+best they arrive (``stamps.BacklogMeter``) is their measured delay: predicted
+over, counted against ``own_timeout_s`` and logged (``event=own_fix_late``).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from .decision import (DEFAULT_TURN_RATE_DEG_S, Command, DecisionConfig, Decisio
 from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
                      Engagement, Heartbeat)
 from .links import MavLink, mavlink2, parse_connection
+from .stamps import BacklogMeter
 
 __all__ = ["Daemon", "DaemonSettings", "settings_from_team", "decision_config", "Clock",
            "VELOCITY_MASK", "POSITION_MASK", "EventFormatter"]
@@ -150,6 +154,8 @@ _LAW_TAU_S = 0.5
 #: (Clock.shared_offset_s); a transit outside [0, this] (clocks not synchronised, a foreign sender)
 #: is not believed and the fix is aged from its arrival only
 _MAX_TRANSIT_S = 2.0
+#: own fixes this much later than the link's best (s) are logged as late (an episode, WARNING)
+OWN_FIX_LATE_S = 0.25
 #: a rejected AIS report: STATUSTEXT at most once per this many seconds per MMSI (the log has them all)
 _REJECT_STATUSTEXT_S = 5.0
 
@@ -205,6 +211,8 @@ class Stats:
     proof_of_life_sent: int = 0          # PX4, not engaged: zero-velocity setpoints
     inputs_rejected: int = 0             # position / AIS reports out of range (ignored)
     fixes_in: int = 0
+    #: the largest extra delay of the autopilot's stamped fixes (s; stamps.BacklogMeter)
+    own_fix_delay_max_s: float = 0.0
     mates_in: int = 0
     tracks_in: int = 0
     tracks_rejected: int = 0             # AIS reports refused by the plausibility gate
@@ -219,7 +227,8 @@ class Stats:
     def summary(self) -> dict:
         out = {k: getattr(self, k) for k in ("periods", "late_ticks", "setpoint_gaps_over_tolerance",
                                              "setpoint_gap_max_s", "setpoints_sent", "positions_sent",
-                                             "proof_of_life_sent", "suppressed_stale", "fixes_in", "mates_in",
+                                             "proof_of_life_sent", "suppressed_stale", "fixes_in",
+                                             "own_fix_delay_max_s", "mates_in",
                                              "tracks_in", "tracks_rejected", "tracks_confirmed",
                                              "inputs_rejected")}
         if self.latency_s:
@@ -266,6 +275,8 @@ class Daemon:
                                      heartbeat_timeout_s=settings.heartbeat_timeout_s)
         self.state = DecisionState()
         self.own: Fix | None = None
+        self._own_backlog = BacklogMeter()            # extra delay of the autopilot's stamped fixes
+        self._own_late = False
         self._own_raw = None
         self._own_rx_wall: float | None = None
         self._own_used = True
@@ -314,7 +325,12 @@ class Daemon:
                 self._reject("position", f"own GLOBAL_POSITION_INT lat {msg.lat} lon {msg.lon} (degE7)")
                 return
             hdg = msg.hdg * 0.01 if msg.hdg != 65535 else math.nan       # UINT16_MAX: unknown
-            self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now, hdg)
+            # a fix that arrives late (a queue on the autopilot link, a reader that fell behind) is
+            # as old as its stamp says: its delay is predicted over and counts against own_timeout_s
+            delay = self._own_backlog.update(now, int(msg.time_boot_ms)) if self.dcfg.predict_input_age else 0.0
+            self._note_own_delay(delay)
+            self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now, hdg,
+                           transit_s=delay)
             self._own_raw = msg
             self._own_rx_wall = time.perf_counter()
             self._own_used = False
@@ -363,6 +379,19 @@ class Daemon:
             self.mates[src] = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now,
                                   transit_s=transit or 0.0)
             self.stats.mates_in += 1
+
+    def _note_own_delay(self, delay_s: float) -> None:
+        """Log when the autopilot's fixes start and stop arriving late (an episode, not each fix)."""
+        self.stats.own_fix_delay_max_s = max(self.stats.own_fix_delay_max_s, round(delay_s, 3))
+        if not self._own_late and delay_s > OWN_FIX_LATE_S:
+            self._own_late = True
+            self.event("own_fix_late", f"own fixes arrive {delay_s:.2f} s late (autopilot link backlog; "
+                       f"stale beyond {self.dcfg.own_timeout_s:g} s)", logging.WARNING, delay_s=round(delay_s, 3))
+            self._statustext(f"own fixes {delay_s:.2f}s late (link backlog)", 4)
+        elif self._own_late and delay_s < 0.5 * OWN_FIX_LATE_S:
+            self._own_late = False
+            self.event("own_fix_late", f"own fixes on time again ({delay_s:.2f} s)", logging.INFO,
+                       delay_s=round(delay_s, 3))
 
     def _shared_ms(self, t_s: float) -> int:
         """A daemon-clock time as the stamp of a published fix (ms on the shared clock, mod 2^32)."""
@@ -501,11 +530,13 @@ class Daemon:
         period = 1.0 / self.s.publish_rate_hz
         while True:
             own, raw = self.own, self._own_raw
-            if own is not None and raw is not None and self.clock.now() - own.t_s <= self.dcfg.own_timeout_s:
-                # time_boot_ms: the fix's arrival on the shared clock, so a team-mate can measure its age
+            fresh = own is not None and self.clock.now() - own.t_s + own.transit_s <= self.dcfg.own_timeout_s
+            if fresh and raw is not None:
+                # time_boot_ms: the fix's sample (its arrival less the autopilot link's measured delay)
+                # on the shared clock, so a team-mate can measure its age
                 self.team.send(self.team.mav.global_position_int_encode(
-                    self._shared_ms(own.t_s), raw.lat, raw.lon, raw.alt, raw.relative_alt, raw.vx, raw.vy, raw.vz,
-                    raw.hdg))
+                    self._shared_ms(own.t_s - own.transit_s), raw.lat, raw.lon, raw.alt, raw.relative_alt,
+                    raw.vx, raw.vy, raw.vz, raw.hdg))
             await self.clock.sleep(period)
 
     async def _streams_task(self) -> None:

@@ -145,8 +145,10 @@ class DecisionConfig:
 class Fix:
     """A position report (own boat or a team-mate), TRUE north/east velocity, arrival time,
     TRUE heading (deg; nan: unknown), and the measured transit before arrival (s): the fix was
-    sampled at ``t_s - transit_s``. Freshness counts from the arrival (a mate is silent when it
-    is not heard); the position is predicted over arrival age + transit."""
+    sampled at ``t_s - transit_s``. A mate's freshness counts from the arrival (a mate is silent
+    when it is not heard); the own fix's from its sample (its transit is the autopilot link's
+    measured delay, stamps.BacklogMeter: a fix that arrived late is old). The position is
+    predicted over arrival age + transit."""
 
     lon_deg: float
     lat_deg: float
@@ -751,10 +753,11 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     now = inputs.now_s
     events: list[Event] = []
     own = inputs.own
-    own_fresh = own is not None and now - own.t_s <= cfg.own_timeout_s
+    # own: the age counts from the sample (arrival + the link's measured delay); a late fix is old
+    own_fresh = own is not None and now - own.t_s + own.transit_s <= cfg.own_timeout_s
     if not own_fresh:
         if prev.own_fresh:
-            age = "never" if own is None else f"{now - own.t_s:.1f} s old"
+            age = "never" if own is None else f"{now - own.t_s + own.transit_s:.1f} s old"
             events.append(Event("failsafe", f"own position stale ({age}): not commanding", 4))
         state = replace(prev, own_fresh=False, posture="stale")
         return Decision(Command("none"), state, tuple(events))
