@@ -7,6 +7,7 @@ from its central meridian at high latitude (meridian convergence ~4.7 deg).
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -480,3 +481,32 @@ def test_a_track_or_mate_that_cannot_be_placed_is_ignored_not_fatal(polar):
     assert d.command.posture == "patrol"
     d = decide(cfg, Inputs(1.0, Fix(15.0, 91.0, 0.0, 0.0, 1.0), {}, {}))
     assert d.command.kind == "none"
+
+
+def test_cell_jacobian_matches_the_exact_one_and_depends_on_the_point_only():
+    """true_to_grid / grid_to_true use the frame's jacobian at the centre of a 0.001 deg cell: on the
+    shipped site's frame, within 1e-4 of the exact transform everywhere in the site, the same result
+    whatever was asked before (decide stays a function of its inputs), and the inverse of each other."""
+    from mav_bridge.config import load_team
+    from mav_bridge.daemon import decision as D
+
+    team = load_team(Path(__file__).resolve().parent.parent / "configs" / "sydney-heads" / "team.toml")
+    frame = team.site.frame
+    rng = np.random.default_rng(3)
+    minx, miny, maxx, maxy = team.site.region.polygon.bounds
+    for _ in range(200):
+        x, y = rng.uniform(minx, maxx), rng.uniform(miny, maxy)
+        lon, lat = (float(v) for v in frame.to_lonlat(x, y))
+        vn, ve = rng.uniform(-10, 10, 2)
+        eg, ng = (float(np.asarray(v)) for v in frame.true_to_grid(lon, lat, vn, ve))
+        got = D.true_to_grid(frame, lon, lat, vn, ve)
+        assert math.hypot(got[0] - eg, got[1] - ng) <= 1e-4 * math.hypot(vn, ve) + 1e-12
+        back = D.grid_to_true(frame, lon, lat, *got)
+        assert back == pytest.approx((vn, ve), abs=1e-9)
+    D._JACOBIANS.clear()
+    lon, lat = (round(float(v), 3) for v in frame.to_lonlat(0.4 * minx + 0.6 * maxx, 0.5 * (miny + maxy)))
+    lon, lat = lon - 0.0002, lat + 0.0002          # in the cell centred on the rounded point
+    first = D.true_to_grid(frame, lon, lat, 3.0, 4.0)
+    D._JACOBIANS.clear()
+    D.true_to_grid(frame, lon + 0.0004, lat - 0.0004, 1.0, 1.0)      # same cell, asked first
+    assert D.true_to_grid(frame, lon, lat, 3.0, 4.0) == first

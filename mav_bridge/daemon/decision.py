@@ -257,16 +257,53 @@ class Decision:
     events: tuple
 
 
+#: the frame's jacobian is taken at the centre of the JACOBIAN_CELL_DEG cell holding a point
+#: (about 110 m x 90 m here): across it the meridian convergence turns by about 1e-5 rad (a
+#: 0.1 mm/s error at 10 m/s) while each exact jacobian costs two geodesic steps and three
+#: projections (a fifth of decide's time at 5 boats). A function of the point alone: decide stays pure.
+JACOBIAN_CELL_DEG = 1e-3
+_JACOBIANS: dict = {}
+
+
+def _cell_jacobian(frame, lon_deg: float, lat_deg: float):
+    """The 2x2 grid-per-true jacobian at the centre of (lon, lat)'s cell, or None when the frame has
+    no ``jacobian`` or the point is not finite (memoised per frame and cell)."""
+    jac = getattr(frame, "jacobian", None)
+    if jac is None or not (math.isfinite(lon_deg) and math.isfinite(lat_deg)):
+        return None
+    i, k = round(lon_deg / JACOBIAN_CELL_DEG), round(lat_deg / JACOBIAN_CELL_DEG)
+    key = (id(frame), i, k)
+    hit = _JACOBIANS.get(key)
+    if hit is not None and hit[0] is frame:
+        return hit[1]
+    j = np.asarray(jac(i * JACOBIAN_CELL_DEG, k * JACOBIAN_CELL_DEG), dtype=float).reshape(2, 2)
+    if len(_JACOBIANS) > 4096:
+        _JACOBIANS.clear()
+    _JACOBIANS[key] = (frame, j)            # the frame is held, so its id is not reused meanwhile
+    return j
+
+
 def true_to_grid(frame, lon_deg, lat_deg, vn_m_s, ve_m_s):
     """(east, north) grid components of a TRUE north/east vector at (lon, lat)."""
-    ve_g, vn_g = frame.true_to_grid(lon_deg, lat_deg, vn_m_s, ve_m_s)
-    return float(np.asarray(ve_g)), float(np.asarray(vn_g))
+    j = _cell_jacobian(frame, float(lon_deg), float(lat_deg))
+    if j is None:
+        ve_g, vn_g = frame.true_to_grid(lon_deg, lat_deg, vn_m_s, ve_m_s)
+        return float(np.asarray(ve_g)), float(np.asarray(vn_g))
+    ve, vn = float(ve_m_s), float(vn_m_s)
+    return float(j[0, 0] * ve + j[0, 1] * vn), float(j[1, 0] * ve + j[1, 1] * vn)
 
 
 def grid_to_true(frame, lon_deg, lat_deg, ve_grid, vn_grid):
     """(north, east) TRUE components of a grid (east, north) vector at (lon, lat)."""
-    vn, ve = frame.grid_to_true(lon_deg, lat_deg, ve_grid, vn_grid)
-    return float(np.asarray(vn)), float(np.asarray(ve))
+    j = _cell_jacobian(frame, float(lon_deg), float(lat_deg))
+    if j is None:
+        vn, ve = frame.grid_to_true(lon_deg, lat_deg, ve_grid, vn_grid)
+        return float(np.asarray(vn)), float(np.asarray(ve))
+    det = j[0, 0] * j[1, 1] - j[0, 1] * j[1, 0]
+    xe, xn = float(ve_grid), float(vn_grid)
+    ve = (j[1, 1] * xe - j[0, 1] * xn) / det
+    vn = (j[0, 0] * xn - j[1, 0] * xe) / det
+    return float(vn), float(ve)
 
 
 def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s: float | None = None) -> np.ndarray:
