@@ -37,6 +37,16 @@ def _alive(procs):
     return out
 
 
+def _kill_left(procs):
+    """SIGKILL whatever of ``procs`` still runs (psutil checks each is the process it recorded, so a
+    reused pid is not touched): a failed test leaves nothing behind."""
+    for p in _alive(procs):
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            pass
+
+
 def _start_demo(out, *extra):
     return subprocess.Popen(
         [sys.executable, "-m", "mav_bridge", "demo", str(SITE), "--attacker", "greedy", "--only",
@@ -59,6 +69,8 @@ def test_demo_runs_end_to_end_and_leaves_nothing_behind(tmp_path):
         if demo.poll() is None:
             demo.kill()
         text = demo.communicate()[0]
+        if demo.returncode == -9:
+            _kill_left(seen)
     print(text)
     assert demo.returncode == 0, text
     assert len(seen) >= 4, f"expected a mock and 3 daemons as child processes, saw {len(seen)}"
@@ -109,9 +121,13 @@ def test_demo_ctrl_c_stops_everything_within_3_s(tmp_path):
         demo.wait(timeout=10)
         elapsed = time.monotonic() - t0
     finally:
+        seen.update(_descendants(demo.pid))
         if demo.poll() is None:
             demo.kill()
-        demo.communicate()
+        text = demo.communicate()[0]
+        print(text[-3000:])
+        if demo.returncode == -9:               # it had to be killed: take its children down too
+            _kill_left(seen)
     assert elapsed < 3.0, f"demo took {elapsed:.2f} s to stop after SIGINT"
     assert demo.returncode != 0
     deadline = time.monotonic() + 3
