@@ -47,11 +47,19 @@ def _kill_left(procs):
             pass
 
 
+def _default_sigint():
+    # a shell runs a background job ('cmd &', no job control) with SIGINT ignored, and an ignored
+    # signal stays ignored across exec: Python then installs no KeyboardInterrupt handler. The demo
+    # is started as from a terminal, where Ctrl-C reaches it (a CI run launched in the background
+    # timed out here: the demo never saw the SIGINT)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_demo(out, *extra):
     return subprocess.Popen(
         [sys.executable, "-m", "mav_bridge", "demo", str(SITE), "--attacker", "greedy", "--only",
          "--speedup", "4", "--out", str(out), *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, preexec_fn=_default_sigint,
     )
 
 
