@@ -439,11 +439,15 @@ def _reading(summary: dict) -> list[str]:
         out.append(f"- Unhandled exceptions over all cells: {exc}.")
         slow = [r for r in rows if r.get("overloaded_runs")]
         if slow:
+            late = max(float(d["harness"].get("setpoint_delay_growth_s", 0.0))
+                       for r in slow for d in r["overloaded_runs"])
+            unsafe_d = sum(1 for r in slow for d in r["overloaded_runs"] if not d["safe"])
             out.append(f"- The host did not keep up with the speed-up in {len(slow)} cell(s) "
-                       f"({', '.join(r['cell'] for r in slow)}): those runs were discarded and the cells run again "
-                       "slower (speed-up column). In a discarded run the mock's autopilots acted on setpoints "
-                       "seconds old, which no real autopilot does; their misses and safety are in faults.json "
-                       "(overloaded_runs) and their logs are kept.")
+                       f"({', '.join(r['cell'] for r in slow)}): in those runs the mock's autopilots handled "
+                       f"setpoints up to {late:.2f} s later than at the start (limit {HARNESS_DELAY_LIMIT_S:g} s), a "
+                       "delay no real autopilot adds, so they were discarded and the cells run again slower "
+                       f"(speed-up column); {unsafe_d} of the discarded runs were unsafe. Their figures are in "
+                       "faults.json (overloaded_runs) and their logs are kept.")
         invalid = [r["cell"] for r in rows if not r.get("harness_ok", True)]
         if invalid:
             out.append(f"- NOT VALID, the host was too slow even at 1x: {', '.join(invalid)}.")
