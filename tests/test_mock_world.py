@@ -77,9 +77,11 @@ def test_escape_is_judged_on_true_positions_not_the_noisy_reports(tmp_path):
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["intruders"][0]["outcome"] == "escaped"
     assert set(results) >= {"intruders", "radio", "boats", "harness"}
-    # the harness figures (no setpoints were sent here: no delay to grow; steps within the cap)
+    # the harness figures (no setpoints were sent here: no delay to grow; steps within the clock's cap,
+    # max(0.25, 0.05 x speedup) = 1 s at 20x)
     h = results["harness"]
-    assert h["setpoint_delay_growth_s"] == 0 and 0 < h["step_max_s"] <= 0.25 and h["clock_lag_s"] >= 0
+    assert h["speedup"] == 20.0 and h["setpoint_delay_growth_s"] == 0 and h["clock_lag_s"] >= 0
+    assert 0 < h["step_max_s"] <= 1.0
     trace = [json.loads(line) for line in (tmp_path / "trace.jsonl").read_text().splitlines()]
     assert len(trace) >= 3 and set(trace[-1]) == {"t_s", "boats", "intruders"}
     lon, lat, vn, ve, mode, armed = trace[-1]["boats"]["b1"]
