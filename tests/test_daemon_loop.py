@@ -430,30 +430,25 @@ def test_a_forged_far_future_timestamp_does_not_lock_out_the_signed_stream():
     assert len(got) == 2 and rx.parse_errors == 3
 
 
-def test_own_fixes_that_arrive_ever_later_go_stale_by_their_stamps_then_recover(team):
-    """A queue on the autopilot link (a reader that fell behind, a serial link over its bandwidth):
-    the fixes keep arriving every period, but each was sampled longer ago (their stamps advance at
-    half the rate). Counted from arrival they would look fresh for ever; by their stamps they are
-    more than own_timeout_s old after about 2 s, so the daemon stops commanding (the autopilot's
-    guided timeout stops the boat), logs the episode and recovers when the queue drains."""
+def test_own_fixes_later_than_their_stamps_are_reported_not_acted_on(team):
+    """The autopilot's stamps fall behind the daemon's clock by 0.5 s per second, to 2.5 s. That is
+    a queue on the link, or an autopilot clock slower than the daemon's (SITL below real time): the
+    stamps alone cannot tell, so the daemon keeps commanding on the arrival time and says what it
+    measured (STATUSTEXT, own_fix_delay_max_s); a 0.95x SITL must not go stale for good."""
     async def body():
         d, ap, hub, task = await _start(team, auto=True)
         assert await _until(lambda: len(ap.setpoints) >= 10)
-        while ap.pos_stamp_lag_s < 2.5:          # the backlog grows by 0.5 s per second
+        while ap.pos_stamp_lag_s < 2.5:          # the stamps fall behind by 0.5 s per second
             await _sleep_sim(0.1)
             ap.pos_stamp_lag_s += 0.05
         t_late = ap.now()
-        await _sleep_sim(1.5)                     # still 2.5 s behind, fixes still arriving
+        await _sleep_sim(1.5)
         sent = [t for t, m in ap.received if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" and t > t_late]
-        assert sent == [], "setpoints on fixes 2.5 s old"
-        assert d.stats.fixes_in > 0 and d.stats.suppressed_stale > 0
+        assert len(sent) >= 10, "the daemon stopped commanding on fixes that keep arriving"
+        assert d.stats.suppressed_stale == 0
         assert d.stats.own_fix_delay_max_s >= 2.0
         texts = [m.text for m in hub.messages if m.get_type() == "STATUSTEXT"]
-        assert any("late" in t for t in texts) and any("stale" in t for t in texts)
-        # the queue drains at once (fresh stamps again): a jump forward of the stamps, not a reboot
-        ap.pos_stamp_lag_s = 0.0
-        n = len(ap.setpoints)
-        assert await _until(lambda: len(ap.setpoints) > n + 5)
+        assert any("late by stamp" in t for t in texts) and not any("stale" in t for t in texts)
         assert d.stats.summary()["own_fix_delay_max_s"] >= 2.0
         assert await _stop(d, ap, hub, task) == 0
     _run(body())

@@ -88,6 +88,8 @@ def test_a_short_soak_measures_memory_and_the_setpoint_stream_at_both_ends(tmp_p
     assert "setpoint gaps beyond the 0.5 s tolerance" in (out / "faults.md").read_text()
     # the soak reports whether the mock kept up with its speed-up (the harness figure)
     assert set(sk["harness"]) >= {"setpoint_delay_growth_s", "clock_lag_s", "step_max_s"}
-    assert "kept up at 4x" in (out / "faults.md").read_text() or "DID NOT KEEP UP" in (out / "faults.md").read_text()
+    from mav_bridge.cmd_faults import harness_ok
+    md = (out / "faults.md").read_text()
+    assert ("kept up at 4x" in md) is harness_ok(sk["harness"]) and ("DID NOT KEEP UP" in md) is not harness_ok(sk["harness"])
     # a long run shows how far it is (here about every 5 s of the ~40 s wall)
     assert re.search(r"soak: \d+ / 150 s simulated, daemons' memory up to [\d.]+ MB", proc.stderr)

@@ -21,8 +21,9 @@ Inputs are timestamped on arrival with the daemon's clock (``time.monotonic()``
 times ``clock_scale``: with ``--clock-scale X`` every rate and timeout runs X
 times faster, to match a mock running at ``--speedup X``). The autopilot's
 fixes also carry its stamp (``time_boot_ms``); how much later than the link's
-best they arrive (``stamps.BacklogMeter``) is their measured delay: predicted
-over, counted against ``own_timeout_s`` and logged (``event=own_fix_late``).
+best they arrive (``stamps.BacklogMeter``) is logged (``event=own_fix_late``,
+``own_fix_delay_max_s``) but not acted on: a queue on the link and an
+autopilot clock that runs slower than the daemon's look the same.
 """
 
 from __future__ import annotations
@@ -325,12 +326,12 @@ class Daemon:
                 self._reject("position", f"own GLOBAL_POSITION_INT lat {msg.lat} lon {msg.lon} (degE7)")
                 return
             hdg = msg.hdg * 0.01 if msg.hdg != 65535 else math.nan       # UINT16_MAX: unknown
-            # a fix that arrives late (a queue on the autopilot link, a reader that fell behind) is
-            # as old as its stamp says: its delay is predicted over and counts against own_timeout_s
-            delay = self._own_backlog.update(now, int(msg.time_boot_ms)) if self.dcfg.predict_input_age else 0.0
-            self._note_own_delay(delay)
-            self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now, hdg,
-                           transit_s=delay)
+            # how much later than the link's best the fix arrives, from the autopilot's stamp: logged,
+            # NOT acted on. A queue on the link and an autopilot clock slower than ours (SITL or a
+            # lockstep simulator below real time) look the same from stamps; acting on it (as 7685cbb
+            # did) would make a boat on a 0.95x SITL stale after 20 s, for good (review of 0b6cc4f)
+            self._note_own_delay(self._own_backlog.update(now, int(msg.time_boot_ms)))
+            self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now, hdg)
             self._own_raw = msg
             self._own_rx_wall = time.perf_counter()
             self._own_used = False
@@ -385,9 +386,10 @@ class Daemon:
         self.stats.own_fix_delay_max_s = max(self.stats.own_fix_delay_max_s, round(delay_s, 3))
         if not self._own_late and delay_s > OWN_FIX_LATE_S:
             self._own_late = True
-            self.event("own_fix_late", f"own fixes arrive {delay_s:.2f} s late (autopilot link backlog; "
-                       f"stale beyond {self.dcfg.own_timeout_s:g} s)", logging.WARNING, delay_s=round(delay_s, 3))
-            self._statustext(f"own fixes {delay_s:.2f}s late (link backlog)", 4)
+            self.event("own_fix_late", f"own fixes arrive {delay_s:.2f} s later than their stamps say: a queue on "
+                       "the autopilot link, or the autopilot's clock slower than ours (a simulator below real time)",
+                       logging.WARNING, delay_s=round(delay_s, 3))
+            self._statustext(f"own fixes {delay_s:.2f}s late by stamp", 4)
         elif self._own_late and delay_s < 0.5 * OWN_FIX_LATE_S:
             self._own_late = False
             self.event("own_fix_late", f"own fixes on time again ({delay_s:.2f} s)", logging.INFO,
@@ -532,7 +534,7 @@ class Daemon:
             own, raw = self.own, self._own_raw
             fresh = own is not None and self.clock.now() - own.t_s + own.transit_s <= self.dcfg.own_timeout_s
             if fresh and raw is not None:
-                # time_boot_ms: the fix's sample (its arrival less the autopilot link's measured delay)
+                # time_boot_ms: the fix's sample time (its arrival less its transit, 0 for own fixes)
                 # on the shared clock, so a team-mate can measure its age
                 self.team.send(self.team.mav.global_position_int_encode(
                     self._shared_ms(own.t_s - own.transit_s), raw.lat, raw.lon, raw.alt, raw.relative_alt,

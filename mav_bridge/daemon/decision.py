@@ -146,9 +146,9 @@ class Fix:
     """A position report (own boat or a team-mate), TRUE north/east velocity, arrival time,
     TRUE heading (deg; nan: unknown), and the measured transit before arrival (s): the fix was
     sampled at ``t_s - transit_s``. A mate's freshness counts from the arrival (a mate is silent
-    when it is not heard); the own fix's from its sample (its transit is the autopilot link's
-    measured delay, stamps.BacklogMeter: a fix that arrived late is old). The position is
-    predicted over arrival age + transit."""
+    when it is not heard); the own fix's from its sample (arrival less transit: the daemon gives
+    own fixes no transit, see stamps.BacklogMeter for why). The position is predicted over
+    arrival age + transit."""
 
     lon_deg: float
     lat_deg: float
@@ -790,7 +790,7 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     now = inputs.now_s
     events: list[Event] = []
     own = inputs.own
-    # own: the age counts from the sample (arrival + the link's measured delay); a late fix is old
+    # own: the age counts from the sample (arrival less transit; the daemon passes none for own fixes)
     own_fresh = own is not None and now - own.t_s + own.transit_s <= cfg.own_timeout_s
     if not own_fresh:
         if prev.own_fresh:

@@ -8,7 +8,10 @@ time. For a message handled at daemon time ``now`` with stamp ``t``,
 window is the best transit the link has shown; how far ``o`` is above that is
 the message's extra delay: a queue in the link or a reader that fell behind
 (a starved companion computer, a serial link over its bandwidth). A fix that
-arrives now but was sampled 2 s ago is 2 s old.
+arrives now but was sampled 2 s ago is 2 s old, if both clocks run at the same
+rate: an autopilot clock slower than the caller's (SITL or a lockstep
+simulator below real time) grows ``o`` the same way. The daemon therefore logs
+the delay and does not act on it.
 
 Limits, by design:
 
