@@ -41,6 +41,8 @@ import numpy as np
 import shapely
 import tomli_w
 
+from sitl_mock.world import OVERLOAD_DELAY_S
+
 from .errors import UsageError
 from .loopback import RunSpec, go_time, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
@@ -57,8 +59,9 @@ WATER_TOLERANCE_M = 1.0
 #: a run whose autopilots handled setpoints this much later (simulated s) than at its start, or
 #: whose mock clock lost this much to stalls, did not keep up with its speed-up (see harness_ok).
 #: Measured here: 0.07 s at 2x, up to 0.13 s at 4x on a quiet host; 0.39 s in a 4x GPS-noise run
-#: (miss 104.6 m; the same cell at 2x: 0.07 s, 60.6 m); 0.39-0.69 s at 8x
-HARNESS_DELAY_LIMIT_S = 0.25
+#: (miss 104.6 m; the same cell at 2x: 0.07 s, 60.6 m); 0.39-0.69 s at 8x. The mock's own limit (it logs
+#: HOST OVERLOADED past it): one figure for both
+HARNESS_DELAY_LIMIT_S = OVERLOAD_DELAY_S
 HARNESS_CLOCK_LAG_LIMIT_S = 1.0
 
 

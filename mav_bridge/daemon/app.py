@@ -532,13 +532,11 @@ class Daemon:
         period = 1.0 / self.s.publish_rate_hz
         while True:
             own, raw = self.own, self._own_raw
-            fresh = own is not None and self.clock.now() - own.t_s + own.transit_s <= self.dcfg.own_timeout_s
-            if fresh and raw is not None:
-                # time_boot_ms: the fix's sample time (its arrival less its transit, 0 for own fixes)
-                # on the shared clock, so a team-mate can measure its age
+            if own is not None and raw is not None and self.clock.now() - own.t_s <= self.dcfg.own_timeout_s:
+                # time_boot_ms: the fix's arrival on the shared clock, so a team-mate can measure its age
                 self.team.send(self.team.mav.global_position_int_encode(
-                    self._shared_ms(own.t_s - own.transit_s), raw.lat, raw.lon, raw.alt, raw.relative_alt,
-                    raw.vx, raw.vy, raw.vz, raw.hdg))
+                    self._shared_ms(own.t_s), raw.lat, raw.lon, raw.alt, raw.relative_alt, raw.vx, raw.vy, raw.vz,
+                    raw.hdg))
             await self.clock.sleep(period)
 
     async def _streams_task(self) -> None:
