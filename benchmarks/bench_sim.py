@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from guidance.attackers import ATTACKERS  # noqa: E402
 from guidance.sim import simulate, simulate_batch  # noqa: E402
-from mav_bridge.scenario import load_scenario  # noqa: E402
+from lab.scenario import load_scenario  # noqa: E402
 
 
 def speed(sc, n, law, seeds, t_max_s):

@@ -1,1 +1,2 @@
-"""usv-intercept I/O shell: the per-boat daemon, configuration, and the command line."""
+"""What runs on a boat: the per-boat guidance daemon, the site and team configuration, the
+geo frame and their errors. Imports ``guidance`` and nothing else of ours (DESIGN sec. 1)."""

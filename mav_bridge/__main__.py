@@ -1,4 +1,4 @@
-"""`python -m mav_bridge ...` is `usv-intercept ...`."""
+"""`python -m mav_bridge daemon ...`: the boat-side commands, without the lab."""
 
 import sys
 

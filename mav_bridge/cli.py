@@ -1,8 +1,12 @@
-"""The `usv-intercept` command: one entry point, one module per subcommand.
+"""The boat-side command line: ``python -m mav_bridge COMMAND ...``.
+
+What a companion computer needs runs from here without the lab (DESIGN sec. 1):
+today the daemon. The full ``usv-intercept`` command (``lab.cli``) gathers these
+commands with the lab's and dispatches through :func:`dispatch` too.
 
 Each subcommand lives in its own module exposing ``add_arguments(parser, command)``
-and ``run(args) -> int`` (``args.command`` names the subcommand); this file only dispatches, so importing the heavy parts
-(MAVSDK, matplotlib) happens only for the subcommand that needs them.
+and ``run(args) -> int`` (``args.command`` names the subcommand); only the module
+of the subcommand asked for is imported, so heavy parts load only when needed.
 Configuration and usage errors print one line and exit with code 2.
 """
 
@@ -10,77 +14,67 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
+import os
 import sys
 
 from guidance import GuidanceError
 
 from .errors import ConfigError, UsageError
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "dispatch", "COMMANDS", "DESCRIPTION"]
 
-#: subcommand -> (module, one-line help)
+DESCRIPTION = "Guidance for a team of autonomous boats guarding a line against faster intruders."
+
+#: subcommand -> (module, one-line help): the commands a boat runs
 COMMANDS: dict[str, tuple[str, str]] = {
-    "example": ("mav_bridge.cmd_example", "the paper's five-boat setting: margin, worst point, each boat's command"),
-    "check": ("mav_bridge.cmd_scenario", "check a scenario: escape margin, paper condition, certificate, team sizes"),
-    "simulate": ("mav_bridge.cmd_scenario", "simulate a scenario with the kinematic simulator"),
-    "site": ("mav_bridge.cmd_site", "show a site (GeoJSON + team file): length, frame, certificate, map"),
-    "mock": ("sitl_mock.cli", "run the mock world: autopilots, radio hub, intruder actor"),
     "daemon": ("mav_bridge.cmd_daemon", "run the guidance daemon for one boat"),
-    "demo": ("mav_bridge.cmd_demo", "run a whole team over MAVLink on loopback and write a report"),
-    "study": ("mav_bridge.cmd_study", "Monte Carlo studies (several intruders)"),
-    "faults": ("mav_bridge.cmd_faults", "fault campaign: radio loss, latency, lost boats, fuzzing"),
 }
 
 
-def _top_parser(available: dict[str, tuple[str, str]]) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="usv-intercept",
-        description="Guidance for a team of autonomous boats guarding a line against faster intruders.",
-    )
+def _top_parser(prog: str, available: dict[str, tuple[str, str]]) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_) in available.items():
         sub.add_parser(name, help=help_, add_help=False)
     return p
 
 
-def _available() -> dict[str, tuple[str, str]]:
-    out = {}
-    for name, (mod, help_) in COMMANDS.items():
-        if importlib.util.find_spec(mod) is not None:
-            out[name] = (mod, help_)
-    return out
+def _available(commands: dict[str, tuple[str, str]]) -> dict[str, tuple[str, str]]:
+    return {name: entry for name, entry in commands.items() if importlib.util.find_spec(entry[0]) is not None}
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    available = _available()
+def dispatch(argv: list[str], commands: dict[str, tuple[str, str]], prog: str) -> int:
+    """Run ``argv[0]`` of ``commands`` with the rest of ``argv``; the exit code."""
+    available = _available(commands)
     if not argv or argv[0] not in available:
-        top = _top_parser(available)
+        top = _top_parser(prog, available)
         if not argv or argv[0] in ("-h", "--help"):
             top.print_help()
             return 0 if argv else 2
         top.print_usage(sys.stderr)
-        print(f"usv-intercept: error: unknown command {argv[0]!r} "
-              f"(choose from {', '.join(available)})", file=sys.stderr)
+        print(f"{prog}: error: unknown command {argv[0]!r} (choose from {', '.join(available)})", file=sys.stderr)
         return 2
     name = argv[0]
     module = importlib.import_module(available[name][0])
-    parser = argparse.ArgumentParser(prog=f"usv-intercept {name}", description=available[name][1])
+    parser = argparse.ArgumentParser(prog=f"{prog} {name}", description=available[name][1])
     module.add_arguments(parser, name)
     args = parser.parse_args(argv[1:])
     args.command = name
     try:
         return int(module.run(args) or 0)
     except (ConfigError, UsageError, GuidanceError) as exc:
-        print(f"usv-intercept {name}: error: {exc}", file=sys.stderr)
+        print(f"{prog} {name}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
-    except BrokenPipeError:                       # `usv-intercept ... | head`
-        import os
-
+    except BrokenPipeError:                       # `... | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return dispatch(list(sys.argv[1:] if argv is None else argv), COMMANDS, "python -m mav_bridge")
 
 
 if __name__ == "__main__":  # pragma: no cover

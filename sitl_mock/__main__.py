@@ -2,6 +2,8 @@
 
 import sys
 
-from mav_bridge.cli import main
+from mav_bridge.cli import dispatch
 
-sys.exit(main(["mock", *sys.argv[1:]]))
+sys.exit(dispatch(["mock", *sys.argv[1:]],
+                  {"mock": ("sitl_mock.cli", "run the mock world: autopilots, radio hub, intruder actor")},
+                  "python -m sitl_mock"))

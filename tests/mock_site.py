@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from guidance.geometry import Boundary, Region
-from mav_bridge.procs import free_udp_ports
+from lab.procs import free_udp_ports
 from sitl_mock.dynamics import LocalTangentFrame
 
 DEMO = Path(__file__).resolve().parent / "data" / "demo-site"

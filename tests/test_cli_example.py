@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from guidance import Region, escape_margin, paper_law, side_maxima, static_barrier
-from mav_bridge import cmd_example
-from mav_bridge.cli import main
+from lab import cmd_example
+from lab.cli import main
 
 
 def run_cli(capsys, *argv):

@@ -6,7 +6,7 @@ import pathlib
 
 import pytest
 
-from mav_bridge.cli import main
+from lab.cli import main
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCEN = ROOT / "configs" / "scenarios"

@@ -9,7 +9,7 @@ crossing rings, S off R's boundary, duplicated features, truncated TOML and JSON
 garbage, nesting 100,000 deep) must make ``usv-intercept site show`` exit 2 with ONE line on
 stderr that names a file of the site, and never raise (a traceback). Random byte flips of both
 files may or may not leave a valid file: they must end in exit 0 or in exit 2 with one line.
-Everything runs in-process through ``mav_bridge.cli.main``.
+Everything runs in-process through ``lab.cli.main``.
 """
 
 import pathlib
@@ -20,7 +20,7 @@ import pytest
 
 from mav_bridge.config import load_team
 from mav_bridge.errors import ConfigError
-from mav_bridge.mutations import (CONFIGS, SITES, cases, mutated_team_texts, run_config_mutations,
+from lab.mutations import (CONFIGS, SITES, cases, mutated_team_texts, run_config_mutations,
                                   site_show, write_case)
 
 CASES = cases()

@@ -2,7 +2,7 @@
 intruders are answered.
 
 The mock world and one daemon process per boat run exactly as in the demo
-(mav_bridge.loopback.run_world). Each daemon decides with guidance.assign (our
+(lab.loopback.run_world). Each daemon decides with guidance.assign (our
 assignment by default) from the AIS tracks and team-mates it hears; its
 structured log says which intruder it answers (`event=assigned`). The mock
 judges both intrusions on TRUE positions.
@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 
 from mav_bridge.config import load_team
-from mav_bridge.loopback import RunSpec, run_world
+from lab.loopback import RunSpec, run_world
 
 SITE = Path(__file__).resolve().parent / "data" / "two-intruders-site"
 ASSIGNED = re.compile(r"event=assigned .*intruder (\d+) assigned")

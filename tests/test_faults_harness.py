@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from mav_bridge import cmd_faults
-from mav_bridge.cmd_faults import harness_ok
+from lab import cmd_faults
+from lab.cmd_faults import harness_ok
 
 
 def _row(folder, speedup, growth_s, *, safe=True, miss=61.0):

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_quick_campaign_is_safe_throughout(tmp_path):
     out = tmp_path / "faults"
     proc = subprocess.run(
-        [sys.executable, "-m", "mav_bridge", "faults", str(ROOT / "tests" / "data" / "demo-site"),
+        [sys.executable, "-m", "lab", "faults", str(ROOT / "tests" / "data" / "demo-site"),
          "--quick", "--speedup", "4", "--out", str(out), "--json"],
         capture_output=True, text=True, timeout=480, cwd=ROOT)
     print(proc.stderr[-3000:])
@@ -54,7 +54,7 @@ def test_quick_campaign_is_safe_throughout(tmp_path):
 
 
 def test_only_names_cells_and_parts_and_refuses_anything_else(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "mav_bridge", "faults", "--only", "soka", "--out", str(tmp_path)],
+    proc = subprocess.run([sys.executable, "-m", "lab", "faults", "--only", "soka", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2
     assert "'soka'" in proc.stderr and "fuzz, mutations, signing, soak" in proc.stderr
@@ -67,7 +67,7 @@ def test_a_short_soak_measures_memory_and_the_setpoint_stream_at_both_ends(tmp_p
     truth, by the mock autopilots (longest accepted-setpoint gap), against the team file's tolerance."""
     out = tmp_path / "soak"
     proc = subprocess.run(
-        [sys.executable, "-m", "mav_bridge", "faults", str(ROOT / "tests" / "data" / "demo-site"),
+        [sys.executable, "-m", "lab", "faults", str(ROOT / "tests" / "data" / "demo-site"),
          "--only", "soak", "--soak-s", "150", "--speedup", "4", "--out", str(out), "--json"],
         capture_output=True, text=True, timeout=300, cwd=ROOT)
     print(proc.stderr[-3000:])
@@ -88,7 +88,7 @@ def test_a_short_soak_measures_memory_and_the_setpoint_stream_at_both_ends(tmp_p
     assert "setpoint gaps beyond the 0.5 s tolerance" in (out / "faults.md").read_text()
     # the soak reports whether the mock kept up with its speed-up (the harness figure)
     assert set(sk["harness"]) >= {"setpoint_delay_growth_s", "clock_lag_s", "step_max_s"}
-    from mav_bridge.cmd_faults import harness_ok
+    from lab.cmd_faults import harness_ok
     md = (out / "faults.md").read_text()
     assert ("kept up at 4x" in md) is harness_ok(sk["harness"]) and ("DID NOT KEEP UP" in md) is not harness_ok(sk["harness"])
     # a long run shows how far it is (here about every 5 s of the ~40 s wall)

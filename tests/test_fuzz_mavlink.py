@@ -1,6 +1,6 @@
 """Hostile MAVLink input (issue 9): the quick fuzz (10,000 frames into each input path) and the bugs it found.
 
-The fuzz itself is ``mav_bridge.fuzz`` (``run_fuzz`` is the full 100,000-frame version the fault
+The fuzz itself is ``lab.fuzz`` (``run_fuzz`` is the full 100,000-frame version the fault
 campaign calls). Here:
 
 - the frame factory is checked first, so a fuzz that silently stopped reaching the handlers
@@ -24,7 +24,7 @@ import socket
 
 import pytest
 
-from mav_bridge.fuzz import CATEGORIES, FrameFactory, fuzz_daemon, fuzz_mock, period_stats
+from lab.fuzz import CATEGORIES, FrameFactory, fuzz_daemon, fuzz_mock, period_stats
 from pymavlink.dialects.v20 import common as mavlink2
 
 QUICK_FRAMES = 10_000

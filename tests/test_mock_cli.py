@@ -21,12 +21,12 @@ def team(tmp_path):
 
 
 def _mock(*args):
-    return [sys.executable, "-m", "mav_bridge", "mock", *map(str, args)]
+    return [sys.executable, "-m", "lab", "mock", *map(str, args)]
 
 
 def _main_in_process(capsys, *args):
     """Run the real dispatcher in this process (no interpreter start-up per case)."""
-    from mav_bridge.cli import main
+    from lab.cli import main
     rc = main(["mock", *map(str, args)])
     return rc, capsys.readouterr().err
 

@@ -245,7 +245,7 @@ def test_soak_respawns_until_t_max_and_exits_zero(team, tmp_path):
     faults.write_text('intruder_go = "immediate"\ngps_lock_s = 0.0\n'
                       '[soak]\nrespawn = true\ndelay_s = [1.0, 3.0]\nmin_distance_m = 50.0\n')
     out = tmp_path / "out"
-    p = subprocess.run([sys.executable, "-m", "mav_bridge", "mock", str(team), "--faults", str(faults),
+    p = subprocess.run([sys.executable, "-m", "lab", "mock", str(team), "--faults", str(faults),
                         "--speedup", "100", "--seed", "3", "--exit-when-done", "--t-max", "150",
                         "--results", str(out / "results.json"), "--trace", str(out / "trace.jsonl")],
                        capture_output=True, text=True, timeout=120)
@@ -291,7 +291,7 @@ def test_team_file_mock_faults_key_is_resolved_checked_and_used_by_the_mock(team
     assert load_team(team).mock.faults == (tmp_path / "knobs" / "faults.toml").resolve()
     assert load_team(DEMO / "team.toml").mock.faults is None
     res = tmp_path / "results.json"
-    p = subprocess.run([sys.executable, "-m", "mav_bridge", "mock", str(team), "--speedup", "50",
+    p = subprocess.run([sys.executable, "-m", "lab", "mock", str(team), "--speedup", "50",
                         "--exit-when-done", "--t-max", "3", "--results", str(res)],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr[-2000:]

@@ -1,6 +1,6 @@
 """MAVLink 2 signing on both links against a third party (issue 9, "Hostile input").
 
-The harness is ``mav_bridge.signing_check`` (the fault campaign prints its counts); one world
+The harness is ``lab.signing_check`` (the fault campaign prints its counts); one world
 serves the three team-link attacks. Two real daemons (``mav_bridge.daemon.app.Daemon``, their real
 ``MavLink`` links) run against
 the real mock world (``sitl_mock.world.World``: signed autopilots, the radio hub) in one event
@@ -27,14 +27,14 @@ signature and a far-future timestamp must not lock a signed receiver out of the 
 import pytest
 
 from mav_bridge.daemon.links import MavLink, mavlink2, parse_connection
-from mav_bridge.fuzz import _pack_v2
-from mav_bridge.signing_check import TEAM_KEY as KEY
-from mav_bridge.signing_check import autopilot_replay_check, forger, run_signing_check
+from lab.fuzz import _pack_v2
+from lab.signing_check import TEAM_KEY as KEY
+from lab.signing_check import autopilot_replay_check, forger, run_signing_check
 
 
 @pytest.fixture(scope="module")
 def team_check():
-    """One signed team world, three attacks (mav_bridge.signing_check); printed for the record."""
+    """One signed team world, three attacks (lab.signing_check); printed for the record."""
     got = run_signing_check()
     print(got)
     return got["team"]

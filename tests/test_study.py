@@ -59,7 +59,7 @@ def test_every_intruder_ends_on_s_with_its_miss_measured():
 
 
 def _cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "mav_bridge", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "lab", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT)
 
 

@@ -42,7 +42,7 @@ from guidance import GuidanceError, Region
 from guidance.attackers import ATTACKERS, attacker_parameters, make_attacker
 from guidance.sim import LAWS
 
-from .errors import ConfigError
+from mav_bridge.errors import ConfigError
 
 __all__ = ["Scenario", "load_scenario", "ATTACKER_PARAMS"]
 
@@ -172,7 +172,7 @@ def load_scenario(path) -> Scenario:
             raise ConfigError("give either site or boundary + region, not both", file=path, key="geometry.site")
         if not isinstance(geo["site"], str) or not geo["site"].strip():
             raise ConfigError("must be a path to a site folder", file=path, key="geometry.site", value=geo["site"])
-        from .config import load_site
+        from mav_bridge.config import load_site
         site_path = (path.parent / geo["site"]).resolve()
         if not site_path.exists():
             raise ConfigError("site folder does not exist", file=path, key="geometry.site", value=geo["site"])

@@ -43,7 +43,7 @@ import tomli_w
 
 from sitl_mock.world import OVERLOAD_DELAY_S
 
-from .errors import UsageError
+from mav_bridge.errors import UsageError
 from .loopback import RunSpec, go_time, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
 
@@ -559,7 +559,7 @@ def write_report(out: Path, summary: dict) -> None:
 
 def run(args) -> int:
     from .cmd_demo import resolve_site_dir
-    from .config import load_team
+    from mav_bridge.config import load_team
 
     site_dir = resolve_site_dir(args.site)
     team_cfg = load_team(site_dir / "team.toml")

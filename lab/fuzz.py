@@ -25,7 +25,7 @@ the two MAVLink consumers of the project do with it:
   between (``Autopilot.update``, what the world calls), and catches whatever
   escapes.
 - :func:`run_fuzz` does both and returns one JSON-ready dict (the entry point of
-  ``usv-intercept faults``); ``python -m mav_bridge.fuzz --frames N --seed S``
+  ``usv-intercept faults``); ``python -m lab.fuzz --frames N --seed S``
   prints it.
 
 Counted as a crash: an exception that escapes ``Autopilot.receive`` /
@@ -590,8 +590,8 @@ async def _daemon_fuzz(frames: int, seed: int, *, team_path, clock_scale: float,
     from sitl_mock.clock import SimClock
     from sitl_mock.dynamics import BoatState
 
-    from .config import load_team
-    from .daemon.app import Daemon, decision_config, settings_from_team
+    from mav_bridge.config import load_team
+    from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
 
     if script is not None:
         script = list(script)
@@ -827,7 +827,7 @@ def run_fuzz(frames: int, seed: int, **kw) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mav_bridge.fuzz",
+    p = argparse.ArgumentParser(prog="python -m lab.fuzz",
                                 description="Fuzz the daemon's and the mock autopilot's MAVLink input paths.")
     p.add_argument("--frames", type=int, default=100_000, help="datagrams into each path (default 100000)")
     p.add_argument("--seed", type=int, default=1)

@@ -36,7 +36,7 @@ from guidance import (
     static_barrier,
 )
 
-from .errors import UsageError
+from mav_bridge.errors import UsageError
 
 __all__ = ["add_arguments", "run", "example", "REGION_XY", "S_XY"]
 

@@ -49,7 +49,7 @@ from guidance.errors import GuidanceError
 from guidance.margin import escape_margin_batch
 from guidance.multisim import multi_starts, simulate_multi_batch
 
-from .errors import ConfigError, UsageError
+from mav_bridge.errors import ConfigError, UsageError
 
 __all__ = ["add_arguments", "run", "study_multi", "load_multi_scenario", "run_multi_scenario", "SITES"]
 
@@ -157,7 +157,7 @@ def _site(spec: str):
         v_r = _number(raw, "team", "v_r", path)
         v_i = _number(raw, "intruder", "v_i", path)
         return path.stem, region, v_r, v_i
-    from .config import load_team
+    from mav_bridge.config import load_team
     team_path = path / "team.toml" if path.is_dir() else path
     cfg = load_team(team_path)
     return (path.name if path.is_dir() else path.parent.name), cfg.site.region, \

@@ -24,8 +24,8 @@ import dataclasses
 import math
 from pathlib import Path
 
-from .config import load_team
-from .daemon.links import MavLink, mavlink2, parse_connection, signing_timestamp
+from mav_bridge.config import load_team
+from mav_bridge.daemon.links import MavLink, mavlink2, parse_connection, signing_timestamp
 
 __all__ = ["run_signing_check", "autopilot_replay_check", "forger", "hostile_frames", "ais_frame",
            "TEAM_KEY", "WRONG_KEY", "FAKE_MMSI"]
@@ -102,7 +102,7 @@ def _offset_m(lonlat_a, lonlat_b) -> float:
 async def _team_check(site_dir: Path, scale: float, n_each: int, seed: int, engage_timeout_s: float) -> dict:
     from sitl_mock.world import BoatSpec, World, WorldConfig
 
-    from .daemon.app import Daemon, decision_config, settings_from_team
+    from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
 
     team = load_team(site_dir)
     b1, b2 = team.boats[0], team.boats[1]

@@ -27,7 +27,7 @@ from guidance.certified import (certificate, team_size_certified, team_size_pape
                                 team_size_static)
 from guidance.sim import LAWS, initial_boats, simulate, simulate_batch
 
-from .errors import UsageError
+from mav_bridge.errors import UsageError
 from .scenario import load_scenario
 
 __all__ = ["add_arguments", "run", "check_report", "simulate_report"]

@@ -17,7 +17,7 @@ import tomllib
 from datetime import datetime, timezone
 from pathlib import Path
 
-from .errors import UsageError
+from mav_bridge.errors import UsageError
 from .loopback import RunSpec, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
 
@@ -86,7 +86,7 @@ class _Status:
 
 def run(args) -> int:
     from . import report
-    from .config import load_team
+    from mav_bridge.config import load_team
 
     site_dir = resolve_site_dir(args.site)
     base_path = site_dir / "team.toml"

@@ -23,8 +23,8 @@ import numpy as np
 import shapely
 from shapely.geometry import Point
 
-from .config import Site, TeamConfig, load_site, load_team
-from .errors import UsageError
+from mav_bridge.config import Site, TeamConfig, load_site, load_team
+from mav_bridge.errors import UsageError
 
 __all__ = ["add_arguments", "run", "summarise", "plot_site"]
 

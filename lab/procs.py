@@ -64,8 +64,13 @@ def sigterm_as_interrupt():
 
 
 def python_cmd(*args: str) -> list[str]:
-    """argv that runs ``usv-intercept ARGS`` with this interpreter."""
-    return [sys.executable, "-m", "mav_bridge", *args]
+    """argv that runs ``usv-intercept ARGS`` with this interpreter.
+
+    The daemon is started as a companion computer starts it (``python -m mav_bridge daemon``,
+    the boat-side command line, without the lab); every other command through ``python -m lab``.
+    """
+    package = "mav_bridge" if args and args[0] == "daemon" else "lab"
+    return [sys.executable, "-m", package, *args]
 
 
 @dataclass
