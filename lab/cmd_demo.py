@@ -21,9 +21,8 @@ from mav_bridge.errors import UsageError
 from .loopback import RunSpec, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
 
-__all__ = ["add_arguments", "run", "DEFAULT_SITE", "resolve_site_dir"]
+__all__ = ["add_arguments", "run", "DEFAULT_SITE"]
 
-REPO_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_SITE = "sydney-heads"
 DEFAULT_ATTACKS = ("greedy", "slide")
 LAWS = ("certified", "paper")
@@ -45,15 +44,6 @@ def add_arguments(parser, command):
                         help="report folder (default ./demo-report/<UTC timestamp>/)")
     parser.add_argument("--t-max", type=float, default=None, dest="t_max_s",
                         help="simulated seconds before an undecided intrusion counts as timeout")
-
-
-def resolve_site_dir(site: str) -> Path:
-    """A site argument: a folder path, or a site name under the repository's configs/."""
-    p = Path(site)
-    for cand in (p, REPO_CONFIGS / site):
-        if (cand / "team.toml").is_file():
-            return cand.resolve()
-    raise UsageError(f"site {site!r}: no team.toml in {p} or {REPO_CONFIGS / site}")
 
 
 class _Status:
@@ -86,14 +76,15 @@ class _Status:
 
 def run(args) -> int:
     from . import report
-    from mav_bridge.config import load_team
+    from mav_bridge.config import load_team, resolve_site
+    from sitl_mock.teamfile import load_mock
 
-    site_dir = resolve_site_dir(args.site)
+    site_dir = resolve_site(args.site)
     base_path = site_dir / "team.toml"
     team_cfg = load_team(base_path)              # every config error surfaces before anything starts
     with open(base_path, "rb") as f:
         base = tomllib.load(f)
-    mock_cfg = team_cfg.mock
+    mock_cfg = load_mock(team_cfg)
     speedup = args.speedup if args.speedup is not None else (
         mock_cfg.speedup if mock_cfg.speedup and mock_cfg.speedup != 1.0 else 4.0)
     if not (math.isfinite(speedup) and 0.1 <= speedup <= 100):

@@ -558,10 +558,9 @@ def write_report(out: Path, summary: dict) -> None:
 
 
 def run(args) -> int:
-    from .cmd_demo import resolve_site_dir
-    from mav_bridge.config import load_team
+    from mav_bridge.config import load_team, resolve_site
 
-    site_dir = resolve_site_dir(args.site)
+    site_dir = resolve_site(args.site)
     team_cfg = load_team(site_dir / "team.toml")
     with open(site_dir / "team.toml", "rb") as f:
         base = tomllib.load(f)

@@ -25,6 +25,7 @@ from shapely.geometry import Point
 
 from mav_bridge.config import Site, TeamConfig, load_site, load_team
 from mav_bridge.errors import UsageError
+from sitl_mock.teamfile import load_mock
 
 __all__ = ["add_arguments", "run", "summarise", "plot_site"]
 
@@ -83,7 +84,7 @@ def summarise(site: Site, cfg: TeamConfig | None) -> dict:
         v_r, v_i, eps = cfg.team.v_r_m_s, cfg.threat.v_i_m_s, cfg.threat.eps_m
         L = b.length_m
         cert = float(certificate(site.region, n, v_r, v_i))
-        ix, iy = site.to_local(*cfg.mock.intruder_start[0])
+        ix, iy = site.to_local(*load_mock(cfg).intruder_start[0])
         d_m = float(shapely.distance(b.line, Point(float(ix), float(iy))))
         out["team"] = {
             "boats": [bt.id for bt in cfg.boats],
@@ -218,12 +219,12 @@ def plot_site(site: Site, cfg: TeamConfig | None, out: Path) -> None:
         ax.annotate(name, p, xytext=(16 * d[0], 16 * d[1]), textcoords="offset points", ha="center",
                     va="center", fontsize=11, weight="bold", zorder=6)
     if cfg is not None:
-        bs = fr.points_to_local(np.asarray(cfg.mock.boat_start))
+        bs = fr.points_to_local(np.asarray(load_mock(cfg).boat_start))
         ax.plot(bs[:, 0], bs[:, 1], "^", color="#1b7f3b", ms=8, mec="black", zorder=6,
                 label=f"boat start ({cfg.n})")
         for bt, p in zip(cfg.boats, bs):
             ax.annotate(bt.id, p, xytext=(-4, -13), textcoords="offset points", fontsize=8, zorder=6)
-        ins = fr.points_to_local(np.asarray(cfg.mock.intruder_start))
+        ins = fr.points_to_local(np.asarray(load_mock(cfg).intruder_start))
         ax.plot(ins[:, 0], ins[:, 1], "X", color="#b00020", ms=10, mec="black", zorder=6,
                 label="mock intruder start")
     pad = 0.08 * span

@@ -25,6 +25,7 @@ import math
 from pathlib import Path
 
 from mav_bridge.config import load_team
+from sitl_mock.teamfile import load_mock
 from mav_bridge.daemon.links import MavLink, mavlink2, parse_connection, signing_timestamp
 
 __all__ = ["run_signing_check", "autopilot_replay_check", "forger", "hostile_frames", "ais_frame",
@@ -164,7 +165,7 @@ async def _team_check(site_dir: Path, scale: float, n_each: int, seed: int, enga
         }
 
         # 2. AIS tracks of an intruder that is not there, from the ground-station id, unsigned / wrong key
-        lon, lat = (float(v) for v in team.mock.intruder_start[0])
+        lon, lat = (float(v) for v in load_mock(team).intruder_start[0])
         errors1, ais_sent = d1.team.parse_errors, 0
         for mav in (forger(250, 1), forger(250, 1, WRONG_KEY)):
             for _ in range(n_each):

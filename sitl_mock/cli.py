@@ -202,8 +202,11 @@ def _udp(text: str, *, file, key: str) -> tuple[str, str, int]:
 
 
 # ---------------------------------------------------------------------------- building the world
-def build_world_config(team, args, faults: dict):
-    """Plain ``WorldConfig`` from a loaded team file, the parsed arguments and the faults dict."""
+def build_world_config(team, args, faults: dict, mock=None):
+    """Plain ``WorldConfig`` from a loaded team file, the parsed arguments and the faults dict.
+
+    ``mock`` is the team file's ``[mock]`` table (``sitl_mock.teamfile.load_mock``; read here when not given).
+    """
     import numpy as np
 
     from guidance.attackers import ATTACKERS
@@ -213,8 +216,10 @@ def build_world_config(team, args, faults: dict):
     from .radio import LinkFaults, Partition
     from .world import BoatSpec, IntruderSetup, WorldConfig
 
+    from .teamfile import load_mock
+
     path = team.path
-    mock = team.mock
+    mock = load_mock(team) if mock is None else mock
     speedup = args.speedup if args.speedup is not None else mock.speedup
     if not (math.isfinite(speedup) and 0 < speedup <= 1000):
         raise UsageError(f"--speedup must be a number in (0, 1000] (got {speedup})")
@@ -397,13 +402,14 @@ def run(args) -> int:
 
     if args.faults is not None and not Path(args.faults).is_file():
         raise ConfigError("faults file does not exist", file=args.faults)
+    from .teamfile import load_mock
+
     team = load_team(args.team_config)
-    if args.faults is None and getattr(team.mock, "faults", None):
-        # forward-compatible: a team file whose [mock] table names a faults file (relative to the team file)
-        fp = Path(team.mock.faults).expanduser()
-        args.faults = fp if fp.is_absolute() else Path(team.path).parent / fp
+    mock = load_mock(team)
+    if args.faults is None and mock.faults is not None:       # [mock] faults, resolved against the team file
+        args.faults = mock.faults
     faults = load_faults(args.faults)
-    config = build_world_config(team, args, faults)
+    config = build_world_config(team, args, faults, mock)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("mock %(message)s"))
     LOG.addHandler(handler)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import shapely
 
+from sitl_mock.teamfile import load_mock
 from mav_bridge.config import (SNAP_TOLERANCE_M, Boat, TeamConfig, load_site, load_team,
                                validate_connection)
 from mav_bridge.errors import ConfigError
@@ -92,7 +93,7 @@ def test_sydney_heads_is_the_issue_s_site():
     far = shapely.distance(s.boundary.line, shapely.points(ext)).max()
     assert 2500 < far < 4000
     # the mock's intruder starts in the water
-    assert bool(s.contains_lonlat(*cfg.mock.intruder_start[0]))
+    assert bool(s.contains_lonlat(*load_mock(cfg).intruder_start[0]))
 
 
 @pytest.mark.parametrize("folder", [SYDNEY, HARBOUR])
@@ -135,7 +136,7 @@ def test_arc_length_round_trip_and_static_barrier():
     ll = site.static_barrier_lonlat(5)
     np.testing.assert_allclose(site.s_of_lonlat(ll[:, 0], ll[:, 1]), b, atol=1e-6)
     cfg = load_team(SYDNEY)
-    np.testing.assert_allclose(np.asarray(cfg.mock.boat_start), ll, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(load_mock(cfg).boat_start), ll, atol=1e-12)
 
 
 def test_load_site_accepts_folder_geojson_and_team_file():
@@ -161,7 +162,7 @@ def test_defaults_are_the_interfaces_defaults(tmp_path):
     assert cfg.threat.track_timeout_s == 5.0
     assert t.setpoint_gap_tolerance_s == 0.5 and t.shore_clearance_m == 5.0 and t.position_error_m == 2.0
     assert cfg.boats[0].flavour == "ardupilot" and cfg.boats[0].signing_key() is None
-    m = cfg.mock
+    m = load_mock(cfg)
     assert (m.speedup, m.attacker, m.intruder_mmsi, m.ground_station) == (1.0, "greedy", 503000001, "")
     assert len(m.boat_start) == 2 and len(m.intruder_start) == 1
     # the default intruder start is in the water and well away from S
@@ -175,7 +176,7 @@ def test_defaults_are_the_interfaces_defaults(tmp_path):
 def test_intruder_start_list_of_pairs(tmp_path):
     d = make_site(tmp_path, extra="[mock]\nintruder_start = [[151.318, -33.830], [151.31, -33.825]]\n")
     cfg = load_team(d / "team.toml")
-    assert cfg.mock.intruder_start == ((151.318, -33.830), (151.31, -33.825))
+    assert load_mock(cfg).intruder_start == ((151.318, -33.830), (151.31, -33.825))
 
 
 def test_utm_frame_from_team_file(tmp_path):
@@ -317,12 +318,14 @@ def test_duplicate_connection_rejected(tmp_path):
 
 
 def test_boat_start_count_and_water(tmp_path):
+    """[mock] is the world's table: a boat loads the team file, the world refuses the bad start."""
     d = make_site(tmp_path, extra="[mock]\nboat_start = [[151.29, -33.826]]\n")
+    team = load_team(d / "team.toml")
     with pytest.raises(ConfigError, match="one \\[lon, lat\\] per boat"):
-        load_team(d / "team.toml")
+        load_mock(team)
     d = make_site(tmp_path, extra="[mock]\nboat_start = [[151.29, -33.826], [151.25, -33.826]]\n")
     with pytest.raises(ConfigError, match="position 1 is not in the water"):
-        load_team(d / "team.toml")
+        load_mock(load_team(d / "team.toml"))
 
 
 def test_boat_lookup(tmp_path):
@@ -393,7 +396,7 @@ def test_attacker_name_checked(tmp_path):
 
     d = make_site(tmp_path, extra='[mock]\nattacker = "greedyy"\n')
     with pytest.raises(ConfigError, match="did you mean 'greedy'") as e:
-        load_team(d / "team.toml")
+        load_mock(load_team(d / "team.toml"))
     assert e.value.key == "mock.attacker"
     assert "greedy" in ATTACKERS
 

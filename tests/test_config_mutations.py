@@ -19,6 +19,7 @@ import shutil
 import pytest
 
 from mav_bridge.config import load_team
+from sitl_mock.teamfile import load_mock
 from mav_bridge.errors import ConfigError
 from lab.mutations import (CONFIGS, SITES, cases, mutated_team_texts, run_config_mutations,
                                   site_show, write_case)
@@ -52,14 +53,15 @@ def test_malformed_file_is_rejected_with_one_line(tmp_path, site, name, text):
 
 @pytest.mark.parametrize("site", SITES)
 def test_team_mutations_raise_config_error_from_load_team(tmp_path, site):
-    """The library path the daemon and the mock use: ConfigError (one line), nothing else."""
+    """The library path the mock uses (the daemon's is load_team alone, which leaves the [mock] table to
+    the world): ConfigError (one line), nothing else."""
     n = 0
     for name, text in mutated_team_texts(site).items():
         folder = tmp_path / f"{site}-{n}"
         shutil.copytree(CONFIGS / site, folder)
         write_case(folder / "team.toml", text)
         with pytest.raises(ConfigError) as e:
-            load_team(folder)
+            load_mock(load_team(folder))
         assert "\n" not in str(e.value), (name, str(e.value))
         n += 1
     assert n >= 90

@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from guidance import Region
+from sitl_mock.teamfile import load_mock
 from mav_bridge.config import load_team
 from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
 from mav_bridge.daemon.decision import (DecisionConfig, Fix, Inputs, Track, aim_point, decide,
@@ -270,7 +271,7 @@ def test_daemon_flags_an_implausible_ais_jump_and_keeps_the_previous_track(caplo
     """What the fault campaign's jump cell looks for: event=track_rejected (message 'implausible') with
     the MMSI and the implied speed; the track used by the law does not move."""
     d, team = _daemon()
-    start = np.array(team.site.to_local(*team.mock.intruder_start[0]), dtype=float)
+    start = np.array(team.site.to_local(*load_mock(team).intruder_start[0]), dtype=float)
     caplog.set_level(logging.INFO, logger="mav_bridge.daemon")
     d._on_ais(_ais(team, start))
     kept = d.tracks[MMSI]
@@ -292,7 +293,7 @@ def test_an_ais_report_is_aged_by_the_radio_s_measured_transit():
     with no mate heard, it is 0. Freshness still counts from arrival."""
     d, team = _daemon()
     now = d.clock.now()
-    start = np.array(team.site.to_local(*team.mock.intruder_start[0]), dtype=float)
+    start = np.array(team.site.to_local(*load_mock(team).intruder_start[0]), dtype=float)
     d._on_ais(_ais(team, start))
     assert d.tracks[MMSI].t_s == now and d.tracks[MMSI].transit_s == 0.0   # no mate heard yet
     for sysid, transit in ((2, 0.3), (3, 0.4), (4, 0.6)):

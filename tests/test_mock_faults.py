@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sitl_mock.teamfile import load_mock
 from mav_bridge.errors import ConfigError, UsageError
 from sitl_mock.harness import BackgroundWorld
 from sitl_mock.intruder import AisFaults, IntruderSpec
@@ -275,7 +276,7 @@ def test_soak_respawns_until_t_max_and_exits_zero(team, tmp_path):
 
 
 def test_team_file_mock_faults_key_is_resolved_checked_and_used_by_the_mock(team, tmp_path):
-    """[mock] faults = "faults.toml" (relative to the team file): load_team gives the absolute path, a missing
+    """[mock] faults = "faults.toml" (relative to the team file): load_mock gives the absolute path, a missing
     file is a ConfigError naming mock.faults, and `usv-intercept mock` without --faults uses it (its [ais]
     stale_at_s = 0 shows in results.json)."""
     from mav_bridge.config import load_team
@@ -283,13 +284,13 @@ def test_team_file_mock_faults_key_is_resolved_checked_and_used_by_the_mock(team
     text = team.read_text().replace("[mock]\n", '[mock]\nfaults = "knobs/faults.toml"\n')
     team.write_text(text)
     with pytest.raises(ConfigError) as exc:
-        load_team(team)
+        load_mock(load_team(team))
     assert "mock.faults" in str(exc.value) and "knobs/faults.toml" in str(exc.value)
     (tmp_path / "knobs").mkdir()
     (tmp_path / "knobs" / "faults.toml").write_text('intruder_go = "immediate"\ngps_lock_s = 0.0\n'
                                                     '[ais]\nstale_at_s = 0.0\n')
-    assert load_team(team).mock.faults == (tmp_path / "knobs" / "faults.toml").resolve()
-    assert load_team(DEMO / "team.toml").mock.faults is None
+    assert load_mock(load_team(team)).faults == (tmp_path / "knobs" / "faults.toml").resolve()
+    assert load_mock(load_team(DEMO / "team.toml")).faults is None
     res = tmp_path / "results.json"
     p = subprocess.run([sys.executable, "-m", "lab", "mock", str(team), "--speedup", "50",
                         "--exit-when-done", "--t-max", "3", "--results", str(res)],
