@@ -1,5 +1,8 @@
 """`usv-intercept faults`: the fault campaign, measured, with a reliability report.
 
+One module: the campaign's matrix, its per-cell evaluation and its report read the same cell
+records; the parts that stand alone (fuzz, mutations, signing check, soak) are modules of their own.
+
 Each cell of the matrix is one full intrusion on the loopback team (mock
 world, radio hub, intruder actor, one daemon process per boat) with a fixed
 seed and one fault: radio loss and latency (with jitter and duplication), GPS

@@ -1,5 +1,7 @@
 """``usv-intercept study``: Monte Carlo studies with several intruders (paper sec. 4.4 / 5.2).
 
+One module: both studies share the scenario reading, the rules' runs and the figures.
+
 study multi [--sites ...] [--seeds N] [--json] [--plot OUT.png]
     For every site, m intruders in {2, 3}, n boats in {5, 8} and every team
     attacker (guidance.coordinated: the single-intruder suite run by each

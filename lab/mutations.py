@@ -1,4 +1,4 @@
-"""Malformed site and team files generated from the shipped ones (issue 9, "Hostile input").
+"""Malformed site and team files generated from the shipped ones (DESIGN sec. 5, hostile input).
 
 Every mutation of ``configs/sydney-heads`` and ``configs/harbour-breakwater`` (deleted keys and
 tables, wrong types, NaN and infinities, huge and tiny values, integers beyond any float, duplicated

@@ -140,6 +140,23 @@ def _points(v, key, path, *, min_rows=1):
 def load_scenario(path) -> Scenario:
     """Read and validate a scenario file; ``ConfigError`` names the key and the value."""
     path = Path(path)
+    raw = _read_tables(path)
+    region, site = _geometry(raw["geometry"], path)
+    v_r, n, boats_start = _team(raw["team"], path, region.boundary.length_m)
+    intr = raw["intruder"]
+    v_i = _number(intr, "intruder.v_i", path, positive=True)
+    x0 = _intruder_start(intr, path, region, site)
+    attacker, params = _attacker(intr, path, region, site)
+    run = _run(raw["run"], path)
+    _check_attacker_parameters(attacker, params, path, region, v_i, v_r, run)
+    return Scenario(path=path, region=region, n=int(n), boats_start=boats_start, v_r=v_r, v_i=v_i,
+                    intruder_start=x0, attacker=attacker, attacker_params=params, law=run["law"],
+                    eps_m=run["eps"], dt_s=run["dt"], t_max_s=run["t_max"], seed=run["seed"],
+                    delta_m=run["delta"], min_spacing_m=run["spacing"], site=site)
+
+
+def _read_tables(path: Path) -> dict:
+    """The file's TOML: every table of ``_KEYS`` present, no unknown table or key."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -163,9 +180,11 @@ def load_scenario(path) -> Scenario:
             if k not in keys:
                 raise ConfigError(f"unknown key (known: {', '.join(keys)}){_dym(k, keys)}",
                                   file=path, key=f"{table}.{k}")
-    geo, team, intr, run = raw["geometry"], raw["team"], raw["intruder"], raw["run"]
+    return raw
 
-    # -- geometry --------------------------------------------------------------
+
+def _geometry(geo: dict, path: Path):
+    """(region, site): a site folder (``geometry.site``) or a boundary + region in metres."""
     site = None
     if "site" in geo:
         if "boundary" in geo or "region" in geo:
@@ -191,9 +210,11 @@ def load_scenario(path) -> Scenario:
             about_s = text.startswith("boundary") or " of S" in text
             key = "geometry.boundary" if about_s else "geometry.region"
             raise ConfigError(text, file=path, key=key, value=geo["boundary" if about_s else "region"]) from None
-    L = region.boundary.length_m
+    return region, site
 
-    # -- team --------------------------------------------------------------------
+
+def _team(team: dict, path: Path, L: float):
+    """(v_r, n, boats_start): a posture name with ``team.n``, or sorted arc lengths on S."""
     v_r = _number(team, "team.v_r", path, positive=True)
     n = None
     if "n" in team:
@@ -224,9 +245,11 @@ def load_scenario(path) -> Scenario:
             raise ConfigError(f"arc lengths must lie on S, in [0, {L:.6g}] m", file=path, key="team.start", value=start)
         n = int(c.size)
         boats_start = np.clip(c, 0.0, L)
+    return v_r, n, boats_start
 
-    # -- intruder ---------------------------------------------------------------
-    v_i = _number(intr, "intruder.v_i", path, positive=True)
+
+def _intruder_start(intr: dict, path: Path, region, site) -> np.ndarray:
+    """The intruder's start in metres: lon/lat with a site, [x, y] without; inside R."""
     if site is not None:
         if "start" in intr:
             raise ConfigError("with geometry.site give the start as lon_deg / lat_deg", file=path,
@@ -254,6 +277,11 @@ def load_scenario(path) -> Scenario:
         start_key, start_val = "intruder.start", intr["start"]
     if not bool(region.contains(x0)):
         raise ConfigError("the intruder starts outside R", file=path, key=start_key, value=start_val)
+    return x0
+
+
+def _attacker(intr: dict, path: Path, region, site) -> tuple[str, dict]:
+    """(attacker name, its parameters); waypoints in metres and inside R."""
     attacker = intr.get("attacker", "greedy")
     if attacker not in ATTACKERS:
         raise ConfigError(f"unknown attacker (choose from {', '.join(ATTACKERS)}){_dym(attacker, ATTACKERS)}",
@@ -275,8 +303,11 @@ def load_scenario(path) -> Scenario:
         params["waypoints"] = wp.tolist()
     if attacker == "waypoints" and "waypoints" not in params:
         raise ConfigError("missing key (the waypoints attacker needs it)", file=path, key="intruder.waypoints")
+    return attacker, params
 
-    # -- run -----------------------------------------------------------------------
+
+def _run(run: dict, path: Path) -> dict:
+    """``[run]``: law, eps, dt, t_max, seed, delta, min_spacing, with their defaults."""
     law = run.get("law", "certified")
     if law not in LAWS:
         raise ConfigError(f"unknown law (choose from {', '.join(LAWS)}){_dym(law, LAWS)}",
@@ -291,8 +322,13 @@ def load_scenario(path) -> Scenario:
         raise ConfigError("must be a non-negative integer", file=path, key="run.seed", value=seed)
     delta = _number(run, "run.delta", path, non_negative=True, default=0.0, required=False)
     spacing = _number(run, "run.min_spacing", path, non_negative=True, default=0.0, required=False)
+    return {"law": law, "eps": eps, "dt": dt, "t_max": t_max, "seed": seed, "delta": delta, "spacing": spacing}
 
-    # let the policy check its own parameters now, before anything runs
+
+def _check_attacker_parameters(attacker: str, params: dict, path: Path, region, v_i: float, v_r: float,
+                               run: dict) -> None:
+    """Let each policy given parameters check them now, before anything runs."""
+    eps, seed, dt = run["eps"], run["seed"], run["dt"]
     for name in ATTACKERS:
         own = {k: v for k, v in params.items() if k in attacker_parameters(name)}
         if name != attacker and not own:
@@ -305,6 +341,3 @@ def load_scenario(path) -> Scenario:
             bad = next((k for k in own if k in str(exc)), None)
             raise ConfigError(str(exc), file=path, key=f"intruder.{bad}" if bad else "intruder",
                               value=own.get(bad) if bad else None) from None
-    return Scenario(path=path, region=region, n=int(n), boats_start=boats_start, v_r=v_r, v_i=v_i,
-                    intruder_start=x0, attacker=attacker, attacker_params=params, law=law, eps_m=eps,
-                    dt_s=dt, t_max_s=t_max, seed=seed, delta_m=delta, min_spacing_m=spacing, site=site)

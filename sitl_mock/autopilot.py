@@ -1,5 +1,8 @@
 """A mock boat autopilot that speaks MAVLink 2 like ArduPilot Rover (boat frame) or PX4.
 
+One module: the two flavours are one state machine (modes, arming, setpoint handling, telemetry
+scheduling, parameters) that differs in a few rules, each written where the shared step takes it.
+
 The core, ``Autopilot``, is sans-IO: ``receive(data) -> [datagrams]`` answers
 what a client sent, ``update(dt_s) -> [datagrams]`` advances the boat's
 true state with ``dynamics.step``, runs the autopilot's own timeouts and

@@ -1,5 +1,8 @@
 """The intruder actor: moves intruders with guidance's attacker policies, broadcasts AIS, judges outcomes.
 
+One module: the actor's jobs (policy step, AIS broadcast, outcome judging) share one per-intruder
+state and one clock tick.
+
 Each intruder runs one policy from ``guidance.attackers`` (``make_attacker``)
 at a fixed simulated step, in the site's local metric frame. The policy is
 fed the boats' arc lengths on S, from one of two sources:
