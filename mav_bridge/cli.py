@@ -29,6 +29,7 @@ DESCRIPTION = "Guidance for a team of autonomous boats guarding a line against f
 #: subcommand -> (module, one-line help): the commands a boat runs
 COMMANDS: dict[str, tuple[str, str]] = {
     "daemon": ("mav_bridge.cmd_daemon", "run the guidance daemon for one boat"),
+    "fence": ("mav_bridge.cmd_fence", "upload, download or check the autopilot's geofence made from the site"),
 }
 
 

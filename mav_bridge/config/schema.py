@@ -15,6 +15,8 @@ from ..errors import ConfigError
 LAWS = ("certified", "paper")
 FLAVOURS = ("ardupilot", "px4")
 ENGAGE_MODES = ("manual", "auto")
+#: what the autopilot does at a fence breach: report it, hold position, or return to launch
+FENCE_ACTIONS = ("report", "hold", "rtl")
 
 
 def did_you_mean(word: str, choices) -> str:
@@ -146,10 +148,17 @@ TABLES: dict[str, dict[str, Field]] = {
         "flavour": Field("str", "ardupilot", one_of(FLAVOURS)),
         "signing_key_file": Field("str", None),
     },
+    "fence": {
+        "margin_m": Field("float", 0.5, within(0, 1e3, "metres", lo_open=False)),
+        "action": Field("str", "hold", one_of(FENCE_ACTIONS)),
+        "max_vertices": Field("int", 100, lambda v: None if 3 <= v <= 10_000
+                              else "must be in 3..10000 (the autopilot's fence storage, in vertices)"),
+        "require": Field("bool", False),
+    },
 }
 
 #: the team file's top-level tables; ``[mock]`` belongs to the simulated world (``sitl_mock.teamfile``)
-TOP_LEVEL = ("site", "frame", "threat", "team", "boat", "mock")
+TOP_LEVEL = ("site", "frame", "threat", "team", "boat", "fence", "mock")
 
 
 def read_table(raw, fields: dict[str, Field], *, file: Path, where: str) -> dict:

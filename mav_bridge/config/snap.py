@@ -4,6 +4,7 @@ the stretch of it between P1 and P2, and how far S was moved."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import shapely

@@ -5,6 +5,7 @@ checked against their site (``load_team``). The ``[mock]`` table is the simulate
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,8 @@ from ..errors import ConfigError, UsageError
 from .schema import TABLES, TOP_LEVEL, did_you_mean, read_table, read_toml, validate_connection
 from .site import Site, load_site_files
 
-__all__ = ["Threat", "Team", "Boat", "TeamConfig", "load_team", "resolve_site", "REPO_CONFIGS"]
+__all__ = ["Threat", "Team", "Boat", "FenceConfig", "TeamConfig", "load_team", "resolve_site", "REPO_CONFIGS",
+           "effective_standoff_m", "DEFAULT_TURN_RATE_DEG_S"]
 
 #: the repository's shipped sites: a bare site name is looked up here
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -96,6 +98,16 @@ class Boat:
 
 
 
+@dataclass(frozen=True)
+class FenceConfig:
+    """``[fence]``: the autopilot geofence made from the site (``mav_bridge.fence``)."""
+
+    margin_m: float = 0.5               #: the inclusion polygon lies this far inside R (exclusions grow by it), m
+    action: str = "hold"                #: at a breach: "report" | "hold" | "rtl"
+    max_vertices: int = 100             #: the autopilot's fence storage, vertices in all polygons
+    require: bool = False               #: the daemon does not engage unless the autopilot holds this fence
+
+
 @dataclass(frozen=True, eq=False)
 class TeamConfig:
     """A loaded, validated team file and its site."""
@@ -105,6 +117,7 @@ class TeamConfig:
     threat: Threat
     team: Team
     boats: tuple[Boat, ...]
+    fence: FenceConfig | None = None    #: None: the team file has no [fence] table
 
     @property
     def n(self) -> int:
@@ -165,7 +178,11 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
     gj = gj if gj.is_absolute() else path.parent / gj
     site = load_site_files(gj.parent, gj, path, crs if crs is not None else frame_t["crs"])
     _check_team_on_site(team, len(boats), site, path)
-    return TeamConfig(path=path.resolve(), site=site, threat=threat, team=team, boats=tuple(boats))
+    fence = None
+    if "fence" in doc:
+        fence = FenceConfig(**read_table(doc["fence"], TABLES["fence"], file=path, where="fence"))
+        _check_fence(fence, team, site, path)
+    return TeamConfig(path=path.resolve(), site=site, threat=threat, team=team, boats=tuple(boats), fence=fence)
 
 
 def resolve_site(site: str | Path) -> Path:
@@ -248,3 +265,47 @@ def _check_team_on_site(team: Team, n: int, site: Site, path: Path) -> None:
             f"non-convex ({site.nonconvex_reason}); use law = \"certified\" (it takes the shortest-path "
             "distance in R), or set team.allow_nonconvex = true to run the paper law unproven",
             file=path, key="team.law", value=team.law)
+
+
+def fence_config(cfg: TeamConfig) -> FenceConfig:
+    """The team's ``[fence]`` table, or the defaults checked against the site when it has none."""
+    if cfg.fence is not None:
+        return cfg.fence
+    fence = FenceConfig()
+    _check_fence(fence, cfg.team, cfg.site, cfg.path)
+    return fence
+
+
+def _check_fence(fence: FenceConfig, team: Team, site: Site, path: Path) -> None:
+    """The fence can be made, and it cannot stop a boat where the daemon sends it: a boat keeps
+    ``shore_clearance_m`` from the coast and ``standoff_m`` from S, and the autopilot's avoidance
+    (AVOID_MARGIN) slows it that far before the fence, so margin + the fence's deviation + the
+    avoidance margin + ``position_error_m`` must fit in the smaller of the two."""
+    from ..fence import AVOID_MARGIN_M, FenceGeometryError, site_fence
+
+    try:
+        f = site_fence(site, fence.margin_m, fence.max_vertices)
+    except FenceGeometryError as exc:
+        raise ConfigError(str(exc), file=path, key="fence") from None
+    room = min(team.shore_clearance_m, effective_standoff_m(team))
+    need = fence.margin_m + f.deviation_m + AVOID_MARGIN_M + team.position_error_m
+    if need > room + 1e-9:
+        which = "team.shore_clearance_m" if team.shore_clearance_m <= effective_standoff_m(team) else "team.standoff_m"
+        raise ConfigError(
+            f"the fence could stop a boat where the daemon sends it: margin {fence.margin_m:g} m + fence deviation "
+            f"{f.deviation_m:.2f} m + the autopilot's avoidance margin {AVOID_MARGIN_M:g} m + team.position_error_m "
+            f"{team.position_error_m:g} m = {need:.2f} m > {which} {room:.2f} m; lower fence.margin_m or raise "
+            f"{which}", file=path, key="fence.margin_m", value=fence.margin_m)
+
+
+#: the turn rate (deg/s) the default standoff assumes: the mock's hull
+DEFAULT_TURN_RATE_DEG_S = 45.0
+
+
+def effective_standoff_m(team: Team) -> float:
+    """How far into the water from S the boats track: ``team.standoff_m``, or by default one turn
+    radius v_r / omega at ``DEFAULT_TURN_RATE_DEG_S`` (a hull that swings wide while turning onto S
+    stays in R)."""
+    if team.standoff_m is not None:
+        return float(team.standoff_m)
+    return float(team.v_r_m_s) / math.radians(DEFAULT_TURN_RATE_DEG_S)
