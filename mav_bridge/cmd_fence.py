@@ -21,18 +21,13 @@ from pathlib import Path
 
 from .errors import UsageError
 
-__all__ = ["add_arguments", "run", "fence_parameters", "fence_session", "EXIT_MISMATCH", "EXIT_NO_LINK"]
+__all__ = ["add_arguments", "run", "fence_session", "EXIT_MISMATCH", "EXIT_NO_LINK"]
 
 EXIT_MISMATCH = 1
 EXIT_NO_LINK = 3
 #: our component id on the autopilot link (MAV_COMP_ID_MISSIONPLANNER: not the daemon's 191)
 FENCE_COMPONENT = 190
 HEARTBEAT_WAIT_S = 10.0
-#: ArduPilot FENCE_ACTION for Rover, PX4 GF_ACTION
-_ARDUPILOT_ACTION = {"report": 0, "rtl": 1, "hold": 2}
-_PX4_ACTION = {"report": 1, "hold": 2, "rtl": 3}
-#: ArduPilot FENCE_TYPE bit of the polygon fence
-_FENCE_TYPE_POLYGON = 4
 
 
 def add_arguments(parser, command: str) -> None:
@@ -51,14 +46,6 @@ def add_arguments(parser, command: str) -> None:
                        help=f"seconds to wait for the autopilot's heartbeat (default {HEARTBEAT_WAIT_S:g})")
         if name != "upload":
             p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-
-
-def fence_parameters(flavour: str, action: str) -> list[tuple[str, float, bool]]:
-    """(name, value, int32) of the fence parameters to set, in the order to set them."""
-    if flavour == "px4":
-        return [("GF_ACTION", _PX4_ACTION[action], True)]
-    return [("FENCE_TYPE", _FENCE_TYPE_POLYGON, False), ("FENCE_ACTION", _ARDUPILOT_ACTION[action], False),
-            ("FENCE_ENABLE", 1, False)]
 
 
 def run(args) -> int:
@@ -90,11 +77,11 @@ def run(args) -> int:
 
 
 async def fence_session(action: str, team, boat, fence, fence_action: str, conn: str, timeout_s: float) -> dict:
-    """Talk to one autopilot: ``action`` is upload | download | check. Returns a report dict
-    (``error`` set when the link or a transfer failed; ``differences`` lists what does not match)."""
-    from .daemon.links import make_link, mavlink2
-    from .fence import FenceItem, compare_items
-    from .mission import MISSION_TYPES, MissionClient, MissionError, MissionItem
+    """Open ``conn``, wait for the autopilot's heartbeat and run :func:`fence_exchange`. Returns its
+    report (``error`` set, with ``no_link``, when the autopilot did not answer)."""
+    from .daemon.links import make_link
+    from .fence import fence_exchange, fence_report_skeleton
+    from .mission import MissionClient
 
     client: MissionClient | None = None
 
@@ -107,51 +94,22 @@ async def fence_session(action: str, team, boat, fence, fence_action: str, conn:
     key = boat.signing_key()
     if key is not None:
         link.setup_signing(key)
-    report: dict = {"boat": boat.id, "connection": conn, "action": action, "flavour": boat.flavour,
-                    "fence": fence.summary(), "differences": []}
     try:
         await link.open()
         client = MissionClient(link, boat.sysid, 1)
         hb = await _heartbeat(link, client, timeout_s)
         if hb is None:
+            report = fence_report_skeleton(action, team, boat, fence, conn)
             report.update(error=f"no HEARTBEAT from system {boat.sysid} on {conn} within {timeout_s:g} s",
                           no_link=True)
             return report
-        ap = {mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mavlink2.MAV_AUTOPILOT_PX4: "px4"}.get(hb.autopilot)
-        if ap is not None and ap != boat.flavour:
-            report.update(error=f"the autopilot is {ap}, the team file says flavour {boat.flavour!r}")
-            return report
-        want = fence.items()
-        params = fence_parameters(boat.flavour, fence_action)
-        bytewise = boat.flavour == "px4"
-        if action == "upload":
-            items = [MissionItem(command=i.command, frame=i.frame, param1=float(i.vertex_count), x=i.lat_e7,
-                                 y=i.lon_e7, autocontinue=0) for i in want]
-            await client.upload(items, MISSION_TYPES["fence"])
-            for name, value, int32 in params:
-                await client.set_param(name, value, int32=int32, bytewise=bytewise)
-        got_items = await client.download(MISSION_TYPES["fence"])
-        got = [FenceItem(int(m.command), int(round(m.param1)), int(m.x), int(m.y), int(m.frame)) for m in got_items]
-        report["autopilot_items"] = [{"command": g.command, "vertex_count": g.vertex_count, "lat_e7": g.lat_e7,
-                                      "lon_e7": g.lon_e7, "frame": g.frame} for g in got]
-        report["differences"] = compare_items(want, got, team.site)
-        report["parameters"] = {}
-        for name, value, int32 in params:
-            have = await client.get_param(name, int32=int32, bytewise=bytewise)
-            report["parameters"][name] = have
-            if name == "FENCE_TYPE":
-                if not int(have) & _FENCE_TYPE_POLYGON:
-                    report["differences"].append(f"FENCE_TYPE {have:g} has no polygon bit ({_FENCE_TYPE_POLYGON})")
-            elif abs(have - value) > 1e-6:
-                report["differences"].append(f"{name} is {have:g}, want {value:g}")
-        report["resent"] = client.resent
-    except MissionError as exc:
-        report["error"] = str(exc)
+        return await fence_exchange(client, action, team, boat, fence, fence_action, conn, hb.autopilot)
     except OSError as exc:
+        report = fence_report_skeleton(action, team, boat, fence, conn)
         report.update(error=f"cannot open {conn}: {exc}", no_link=True)
+        return report
     finally:
         link.close()
-    return report
 
 
 async def _heartbeat(link, client, timeout_s: float):

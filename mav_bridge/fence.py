@@ -28,7 +28,8 @@ from shapely.geometry import Polygon
 from .config import Site
 
 __all__ = ["FencePolygon", "FenceItem", "Fence", "site_fence", "compare_items", "FenceGeometryError",
-           "CMD_INCLUSION", "CMD_EXCLUSION", "MAV_FRAME_GLOBAL", "AVOID_MARGIN_M"]
+           "fence_parameters", "fence_exchange", "CMD_INCLUSION", "CMD_EXCLUSION", "MAV_FRAME_GLOBAL",
+           "AVOID_MARGIN_M"]
 
 #: MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION
 CMD_INCLUSION = 5001
@@ -228,3 +229,71 @@ def _rounded(kind: str, shape: Polygon, exact: Polygon, site: Site) -> FencePoly
     if not math.isfinite(deviation):
         return None
     return FencePolygon(kind, tuple(int(v) for v in lat_e7), tuple(int(v) for v in lon_e7), deviation)
+
+
+# -- the fence on the autopilot -------------------------------------------------------------
+
+#: ArduPilot FENCE_ACTION for Rover, PX4 GF_ACTION
+_ARDUPILOT_ACTION = {"report": 0, "rtl": 1, "hold": 2}
+_PX4_ACTION = {"report": 1, "hold": 2, "rtl": 3}
+#: ArduPilot FENCE_TYPE bit of the polygon fence
+_FENCE_TYPE_POLYGON = 4
+
+
+def fence_parameters(flavour: str, action: str) -> list[tuple[str, float, bool]]:
+    """(name, value, int32) of the fence parameters to set, in the order to set them."""
+    if flavour == "px4":
+        return [("GF_ACTION", _PX4_ACTION[action], True)]
+    return [("FENCE_TYPE", _FENCE_TYPE_POLYGON, False), ("FENCE_ACTION", _ARDUPILOT_ACTION[action], False),
+            ("FENCE_ENABLE", 1, False)]
+
+
+def fence_report_skeleton(action: str, team, boat, fence: Fence, conn: str) -> dict:
+    """The report :func:`fence_exchange` fills in (nothing compared yet)."""
+    return {"boat": boat.id, "connection": conn, "action": action, "flavour": boat.flavour,
+            "fence": fence.summary(), "differences": []}
+
+
+async def fence_exchange(client, action: str, team, boat, fence, fence_action: str, conn: str = "",
+                         autopilot_type: int | None = None) -> dict:
+    """Upload (``action`` "upload") or only read back the fence and its parameters over a
+    :class:`mav_bridge.mission.MissionClient`, and compare them with the site's ``fence``. The
+    report's ``differences`` lists what does not match (empty: the autopilot holds this fence);
+    ``error`` says which transfer failed. The daemon uses it at start on its own link."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from .mission import MISSION_TYPES, MissionError, MissionItem
+
+    report = fence_report_skeleton(action, team, boat, fence, conn)
+    ap = {mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mavlink2.MAV_AUTOPILOT_PX4: "px4"}.get(autopilot_type)
+    if ap is not None and ap != boat.flavour:
+        report.update(error=f"the autopilot is {ap}, the team file says flavour {boat.flavour!r}")
+        return report
+    want = fence.items()
+    params = fence_parameters(boat.flavour, fence_action)
+    bytewise = boat.flavour == "px4"
+    try:
+        if action == "upload":
+            items = [MissionItem(command=i.command, frame=i.frame, param1=float(i.vertex_count), x=i.lat_e7,
+                                 y=i.lon_e7, autocontinue=0) for i in want]
+            await client.upload(items, MISSION_TYPES["fence"])
+            for name, value, int32 in params:
+                await client.set_param(name, value, int32=int32, bytewise=bytewise)
+        got_items = await client.download(MISSION_TYPES["fence"])
+        got = [FenceItem(int(m.command), int(round(m.param1)), int(m.x), int(m.y), int(m.frame)) for m in got_items]
+        report["autopilot_items"] = [{"command": g.command, "vertex_count": g.vertex_count, "lat_e7": g.lat_e7,
+                                      "lon_e7": g.lon_e7, "frame": g.frame} for g in got]
+        report["differences"] = compare_items(want, got, team.site)
+        report["parameters"] = {}
+        for name, value, int32 in params:
+            have = await client.get_param(name, int32=int32, bytewise=bytewise)
+            report["parameters"][name] = have
+            if name == "FENCE_TYPE":
+                if not int(have) & _FENCE_TYPE_POLYGON:
+                    report["differences"].append(f"FENCE_TYPE {have:g} has no polygon bit ({_FENCE_TYPE_POLYGON})")
+            elif abs(have - value) > 1e-6:
+                report["differences"].append(f"{name} is {have:g}, want {value:g}")
+    except MissionError as exc:
+        report["error"] = str(exc)
+    report["resent"] = client.resent
+    return report
