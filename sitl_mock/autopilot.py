@@ -59,10 +59,12 @@ from dataclasses import dataclass, field
 
 from . import dynamics
 from .dynamics import BoatParams, BoatState, Command, GpsNoise, wrap_pi
+from .fence import EMPTY as _NO_FENCE, Fence, moves_out, violation_m
 from .mav import Codec, mavlink2 as ml
+from .mission import EVERYONE, FENCE, Item, MissionServer, polygon_runs
 
 __all__ = ["AutopilotConfig", "Autopilot", "AutopilotEndpoint", "ARDUPILOT_MODES", "PX4_MODES",
-           "px4_custom_mode", "FLAVOURS"]
+           "px4_custom_mode", "FLAVOURS", "ALL_LINKS", "FENCE_CHECK_PERIOD_S"]
 
 FLAVOURS = ("ardupilot", "px4")
 
@@ -116,8 +118,34 @@ DEFAULT_STREAMS_S = {
     ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     ml.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
     ml.MAVLINK_MSG_ID_VFR_HUD: 1.0,
+    ml.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 0.25,     # only in GUIDED / OFFBOARD with a target
+    ml.MAVLINK_MSG_ID_FENCE_STATUS: 1.0,                    # only while a fence is enabled
 }
 _MAX_RATE_HZ = 50.0
+#: the breach check runs at this period (simulated s; ArduPilot Rover checks its fence at 10 Hz)
+FENCE_CHECK_PERIOD_S = 0.1
+#: destination of a message every open link gets
+ALL_LINKS = object()
+_PREARM = ml.MAV_SYS_STATUS_PREARM_CHECK
+_GEOFENCE = ml.MAV_SYS_STATUS_GEOFENCE
+#: POSITION_TARGET_GLOBAL_INT type_mask of a position target (ArduPilot Rover's: position only)
+_POSITION_ONLY_MASK = 0xFFF8
+_MISSION_IDS = (ml.MAVLINK_MSG_ID_MISSION_COUNT, ml.MAVLINK_MSG_ID_MISSION_ITEM_INT, ml.MAVLINK_MSG_ID_MISSION_ITEM,
+                ml.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, ml.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                ml.MAVLINK_MSG_ID_MISSION_REQUEST, ml.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, ml.MAVLINK_MSG_ID_MISSION_ACK)
+
+
+class _Link:
+    """One client connection of the autopilot: its own codec (sequence numbers, signing streams)
+    and its own telemetry schedule (SET_MESSAGE_INTERVAL acts on the link it came on)."""
+
+    __slots__ = ("codec", "streams_s", "next_due_s")
+
+    def __init__(self, codec: Codec, now_s: float):
+        self.codec = codec
+        self.streams_s = dict(DEFAULT_STREAMS_S)
+        self.next_due_s = {mid: now_s for mid in self.streams_s}
+
 _SUBSTEP_S = 0.05
 
 
@@ -140,6 +168,7 @@ class AutopilotConfig:
     signing_key: bytes | None = None          # 32 bytes: enforce MAVLink 2 signing
     gps_noise_m: float = 0.0                  # GPS error sigma per axis (seeded Gauss-Markov)
     seed: int = 0
+    mission_max_items: dict | None = None     # mission_type -> items per store (default mission.DEFAULT_MAX_ITEMS)
 
     def __post_init__(self):
         if self.flavour not in FLAVOURS:
@@ -184,7 +213,7 @@ class Autopilot:
         STATUSTEXT sent, refusals).
     """
 
-    def __init__(self, config: AutopilotConfig, start: BoatState, clock, *, on_event=None):
+    def __init__(self, config: AutopilotConfig, start: BoatState, clock, *, on_event=None, default_link: bool = True):
         self.config = config
         self.clock = clock
         self.state = start
@@ -203,16 +232,32 @@ class Autopilot:
         self._target_kind: str | None = None     # "velocity" | "position" | None
         self._target_t_s = -math.inf
         self._last_setpoint_t_s = -math.inf       # any setpoint (PX4 offboard signal)
-        self._streams_s = dict(DEFAULT_STREAMS_S)
-        self._next_due_s = {mid: self._t0_s for mid in self._streams_s}
-        self._pending: list[bytes] = []
+        #: open client links: key -> _Link. The key None is the single link of ``receive``/``update``
+        self.links: dict[object, _Link] = {}
+        if default_link:
+            self.links[None] = _Link(self.codec, self._t0_s)
+        self._out: list[tuple[object, object]] = []      # (link key or ALL_LINKS, message) to encode
+        self._stash: list[tuple[object, bytes]] = []     # encoded for other links during receive()
+        self._dest: object = ALL_LINKS                   # where _send goes (the requester during handle)
+        self._link: object = None                        # the link the message being handled came on
         self.params = self._default_params()
+        self.mission = MissionServer(self.flavour, send=lambda link, msg: self._out.append((link, msg)),
+                                     text=self._link_text, home_item=self._home_item,
+                                     on_stored=self._on_mission_stored, max_items=config.mission_max_items)
+        #: the fence as the autopilot enforces it (local north/east metres of the boat's frame)
+        self.fence: Fence = _NO_FENCE
+        self.fence_breached = False                      # the last breach check found the boat outside
+        self.fence_breaches = 0
+        self._fence_next_s = self._t0_s
+        self._px4_failsafe = False                       # PX4: a failsafe is active (HEARTBEAT CRITICAL)
+        self._told = None                                # the last accepted setpoint, as POSITION_TARGET_GLOBAL_INT says
         self.counters = {
             "messages_in": 0, "setpoints_received": 0, "setpoints_accepted": 0,
             "setpoints_ignored_mode": 0, "setpoints_dropped_mask": 0, "setpoints_dropped_no_origin": 0,
             "setpoints_dropped_frame": 0, "setpoints_dropped_invalid": 0, "commands": 0, "handler_errors": 0, "ignored_other_target": 0,
             "refused_unsigned": 0, "refused_bad_signature": 0, "statustext": 0,
             "setpoint_gap_max_ms": 0, "setpoint_gaps_long": 0, "setpoint_delay_growth_ms": 0,
+            "setpoints_refused_fence": 0,
         }
         #: harness self-check: how much older than the first ones setpoints are when handled. A
         #: setpoint's sender stamp (time_boot_ms) against the simulated clock (plus the time the
@@ -235,13 +280,19 @@ class Autopilot:
         b = self.config.boat
         cruise = self.config.cruise_speed_m_s or b.max_speed_m_s
         if self.flavour == "ardupilot":
+            # fence: Rover's defaults (FENCE_TYPE 6 = circle + polygon, FENCE_ACTION 1 = RTL, else Hold);
+            # FENCE_TOTAL counts the stored fence items (set by a fence upload, read-only in practice)
             return {"SYSID_THISMAV": float(self.config.sysid), "WP_SPEED": cruise,
                     "CRUISE_SPEED": cruise, "ATC_ACCEL_MAX": b.max_accel_m_s2,
                     "ACRO_TURN_RATE": b.max_turn_rate_deg_s, "GUID_TIMEOUT": self.config.guided_timeout_s,
-                    "FRAME_CLASS": 2.0}
+                    "FRAME_CLASS": 2.0, "FENCE_ENABLE": 0.0, "FENCE_TYPE": 6.0, "FENCE_ACTION": 1.0,
+                    "FENCE_MARGIN": 2.0, "FENCE_RADIUS": 300.0, "FENCE_TOTAL": 0.0, "AVOID_ENABLE": 3.0,
+                    "AVOID_MARGIN": 2.0}
+        # geofence: GF_ACTION 2 = Hold (0 none, 1 warning, 3 Return); GF_MAX_HOR_DIST 0 = no limit from home
         return {"MAV_SYS_ID": float(self.config.sysid), "RO_SPEED_LIM": cruise,
                 "RO_ACCEL_LIM": b.max_accel_m_s2, "RO_YAW_RATE_LIM": b.max_turn_rate_deg_s,
-                "COM_OF_LOSS_T": self.config.offboard_loss_timeout_s, "MAV_TYPE": 11.0}
+                "COM_OF_LOSS_T": self.config.offboard_loss_timeout_s, "MAV_TYPE": 11.0,
+                "GF_ACTION": 2.0, "GF_MAX_HOR_DIST": 0.0, "GF_PREDICT": 1.0, "GF_SOURCE": 0.0}
 
     @property
     def cruise_speed_m_s(self) -> float:
@@ -265,26 +316,54 @@ class Autopilot:
             self._on_event(text)
 
     def _send(self, msg) -> None:
-        self._pending.append(self.codec.encode(msg))
+        """Queue ``msg`` for the current destination (the requester while a message is handled)."""
+        self._out.append((self._dest, msg))
 
-    def _take(self) -> list[bytes]:
-        out, self._pending = self._pending, []
-        return out
+    def _broadcast(self, msg) -> None:
+        self._out.append((ALL_LINKS, msg))
 
-    def statustext(self, text: str, severity: int = ml.MAV_SEVERITY_INFO) -> None:
-        """Send a STATUSTEXT (and log it as an event)."""
+    def _flush(self) -> list[tuple[object, bytes]]:
+        """Encode the queued messages, each with the codec of the link it goes to."""
+        out, self._out = self._out, []
+        res: list[tuple[object, bytes]] = []
+        for dest, msg in out:
+            if dest is ALL_LINKS:
+                for key, link in self.links.items():
+                    res.append((key, link.codec.encode(msg)))
+            else:
+                link = self.links.get(dest)
+                if link is not None:
+                    res.append((dest, link.codec.encode(msg)))
+        return res
+
+    # ------------------------------------------------------------------ links
+    def open_link(self, key) -> None:
+        """A new client link (a TCP connection, a UDP peer): own codec, default telemetry streams."""
+        if key not in self.links:
+            codec = self.codec if key is None else Codec(self.config.sysid, 1, key=self.config.signing_key,
+                                                         allow_unsigned=_UNSIGNED_OK)
+            self.links[key] = _Link(codec, self._now())
+
+    def close_link(self, key) -> None:
+        self.links.pop(key, None)
+
+    def statustext(self, text: str, severity: int = ml.MAV_SEVERITY_INFO, *, link=ALL_LINKS) -> None:
+        """Send a STATUSTEXT to every link (or only to ``link``), and log it as an event."""
         self.counters["statustext"] += 1
         self.statustexts.append(text)
         raw = text.encode()
         if len(raw) <= 50:
-            self._send(ml.MAVLink_statustext_message(severity, raw))
+            self._out.append((link, ml.MAVLink_statustext_message(severity, raw)))
         else:
             # MAVLink 2: a long text goes out in 50-byte chunks sharing a non-zero id
             self._text_id = self._text_id % 65535 + 1
             chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
             for seq, chunk in enumerate(chunks):
-                self._send(ml.MAVLink_statustext_message(severity, chunk, self._text_id, seq))
+                self._out.append((link, ml.MAVLink_statustext_message(severity, chunk, self._text_id, seq)))
         self._event(f"STATUSTEXT {text!r}")
+
+    def _link_text(self, link, text: str, severity: int) -> None:
+        self.statustext(text, severity, link=ALL_LINKS if link is EVERYONE else link)
 
     _text_id = 0
 
@@ -326,11 +405,21 @@ class Autopilot:
 
     # ------------------------------------------------------------------ stepping
     def update(self, dt_s: float) -> list[bytes]:
-        """Advance by ``dt_s`` simulated seconds (the clock already shows the new time)."""
+        """Advance by ``dt_s`` simulated seconds (the clock already shows the new time); return what
+        the single link (key None) gets. With several links use ``step``."""
+        return [d for key, d in self.step(dt_s) if key is None]
+
+    def step(self, dt_s: float) -> list[tuple[object, bytes]]:
+        """Advance by ``dt_s`` simulated seconds; return (link key, datagram) for every open link."""
         now = self._now()
+        self._dest = ALL_LINKS
         if not self.position_valid and now - self._t0_s >= self.config.gps_lock_s:
             self._gain_position()
         self._check_timeouts(now)
+        self.mission.update(now)
+        if now + 1e-9 >= self._fence_next_s:
+            self._fence_next_s = max(self._fence_next_s + FENCE_CHECK_PERIOD_S, now)
+            self._check_fence()
         cmd = self._cmd if self.armed else dynamics.STOP
         remaining = dt_s
         while remaining > 1e-12:
@@ -339,7 +428,8 @@ class Autopilot:
             remaining -= h
         self._gps_err = self._gps.sample(dt_s)
         self._emit_streams(now)
-        return self._take()
+        stash, self._stash = self._stash, []
+        return stash + self._flush()
 
     def _check_timeouts(self, now: float) -> None:
         if self.flavour == "ardupilot":
@@ -350,19 +440,174 @@ class Autopilot:
                 secs = int(round(self.guided_timeout_s))
                 self.statustext(f"target not received last {secs}secs, stopping", ml.MAV_SEVERITY_WARNING)
         else:
-            if self.mode == "OFFBOARD" and now - self._last_setpoint_t_s > self.offboard_loss_timeout_s:
-                self.statustext("Failsafe: offboard signal lost, switching to Hold", ml.MAV_SEVERITY_WARNING)
-                self._set_mode("HOLD")
+            # PX4 (measured): offboard signal lost for COM_OF_LOSS_T while armed -> "Failsafe activated",
+            # POSCTL (COM_OBL_RC_ACT 0), system_status CRITICAL, still armed. Disarmed it stays OFFBOARD.
+            if (self.mode == "OFFBOARD" and self.armed
+                    and now - self._last_setpoint_t_s > self.offboard_loss_timeout_s):
+                self._px4_failsafe_to("POSCTL")
+
+    def _px4_failsafe_to(self, mode: str) -> None:
+        self.statustext("Failsafe activated", ml.MAV_SEVERITY_CRITICAL)
+        self._px4_failsafe = True
+        self._set_mode(mode)
 
     def _emit_streams(self, now: float) -> None:
-        for mid, interval in self._streams_s.items():
-            if interval <= 0:
-                continue
-            due = self._next_due_s.get(mid, now)
-            if now + 1e-9 >= due:
-                self._emit(mid)
-                nxt = due + interval
-                self._next_due_s[mid] = nxt if nxt > now else now + interval
+        for key, link in self.links.items():
+            self._dest = key
+            for mid, interval in link.streams_s.items():
+                if interval <= 0:
+                    continue
+                due = link.next_due_s.get(mid, now)
+                if now + 1e-9 >= due:
+                    self._emit(mid)
+                    nxt = due + interval
+                    link.next_due_s[mid] = nxt if nxt > now else now + interval
+        self._dest = ALL_LINKS
+
+    # ------------------------------------------------------------------ fence
+    def _fence_active(self) -> bool:
+        """ArduPilot: FENCE_ENABLE; PX4: a fence is stored (or GF_MAX_HOR_DIST) and GF_ACTION is not 0."""
+        if self.flavour == "ardupilot":
+            return self.params["FENCE_ENABLE"] >= 0.5
+        return self.params["GF_ACTION"] >= 0.5 and (not self.fence.empty or self.params["GF_MAX_HOR_DIST"] > 0)
+
+    def _enforced_fence(self) -> Fence:
+        """The geometry the breach rule uses now: the stored fence (ArduPilot: if FENCE_TYPE has the
+        polygon bit 4), plus the circle about home (ArduPilot: FENCE_TYPE bit 2 and FENCE_RADIUS;
+        PX4: GF_MAX_HOR_DIST > 0)."""
+        f = self.fence
+        circles = ()
+        home = self.state.frame.to_ne(*self.home) if self.home is not None else None
+        if self.flavour == "ardupilot":
+            ftype = int(self.params["FENCE_TYPE"])
+            if not ftype & 4:
+                f = _NO_FENCE
+            if ftype & 2 and home is not None and self.params["FENCE_RADIUS"] > 0:
+                circles = ((home, float(self.params["FENCE_RADIUS"])),)
+        elif self.params["GF_MAX_HOR_DIST"] > 0 and home is not None:
+            circles = ((home, float(self.params["GF_MAX_HOR_DIST"])),)
+        if circles:
+            f = Fence(f.inclusions, f.exclusions, f.circle_inclusions + circles, f.circle_exclusions,
+                      f.return_point, f.require_all_inclusions)
+        return f
+
+    def fence_violation_m(self, north_m: float | None = None, east_m: float | None = None) -> float:
+        """How far (m) the TRUE position (or the given point) is outside what the active fence allows."""
+        if not self._fence_active() or not self.position_valid:
+            return 0.0
+        p = (self.state.north_m if north_m is None else north_m, self.state.east_m if east_m is None else east_m)
+        return violation_m(self._enforced_fence(), p)
+
+    def _check_fence(self) -> None:
+        """The fixed-rate breach check (ArduPilot Rover's fence_check; PX4's geofence): the breach state
+        always, the STATUSTEXT and the action only for a new breach while armed."""
+        breached = self.fence_violation_m() > 0
+        new = breached and not self.fence_breached
+        self.fence_breached = breached
+        if not breached or not self.armed:
+            return
+        if new:
+            self.fence_breaches += 1
+            self._on_breach()
+        # as Rover's avoidance: a breached boat keeps no command that takes it further out
+        if self.mode in ("GUIDED", "OFFBOARD") and self._cmd_moves_out():
+            self.counters["setpoints_refused_fence"] += 1
+            self._cmd = Command(target_north_m=self.state.north_m, target_east_m=self.state.east_m)
+            self._target_kind = None
+
+    def _on_breach(self) -> None:
+        if self.flavour == "ardupilot":
+            f = self._enforced_fence()
+            p = (self.state.north_m, self.state.east_m)
+            names = []
+            if f.circle_inclusions and any(math.hypot(p[0] - c[0], p[1] - c[1]) > r for c, r in f.circle_inclusions):
+                names.append("Circle")
+            if violation_m(Fence(f.inclusions, f.exclusions, (), f.circle_exclusions, None,
+                                 f.require_all_inclusions), p) > 0:
+                names.append("Polygon")
+            names = names or ["Polygon"]
+            text = " and ".join(names) + (" fences" if len(names) > 1 else " fence") + " breached"
+            self.statustext(text, ml.MAV_SEVERITY_NOTICE)
+            action = int(self.params["FENCE_ACTION"])
+            if action == 0:
+                return
+            if action in (1, 3, 4) and self.home is not None:     # RTL (SmartRTL: not in the mock: RTL)
+                self._set_mode("RTL")
+            else:                                                 # Hold, or RTL not possible
+                self._set_mode("HOLD")
+            self._event(f"fence breach: FENCE_ACTION {action} -> {self.mode}")
+            return
+        self.statustext("Geofence: approaching or outside geofence", ml.MAV_SEVERITY_CRITICAL)
+        action = int(self.params["GF_ACTION"])
+        if action <= 1:
+            return                                                # none / warning only
+        self._px4_failsafe_to("RTL" if action == 3 and self.home is not None else "HOLD")
+        self._event(f"geofence breach: GF_ACTION {action} -> {self.mode}")
+
+    def _cmd_moves_out(self) -> bool:
+        c = self._cmd
+        f = self._enforced_fence()
+        p = (self.state.north_m, self.state.east_m)
+        if c.target_north_m is not None:
+            return violation_m(f, (c.target_north_m, c.target_east_m)) > violation_m(f, p) + 1e-6
+        if c.speed_m_s and c.heading_rad is not None:
+            v = (c.speed_m_s * math.cos(c.heading_rad), c.speed_m_s * math.sin(c.heading_rad))
+            return moves_out(f, p, v)
+        return False
+
+    def _setpoint_moves_out(self, target, vn: float, ve: float) -> bool:
+        """While armed and breached: a setpoint that would take the boat further out (refused)."""
+        if not (self.fence_breached and self.armed and self._fence_active()):
+            return False
+        f = self._enforced_fence()
+        p = (self.state.north_m, self.state.east_m)
+        if target is not None:
+            return violation_m(f, target) > violation_m(f, p) + 1e-6
+        return moves_out(f, p, (vn, ve))
+
+    def _on_mission_stored(self, mission_type: int) -> None:
+        if mission_type != FENCE:
+            return
+        items = self.mission.items(FENCE)
+        to_ne = self.state.frame.to_ne
+        incl, excl, cin, cex, ret = [], [], [], [], None
+        for cmd, run in polygon_runs(items) or []:
+            poly = tuple(to_ne(it.x / 1e7, it.y / 1e7) for it in run)
+            (incl if cmd == ml.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION else excl).append(poly)
+        for it in items:
+            if it.command == ml.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION:
+                cin.append((to_ne(it.x / 1e7, it.y / 1e7), float(it.param1)))
+            elif it.command == ml.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION:
+                cex.append((to_ne(it.x / 1e7, it.y / 1e7), float(it.param1)))
+            elif it.command == ml.MAV_CMD_NAV_FENCE_RETURN_POINT:
+                ret = to_ne(it.x / 1e7, it.y / 1e7)
+        self.fence = Fence(tuple(incl), tuple(excl), tuple(cin), tuple(cex), ret,
+                           require_all_inclusions=self.flavour == "ardupilot")
+        self._event(f"fence stored: {len(items)} items, {len(incl)} inclusion and {len(excl)} exclusion polygons")
+        if self.flavour == "ardupilot":
+            self.params["FENCE_TOTAL"] = float(len(items))
+            self._broadcast(self._param_msg("FENCE_TOTAL"))
+
+    def _home_item(self):
+        if self.home is None:
+            return None
+        lat, lon = self.home
+        return Item(0, ml.MAV_FRAME_GLOBAL, ml.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                    int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0)
+
+    # ------------------------------------------------------------------ arming
+    def arming_refusal(self) -> str | None:
+        """Why an arm command would be refused now (the STATUSTEXT), or None if it would be accepted."""
+        if not self.position_valid:
+            return ("PreArm: Need Position Estimate" if self.flavour == "ardupilot"
+                    else "Arming denied: no valid global position")
+        if self.flavour == "ardupilot":
+            if self._fence_active() and self.fence_violation_m() > 0:
+                return "PreArm: vehicle outside fence"
+            return None
+        if self.mode == "OFFBOARD" and self._now() - self._last_setpoint_t_s > self.offboard_loss_timeout_s:
+            return "Arming denied: Resolve system health failures first"
+        return None
 
     def _emit(self, mid: int) -> bool:
         """Send message ``mid`` now if the mock can produce it; False if it cannot."""
@@ -386,6 +631,8 @@ class Autopilot:
         if self.flavour == "ardupilot":
             base |= ml.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         status = ml.MAV_STATE_ACTIVE if self.armed else ml.MAV_STATE_STANDBY
+        if self._px4_failsafe:
+            status = ml.MAV_STATE_CRITICAL
         ap = ml.MAV_AUTOPILOT_ARDUPILOTMEGA if self.flavour == "ardupilot" else ml.MAV_AUTOPILOT_PX4
         self._send(ml.MAVLink_heartbeat_message(ml.MAV_TYPE_SURFACE_BOAT, ap, base, self._custom_mode(), status, 3))
 
@@ -404,9 +651,42 @@ class Autopilot:
                                                0.0, 0.0, self.state.turn_rate_rad_s))
 
     def _send_sys_status(self):
+        """Sensors; the pre-arm check (healthy exactly when an arm command would be accepted); the
+        geofence (present once a fence is stored or enabled, enabled while active, unhealthy while
+        breached)."""
+        present = enabled = _SENSORS | _PREARM
         health = _SENSORS if self.position_valid else (_SENSORS & ~_SENSOR_GPS)
-        self._send(ml.MAVLink_sys_status_message(_SENSORS, _SENSORS, health, 100, 12600, -1, 100,
+        if self.arming_refusal() is None:
+            health |= _PREARM
+        active = self._fence_active()
+        if active or not self.fence.empty:
+            present |= _GEOFENCE
+        if active:
+            enabled |= _GEOFENCE
+        if not (active and self.fence_breached):
+            health |= _GEOFENCE
+        self._send(ml.MAVLink_sys_status_message(present, enabled, health, 100, 12600, -1, 100,
                                                  0, 0, 0, 0, 0, 0))
+
+    def _send_position_target(self):
+        """In GUIDED / OFFBOARD: the setpoint being followed (a position target as Rover reports it:
+        MAV_FRAME_GLOBAL, position-only mask; a velocity setpoint as it was received)."""
+        if self.mode not in ("GUIDED", "OFFBOARD") or self._target_kind is None or self._told is None:
+            return False
+        frame, mask, lat_int, lon_int, vx, vy, yaw, yaw_rate = self._told
+        self._send(ml.MAVLink_position_target_global_int_message(
+            self._boot_ms(), frame, mask, lat_int, lon_int, 0.0, vx, vy, 0.0, 0.0, 0.0, 0.0, yaw, yaw_rate))
+
+    def _send_fence_status(self):
+        if not self._fence_active():
+            return False
+        self._send(ml.MAVLink_fence_status_message(
+            1 if self.fence_breached else 0, min(self.fence_breaches, 65535),
+            ml.FENCE_BREACH_BOUNDARY if self.fence_breached else ml.FENCE_BREACH_NONE, 0))
+
+    def _param_msg(self, name: str):
+        return ml.MAVLink_param_value_message(name.encode(), float(self.params[name]), ml.MAV_PARAM_TYPE_REAL32,
+                                              len(self.params), list(self.params).index(name))
 
     def _send_gps_raw(self):
         if self.position_valid:
@@ -460,29 +740,44 @@ class Autopilot:
 
     # ------------------------------------------------------------------ receiving
     def receive(self, data: bytes) -> list[bytes]:
-        """Handle one datagram from a client; return the datagrams to send back."""
-        before_u, before_b = self.codec.rejected_unsigned, self.codec.rejected_bad_signature
-        msgs = self.codec.decode(data)
-        du = self.codec.rejected_unsigned - before_u
-        db = self.codec.rejected_bad_signature - before_b
+        """Handle one datagram from the single client (link None); return the datagrams for it.
+        What other open links get meanwhile is returned by the next ``step``."""
+        out = self.handle(data, None)
+        self._stash += [(k, d) for k, d in out if k is not None]
+        return [d for k, d in out if k is None]
+
+    def handle(self, data: bytes, link=None, *, stream: bool = False) -> list[tuple[object, bytes]]:
+        """Handle bytes from the client on ``link`` (a datagram, or with ``stream`` the next bytes
+        of a TCP connection). Replies go to that link, STATUSTEXT and parameter changes to every
+        link. Returns (link key, datagram) pairs."""
+        lk = self.links.get(link)
+        codec = lk.codec if lk is not None else self.codec
+        before_u, before_b = codec.rejected_unsigned, codec.rejected_bad_signature
+        msgs = codec.decode(data, stream=stream)
+        du = codec.rejected_unsigned - before_u
+        db = codec.rejected_bad_signature - before_b
         if du or db:
             self.counters["refused_unsigned"] += du
             self.counters["refused_bad_signature"] += db
             if (self.counters["refused_unsigned"] + self.counters["refused_bad_signature"]) in (1, 10, 100, 1000):
                 self._event(f"signing: refused {self.counters['refused_unsigned']} unsigned and "
                             f"{self.counters['refused_bad_signature']} badly signed messages so far")
-        for m in msgs:
-            self.counters["messages_in"] += 1
-            handler = _HANDLERS.get(m.get_msgId())
-            if handler is not None:
-                try:
-                    handler(self, m)
-                except Exception as exc:       # a malformed message must not stop the autopilot
-                    self.counters["handler_errors"] += 1
-                    if self.counters["handler_errors"] in (1, 10, 100, 1000):
-                        self._event(f"{m.get_type()} not handled ({type(exc).__name__}: {exc}); "
-                                    f"{self.counters['handler_errors']} so far")
-        return self._take()
+        self._link, self._dest = link, link
+        try:
+            for m in msgs:
+                self.counters["messages_in"] += 1
+                handler = _HANDLERS.get(m.get_msgId())
+                if handler is not None:
+                    try:
+                        handler(self, m)
+                    except Exception as exc:       # a malformed message must not stop the autopilot
+                        self.counters["handler_errors"] += 1
+                        if self.counters["handler_errors"] in (1, 10, 100, 1000):
+                            self._event(f"{m.get_type()} not handled ({type(exc).__name__}: {exc}); "
+                                        f"{self.counters['handler_errors']} so far")
+        finally:
+            self._link, self._dest = None, ALL_LINKS
+        return self._flush()
 
     def _for_me(self, m, comp_field: str | None = "target_component") -> bool:
         ts = getattr(m, "target_system", 0)
@@ -528,10 +823,10 @@ class Autopilot:
             return ml.MAV_RESULT_ACCEPTED
         if self.armed:
             return ml.MAV_RESULT_ACCEPTED
-        if not self.position_valid:
-            self.statustext("PreArm: Need Position Estimate" if self.flavour == "ardupilot"
-                            else "Arming denied: no valid global position", ml.MAV_SEVERITY_CRITICAL)
-            self._event("arming refused: no position yet")
+        why = self.arming_refusal()
+        if why is not None:
+            self.statustext(why, ml.MAV_SEVERITY_CRITICAL)
+            self._event(f"arming refused: {why}")
             return self._refused()
         self.armed = True
         self._event(f"armed in {self.mode}")
@@ -578,29 +873,35 @@ class Autopilot:
             self.statustext("Switching to Offboard is currently not possible: no setpoint stream")
             self._event("OFFBOARD refused: no live setpoint stream")
             return ml.MAV_RESULT_TEMPORARILY_REJECTED
+        self._px4_failsafe = False                 # a mode chosen by a client ends the failsafe
         self._set_mode(name)
         if name == "OFFBOARD" and self._pending_offboard is not None:
             self._apply_setpoint(*self._pending_offboard)
         return ml.MAV_RESULT_ACCEPTED
 
     def _cmd_set_message_interval(self, m, p):
+        """Acts on the link the command came on (each link has its own telemetry rates)."""
         mid, interval_us = int(_f(p[0])), _f(p[1])
         if mid not in _EMITTERS:
             return ml.MAV_RESULT_UNSUPPORTED
+        link = self.links.get(self._link)
+        if link is None:
+            return ml.MAV_RESULT_ACCEPTED
         if interval_us < 0:
-            self._streams_s[mid] = 0.0
+            link.streams_s[mid] = 0.0
         elif interval_us == 0:
-            self._streams_s[mid] = DEFAULT_STREAMS_S.get(mid, 0.0)
+            link.streams_s[mid] = DEFAULT_STREAMS_S.get(mid, 0.0)
         else:
-            self._streams_s[mid] = max(interval_us / 1e6, 1.0 / _MAX_RATE_HZ)
-        self._next_due_s[mid] = self._now()
+            link.streams_s[mid] = max(interval_us / 1e6, 1.0 / _MAX_RATE_HZ)
+        link.next_due_s[mid] = self._now()
         return ml.MAV_RESULT_ACCEPTED
 
     def _cmd_get_message_interval(self, m, p):
         mid = int(_f(p[0]))
         if mid not in _EMITTERS:
             return ml.MAV_RESULT_UNSUPPORTED
-        iv = self._streams_s.get(mid, 0.0)
+        link = self.links.get(self._link)
+        iv = link.streams_s.get(mid, 0.0) if link is not None else DEFAULT_STREAMS_S.get(mid, 0.0)
         self._ack(m, ml.MAV_CMD_GET_MESSAGE_INTERVAL, ml.MAV_RESULT_ACCEPTED)
         self._send(ml.MAVLink_message_interval_message(mid, int(iv * 1e6) if iv > 0 else -1))
         return None
@@ -633,6 +934,18 @@ class Autopilot:
             return ml.MAV_RESULT_ACCEPTED          # -1: no change
         key = "WP_SPEED" if self.flavour == "ardupilot" else "RO_SPEED_LIM"
         self.params[key] = min(speed, self.config.boat.max_speed_m_s)
+        return ml.MAV_RESULT_ACCEPTED
+
+    def _cmd_fence_enable(self, m, p):
+        """MAV_CMD_DO_FENCE_ENABLE (ArduPilot): p1 1 enable, 0 disable (FENCE_ENABLE follows)."""
+        if self.flavour != "ardupilot":
+            return ml.MAV_RESULT_UNSUPPORTED
+        v = _f(p[0], -1.0)
+        if v not in (0.0, 1.0):
+            return ml.MAV_RESULT_DENIED
+        self.params["FENCE_ENABLE"] = v
+        self._event("fence " + ("enabled" if v else "disabled") + " by command")
+        self._broadcast(self._param_msg("FENCE_ENABLE"))
         return ml.MAV_RESULT_ACCEPTED
 
     def _cmd_set_home(self, m, p):
@@ -700,17 +1013,19 @@ class Autopilot:
         self.params[pid] = value
         self._event(f"param {pid} = {value:g}" + (" (takes effect after a reboot: not in the mock)"
                                                   if pid in ("SYSID_THISMAV", "MAV_SYS_ID") else ""))
-        self._send_param(pid, list(self.params).index(pid))
+        self._broadcast(self._param_msg(pid))              # every link hears a parameter change
 
     def _send_param(self, name: str, index: int):
         self._send(ml.MAVLink_param_value_message(name.encode(), float(self.params[name]),
                                                   ml.MAV_PARAM_TYPE_REAL32, len(self.params), index))
 
-    def _on_mission_request_list(self, m):
-        if not self._for_me(m):
+    def _on_mission(self, m):
+        """The mission microservice (sitl_mock.mission), for us or for our mission component (190)."""
+        ts, tc = getattr(m, "target_system", 0), getattr(m, "target_component", 0)
+        if ts not in (0, self.config.sysid) or tc not in (0, 1, ml.MAV_COMP_ID_MISSIONPLANNER):
+            self.counters["ignored_other_target"] += 1
             return
-        self._send(ml.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), 0,
-                                                    getattr(m, "mission_type", 0)))
+        self.mission.handle(m, self._link, self._now())
 
     def _on_set_gps_global_origin(self, m):
         if m.target_system != self.config.sysid:
@@ -804,6 +1119,7 @@ class Autopilot:
         if not all(math.isfinite(v) for v in used):
             self.counters["setpoints_dropped_invalid"] += 1    # NaN/inf: never let it reach the physics
             return
+        vn, ve = self._velocity_ne(vx, vy, body) if vel_used else (0.0, 0.0)
         if self.flavour == "px4":
             self._last_setpoint_t_s = now          # any setpoint keeps the offboard signal alive
             if not (pos_used or vel_used):
@@ -811,8 +1127,13 @@ class Autopilot:
             args = (target, vx, vy, body)
             if self.mode != "OFFBOARD":
                 self._pending_offboard = args
+                self._told = self._told_of(m, target, vn, ve)
                 self.counters["setpoints_ignored_mode"] += 1
                 return
+            if self._setpoint_moves_out(target, vn, ve):
+                self.counters["setpoints_refused_fence"] += 1
+                return
+            self._told = self._told_of(m, target, vn, ve)
             self.counters["setpoints_accepted"] += 1
             self._note_stream(now)
             self._apply_setpoint(*args)
@@ -827,6 +1148,10 @@ class Autopilot:
             return
         if not (pos_used or vel_used or yaw_used or yaw_rate_used):
             return
+        if self._setpoint_moves_out(target, vn, ve):
+            self.counters["setpoints_refused_fence"] += 1    # Rover's avoidance: not further out
+            return
+        self._told = self._told_of(m, target, vn, ve)
         self.counters["setpoints_accepted"] += 1
         self._note_stream(now)
         self._last_setpoint_t_s = now
@@ -851,6 +1176,21 @@ class Autopilot:
             self._cmd = Command(speed_m_s=speed, heading_rad=wrap_pi(heading))
         self._target_kind = "velocity"
         self._target_t_s = now
+
+    def _velocity_ne(self, vx: float, vy: float, body: bool) -> tuple[float, float]:
+        if not body:
+            return vx, vy
+        h = self.state.heading_rad
+        return vx * math.cos(h) - vy * math.sin(h), vx * math.sin(h) + vy * math.cos(h)
+
+    def _told_of(self, m, target, vn: float, ve: float):
+        """POSITION_TARGET_GLOBAL_INT fields for an accepted setpoint (frame, mask, lat, lon, vx, vy, yaw, rate)."""
+        if target is not None:
+            lat, lon = self.state.frame.to_latlon(*target)
+            return (ml.MAV_FRAME_GLOBAL, _POSITION_ONLY_MASK, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                    0.0, 0.0, 0.0, 0.0)
+        frame = m.coordinate_frame if m.coordinate_frame in _GLOBAL_FRAMES else ml.MAV_FRAME_GLOBAL_INT
+        return (frame, int(m.type_mask) | _POS_IGNORE, 0, 0, float(vn), float(ve), float(m.yaw), float(m.yaw_rate))
 
     def _apply_setpoint(self, target, vx: float, vy: float, body: bool) -> None:
         """PX4 OFFBOARD: position target, else the velocity vector (yaw ignored, never reverses)."""
@@ -881,6 +1221,8 @@ _EMITTERS = {
     ml.MAVLINK_MSG_ID_VFR_HUD: Autopilot._send_vfr_hud,
     ml.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: Autopilot._send_gps_global_origin,
     ml.MAVLINK_MSG_ID_AUTOPILOT_VERSION: Autopilot._send_autopilot_version,
+    ml.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: Autopilot._send_position_target,
+    ml.MAVLINK_MSG_ID_FENCE_STATUS: Autopilot._send_fence_status,
 }
 
 _HANDLERS = {
@@ -892,7 +1234,7 @@ _HANDLERS = {
     ml.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: Autopilot._on_param_request_list,
     ml.MAVLINK_MSG_ID_PARAM_REQUEST_READ: Autopilot._on_param_request_read,
     ml.MAVLINK_MSG_ID_PARAM_SET: Autopilot._on_param_set,
-    ml.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: Autopilot._on_mission_request_list,
+    **{mid: Autopilot._on_mission for mid in _MISSION_IDS},
     ml.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN: Autopilot._on_set_gps_global_origin,
     ml.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: Autopilot._on_position_target_global,
     ml.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: Autopilot._on_position_target_local,
@@ -908,6 +1250,7 @@ _COMMANDS = {
     ml.MAV_CMD_NAV_RETURN_TO_LAUNCH: Autopilot._cmd_rtl,
     ml.MAV_CMD_DO_CHANGE_SPEED: Autopilot._cmd_change_speed,
     ml.MAV_CMD_DO_SET_HOME: Autopilot._cmd_set_home,
+    ml.MAV_CMD_DO_FENCE_ENABLE: Autopilot._cmd_fence_enable,
 }
 
 

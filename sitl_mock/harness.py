@@ -95,6 +95,10 @@ class BackgroundWorld:
     def team_port(self, boat_id: str) -> int:
         return self.call(lambda w: w.team_port(boat_id))
 
+    def gcs_ports(self, boat_id: str) -> list[int]:
+        """The boat's ground-station TCP ports (``WorldConfig.gcs_tcp_base``)."""
+        return self.call(lambda w: w.gcs_ports(boat_id))
+
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()

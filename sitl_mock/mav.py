@@ -144,9 +144,13 @@ class Codec:
         m.expected_length = mavlink2.HEADER_LEN_V1 + 2
         m.have_prefix_error = False
 
-    def decode(self, data: bytes) -> list:
-        """All messages in one datagram ``data``; signing refusals are counted and dropped."""
-        self.reset_parser()
+    def decode(self, data: bytes, *, stream: bool = False) -> list:
+        """All messages in one datagram ``data``; signing refusals are counted and dropped.
+
+        ``stream=True`` (a TCP link): ``data`` continues the bytes read before, so a packet split
+        across two reads is kept and completed, not thrown away."""
+        if not stream:
+            self.reset_parser()
         try:
             msgs = self.mav.parse_buffer(data) or []
         except mavlink2.MAVError:

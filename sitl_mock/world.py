@@ -4,9 +4,13 @@
 flavours, speeds, signing keys, faults); only ``sitl_mock.cli`` reads a team
 file. Topology (docs/INTERFACES.md "Processes and links"):
 
-- boat i's autopilot listens on UDP ``host:autopilot_port`` and answers the
-  address it last heard from; with ``udpout`` set it also always sends to
-  that peer;
+- boat i's autopilot listens on UDP ``host:autopilot_port``; every peer it
+  hears from is a link of its own (telemetry, and the replies to its own
+  requests; ``sitl_mock.links``); with ``udpout`` set that peer is a link
+  from the start;
+- with ``gcs_tcp_base`` set, boat i also listens for ground stations on TCP
+  ``gcs_tcp_base + 10 i`` and ``gcs_tcp_base + 1 + 10 i`` (ArduPilot SITL's
+  5762 + 10 N and 5763 + 10 N; 0: free ports; read them with ``gcs_ports``);
 - the radio hub listens on ``host:team_port`` for each boat and forwards
   every datagram to the other links, the intruder actor and the optional
   ground station (``ground_station = (host, port)``: the hub sends to it
@@ -29,18 +33,32 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .autopilot import Autopilot, AutopilotConfig, AutopilotEndpoint
+from .autopilot import Autopilot, AutopilotConfig
 from .clock import SimClock
 from .dynamics import BoatParams, BoatState, LocalTangentFrame
+from .links import LinkRouter, TcpListener, UdpLinks
 from .radio import CLEAN, LinkFaults, Partition, RadioHub, RadioRouter, in_window, resolve_bound
 from .tlog import TlogWriter
 
-__all__ = ["BoatSpec", "IntruderSetup", "WorldConfig", "World"]
+__all__ = ["BoatSpec", "IntruderSetup", "WorldConfig", "World", "GCS_TCP_BASE", "gcs_tcp_ports"]
 
 LOG = logging.getLogger("sitl_mock")
 #: a setpoint handled this much later (simulated s) than the first ones were: the mock is reading its
 #: sockets late, the host cannot keep up with the speed-up (logged once; results carry the figure)
 OVERLOAD_DELAY_S = 0.25
+#: ArduPilot SITL's first extra client port (instance N: 5762 + 10 N and 5763 + 10 N)
+GCS_TCP_BASE = 5762
+
+
+def gcs_tcp_ports(base: int, index: int) -> tuple[int, int]:
+    """The two ground-station TCP ports of the boat at ``index`` (0 = free ports).
+
+    >>> gcs_tcp_ports(5762, 0), gcs_tcp_ports(5762, 2), gcs_tcp_ports(0, 1)
+    ((5762, 5763), (5782, 5783), (0, 0))
+    """
+    if base == 0:
+        return (0, 0)
+    return (base + 10 * index, base + 1 + 10 * index)
 
 
 @dataclass
@@ -105,6 +123,8 @@ class WorldConfig:
     intruder_go: str = "engaged"            # "engaged": once every boat is armed in GUIDED/OFFBOARD
     intruder_delay_s: float = 0.0           # further wait after the go condition
     intruder_wait_max_s: float = 120.0      # set off by then at the latest
+    gcs_tcp_base: int | None = None         # ground-station TCP ports per boat (None: none; 0: free ports)
+    gcs_tcp_strict: bool = True             # False: a numbered port in use is replaced by a free one (logged)
 
     def __post_init__(self):
         if not self.boats:
@@ -118,6 +138,10 @@ class WorldConfig:
             raise ValueError(f"duplicate system ids {sysids}")
         if not (math.isfinite(self.speedup) and self.speedup > 0):
             raise ValueError(f"speedup must be a finite number > 0 (got {self.speedup!r})")
+        if self.gcs_tcp_base is not None and not (self.gcs_tcp_base == 0 or
+                                                  1 <= self.gcs_tcp_base <= 65535 - 1 - 10 * (len(self.boats) - 1)):
+            raise ValueError(f"gcs_tcp_base must be 0 (free ports) or a port leaving room for {len(self.boats)} "
+                             f"boat(s) at 10 apart (got {self.gcs_tcp_base!r})")
         if self.intruder_go not in ("engaged", "immediate"):
             raise ValueError(f"intruder_go must be 'engaged' or 'immediate' (got {self.intruder_go!r})")
 
@@ -142,7 +166,9 @@ class World:
         lon0 = sum(b.lon_deg for b in config.boats) / len(config.boats)
         self.frame = LocalTangentFrame(lat0, lon0)
         self.autopilots: dict[str, Autopilot] = {}
-        self.endpoints: dict[str, AutopilotEndpoint] = {}
+        self.endpoints: dict[str, UdpLinks] = {}
+        self.routers: dict[str, LinkRouter] = {}
+        self.gcs_listeners: dict[str, list[TcpListener]] = {}
         self._tlogs: dict[str, TlogWriter] = {}
         for i, b in enumerate(config.boats):
             cfg = AutopilotConfig(
@@ -151,7 +177,8 @@ class World:
                 gps_lock_s=b.gps_lock_s, ekf_origin_auto=b.ekf_origin_auto, signing_key=b.signing_key,
                 gps_noise_m=b.gps_noise_m, seed=config.seed * 1000 + i)
             start = BoatState.at(b.lat_deg, b.lon_deg, b.heading_deg, frame=self.frame)
-            self.autopilots[b.id] = Autopilot(cfg, start, self.clock, on_event=self._event_fn(b.id))
+            self.autopilots[b.id] = Autopilot(cfg, start, self.clock, on_event=self._event_fn(b.id),
+                                              default_link=False)
         links = [b.id for b in config.boats if b.team_port is not None] + ["intruder", "gcs"]
         self.router = RadioRouter(links, faults=dict(config.radio_links), default=config.radio_default,
                                   partitions=tuple(config.partitions), seed=config.seed)
@@ -195,13 +222,15 @@ class World:
         try:
             if c.tlog_dir is not None:
                 Path(c.tlog_dir).mkdir(parents=True, exist_ok=True)
-            for b in c.boats:
+            for i_boat, b in enumerate(c.boats):
                 ap = self.autopilots[b.id]
                 tlog = None
                 if c.tlog_dir is not None:
                     tlog = TlogWriter(Path(c.tlog_dir) / f"{b.id}.tlog", self.epoch_s)
                     self._tlogs[b.id] = tlog
-                ep = AutopilotEndpoint(ap, udpout=b.udpout, tlog=tlog, link_up=self._link_up_fn(b))
+                router = LinkRouter(ap, tlog=tlog)
+                self.routers[b.id] = router
+                ep = UdpLinks(router, udpout=b.udpout, link_up=self._link_up_fn(b))
                 try:
                     await loop.create_datagram_endpoint(lambda ep=ep: ep, local_addr=(c.host, b.autopilot_port))
                 except OSError as exc:
@@ -211,6 +240,8 @@ class World:
                 self.log.info("t=%8.2f %s: %s autopilot sysid %d on udp %s:%d%s", 0.0, b.id, b.flavour, b.sysid,
                               c.host, self.autopilot_port(b.id),
                               f", also sending to {b.udpout[0]}:{b.udpout[1]}" if b.udpout else "")
+                if c.gcs_tcp_base is not None:
+                    await self._open_gcs_ports(b, i_boat)
                 if b.team_port is not None:
                     try:
                         port = await self.hub.open_link(b.id, b.team_port, peer=b.team_peer)
@@ -229,6 +260,31 @@ class World:
         except BaseException:
             self.close()
             raise
+
+    async def _open_gcs_ports(self, b: BoatSpec, index: int) -> None:
+        c = self.config
+        host = "127.0.0.1"                      # ground-station ports: loopback only
+        listeners = []
+        self.gcs_listeners[b.id] = listeners
+        for want in gcs_tcp_ports(c.gcs_tcp_base, index):
+            lst = TcpListener(self.routers[b.id], host, want)
+            try:
+                port = await lst.start(fallback_to_free=not c.gcs_tcp_strict)
+            except OSError as exc:
+                raise OSError(exc.errno, f"boat {b.id!r}: cannot listen for ground stations on tcp "
+                                         f"{host}:{want}: {exc.strerror}") from None
+            listeners.append(lst)
+            if want and port != want:
+                self.log.warning("t=%8.2f %s: tcp %s:%d is in use; ground stations connect on %d instead",
+                                 0.0, b.id, host, want, port)
+        ports = [lst.port for lst in listeners]
+        self.log.info("t=%8.2f %s: ground stations: tcp %s (e.g. mavproxy.py --master tcp:%s:%d; "
+                      "QGroundControl: a TCP link to %s port %d)", 0.0, b.id,
+                      ", ".join(f"{host}:{p}" for p in ports), host, ports[0], host, ports[0])
+
+    def gcs_ports(self, boat_id: str) -> list[int]:
+        """The ground-station TCP ports of a boat (empty without ``gcs_tcp_base``)."""
+        return [lst.port for lst in self.gcs_listeners.get(boat_id, [])]
 
     def _link_up_fn(self, b: BoatSpec):
         if not b.link_cuts:
@@ -280,13 +336,13 @@ class World:
                                  "use a lower --speedup", self.clock.now_s(), growth_s, self.clock.speedup)
         now = self.clock.now_s()
         for bid, ap in self.autopilots.items():
-            out = ap.update(dt_s)
+            out = ap.step(dt_s)
             ep = self.endpoints.get(bid)
-            if ep is not None:
-                link_up = ep.link_up
-                if link_up is not None:
-                    link_up()          # logs link transitions even when nothing is sent
-                ep.send_all(out)
+            if ep is not None and ep.link_up is not None:
+                ep.link_up()           # logs link transitions even when nothing is sent
+            router = self.routers.get(bid)
+            if router is not None:
+                router.deliver(out)
         for i, p in enumerate(self.config.partitions):      # log partition transitions (fault injection)
             on = in_window(now, p.start_s, p.end_s, self._go_at_s)
             if on != self._partition_on.get(i, False):
@@ -336,6 +392,9 @@ class World:
         for ep in self.endpoints.values():
             if ep.transport is not None:
                 ep.transport.close()
+        for listeners in self.gcs_listeners.values():
+            for lst in listeners:
+                lst.close()
         self.hub.close()
         if self._started:
             self.write_results()

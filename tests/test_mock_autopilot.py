@@ -222,7 +222,9 @@ def test_guided_timeout_fires_after_3_s_and_only_then():
     assert r.ap.state.speed_m_s == 0.0 and r.ap.mode == "GUIDED"
 
 
-def test_px4_offboard_loss_falls_back_to_hold_with_statustext():
+def test_px4_offboard_loss_goes_to_posctl_critical_still_armed():
+    """DESIGN sec. 7 (real PX4 SITL): stream stops -> after COM_OF_LOSS_T "Failsafe activated", POSCTL
+    (0x00030000), system_status CRITICAL, still armed; the boat stops."""
     r = Rig("px4")
     r.run(0.1)
     assert r.cmd(400, 1) == ml.MAV_RESULT_ACCEPTED
@@ -233,12 +235,39 @@ def test_px4_offboard_loss_falls_back_to_hold_with_statustext():
     r.run(0.9)
     assert r.ap.mode == "OFFBOARD"
     r.run(0.2)
-    assert r.ap.mode == "HOLD"
-    assert any("offboard signal lost" in t for t in r.texts())
+    assert r.ap.mode == "POSCTL" and r.ap.armed
+    assert "Failsafe activated" in r.texts()
     hb = [m for m in r.run(1.0) if m.get_type() == "HEARTBEAT"][-1]
-    assert hb.custom_mode == px4_custom_mode(4, 3) and hb.autopilot == ml.MAV_AUTOPILOT_PX4
+    assert hb.custom_mode == 0x00030000 and hb.autopilot == ml.MAV_AUTOPILOT_PX4
+    assert hb.system_status == ml.MAV_STATE_CRITICAL and hb.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
     r.run(3.0)
     assert abs(r.ap.state.speed_m_s) < 1e-6
+    # a mode chosen by a client ends the failsafe
+    assert r.cmd(176, 1, 4, 3) == ml.MAV_RESULT_ACCEPTED
+    hb = [m for m in r.run(1.0) if m.get_type() == "HEARTBEAT"][-1]
+    assert hb.system_status == ml.MAV_STATE_ACTIVE
+
+
+def test_px4_after_a_disarm_in_offboard_arming_is_refused_until_hold():
+    """DESIGN sec. 7: after a disarm the mode reads OFFBOARD; arming is refused ("Resolve system health
+    failures first") until HOLD is set; disarmed, the loss of the stream is no failsafe."""
+    r = Rig("px4")
+    r.run(0.1)
+    assert r.cmd(400, 1) == ml.MAV_RESULT_ACCEPTED
+    r.velocity(1.0, 0.0)
+    assert r.cmd(176, 1, 6, 0) == ml.MAV_RESULT_ACCEPTED
+    r.run(1.0, every=lambda: r.velocity(1.0, 0.0))
+    assert r.cmd(400, 0) == ml.MAV_RESULT_ACCEPTED
+    r.run(3.0)
+    assert r.ap.mode == "OFFBOARD" and not r.ap.armed and "Failsafe activated" not in r.texts()
+    assert r.cmd(400, 1) == ml.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "Arming denied: Resolve system health failures first" in r.ap.statustexts     # 51 chars: 2 chunks
+    st = [m for m in r.run(1.0) if m.get_type() == "SYS_STATUS"][-1]
+    assert not st.onboard_control_sensors_health & ml.MAV_SYS_STATUS_PREARM_CHECK
+    assert r.cmd(176, 1, 4, 3) == ml.MAV_RESULT_ACCEPTED
+    st = [m for m in r.run(1.0) if m.get_type() == "SYS_STATUS"][-1]
+    assert st.onboard_control_sensors_health & ml.MAV_SYS_STATUS_PREARM_CHECK
+    assert r.cmd(400, 1) == ml.MAV_RESULT_ACCEPTED
 
 
 def test_px4_setpoints_outside_offboard_are_not_obeyed():
@@ -309,7 +338,7 @@ def test_params_read_and_set_change_the_speed_cap():
     r.run(4.0, every=lambda: r.velocity(5.0, 0.0))
     assert r.ap.state.speed_m_s == pytest.approx(2.0)
     out = r.send(ml.MAVLink_mission_request_list_message(1, 1, 0))
-    assert [m.count for m in out if m.get_type() == "MISSION_COUNT"] == [0]
+    assert [m.count for m in out if m.get_type() == "MISSION_COUNT"] == [1]     # ArduPilot: item 0 is home
 
 
 def test_telemetry_fields_never_overflow():

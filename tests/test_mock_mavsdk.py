@@ -162,7 +162,7 @@ def test_mavsdk_against_ardupilot_reverses_on_a_southward_velocity(ardupilot):
     assert _true(bw)["mode"] == "HOLD"
 
 
-def test_mavsdk_offboard_moves_the_boat_then_stop_holds_then_loss_holds(px4):
+def test_mavsdk_offboard_moves_the_boat_then_stop_holds_then_loss_goes_to_posctl(px4):
     bw, c = px4
     assert c.expect("autopilot")["sysid"] == 1
     pos = c.expect("position")
@@ -187,10 +187,12 @@ def test_mavsdk_offboard_moves_the_boat_then_stop_holds_then_loss_holds(px4):
     _wait(lambda: _true(bw)["mode"] == "OFFBOARD", 10, "OFFBOARD again")
     c.kill()
     t_kill = _true(bw)["t"]
-    s3 = _wait(lambda: (lambda s: s if s["mode"] == "HOLD" else None)(_true(bw)), 20, "Hold after the client died")
-    # the exact 1 s loss timeout is checked sans-IO (test_mock_autopilot); here: Hold comes, and soon
-    assert s3["t"] - t_kill < 3.0, f"Hold {s3['t'] - t_kill:.2f} s after the kill (loss timeout 1 s)"
-    assert any("offboard signal lost" in t for t in s3["texts"])
+    s3 = _wait(lambda: (lambda s: s if s["mode"] == "POSCTL" else None)(_true(bw)), 20,
+               "POSCTL after the client died")
+    # the exact 1 s loss timeout is checked sans-IO (test_mock_autopilot); here: the failsafe comes, and
+    # soon, to POSCTL still armed (as the real PX4 SITL does, DESIGN sec. 7)
+    assert s3["t"] - t_kill < 3.0, f"POSCTL {s3['t'] - t_kill:.2f} s after the kill (loss timeout 1 s)"
+    assert s3["armed"] and "Failsafe activated" in s3["texts"]
 
 
 def test_mavsdk_offboard_refused_without_setpoint_stream(px4):
