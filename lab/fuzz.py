@@ -1,5 +1,8 @@
 """Hostile MAVLink input: frame generators and drivers for the daemon's and the mock's input paths.
 
+One module because the frame catalogue and both drivers are one measurement: the drivers
+count what each category of the catalogue did to their consumer.
+
 A field team trusts the daemon only if it has seen it survive bad input
 (issue 9, "Hostile input"). This module makes the bad input and measures what
 the two MAVLink consumers of the project do with it:
@@ -583,183 +586,236 @@ class _Sink(asyncio.DatagramProtocol):
         self.received += 1
 
 
-async def _daemon_fuzz(frames: int, seed: int, *, team_path, clock_scale: float, rate_hz: float,
-                       baseline_s: float, after_s: float, team_share: float, hang_s: float,
-                       engage_timeout_s: float, quiet: bool, categories, script) -> dict:
+class _Rig:
+    """The daemon under fuzz and what it talks to: the mock autopilot (recording every setpoint's
+    arrival on the daemon's clock and any non-finite one), a sink as the team radio, the daemon's
+    loop and the mock's physics as tasks, and the log handler that counts contained exceptions."""
+
+    def __init__(self):
+        self.setpoint_t: list[float] = []       # daemon clock at each setpoint's arrival at the mock
+        self.nonfinite: list[str] = []
+        self.transports: list = []
+        self.tasks: list = []
+        self.exc_counter = _ExcCounter()
+        self.dlog = logging.getLogger("mav_bridge.daemon")
+        self.saved_log = (self.dlog.level, self.dlog.propagate)
+
+
+async def _start_rig(team_path, scale: float, quiet: bool) -> _Rig:
+    """Step 0: the mock autopilot at the team's first static-barrier point, armed by nobody yet, and
+    the team's first boat's daemon (ArduPilot, engage auto, no signing) against it on loopback."""
     from sitl_mock.autopilot import Autopilot, AutopilotConfig, AutopilotEndpoint
     from sitl_mock.clock import SimClock
     from sitl_mock.dynamics import BoatState
 
     from mav_bridge.config import load_team
-    from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
+    from mav_bridge.daemon.app import Clock, Daemon, decision_config, make_link, settings_from_team
 
-    if script is not None:
-        script = list(script)
-        frames = len(script)
-    team = load_team(team_path)
-    boat = team.boats[0]
+    rig = _Rig()
+    rig.team = team = load_team(team_path)
+    rig.boat = boat = team.boats[0]
+    rig.clock = Clock(scale)
     lon, lat = (float(v) for v in team.site.static_barrier_lonlat(team.n)[0])
-    scale = float(clock_scale)
-    clock = SimClock(scale, max_step_s=0.25)
-    ap = Autopilot(AutopilotConfig(sysid=boat.sysid, flavour="ardupilot", gps_lock_s=0.0),
-                   BoatState.at(lat, lon, 0.0), clock)
-    setpoint_t: list[float] = []        # daemon clock (monotonic * scale) at each setpoint's arrival
-    nonfinite: list[str] = []
+    sim = SimClock(scale, max_step_s=0.25)
+    rig.ap = ap = Autopilot(AutopilotConfig(sysid=boat.sysid, flavour="ardupilot", gps_lock_s=0.0),
+                            BoatState.at(lat, lon, 0.0), sim)
     watcher = mavlink2.MAVLink(None, 250, 1)
     watcher.robust_parsing = True
 
     class _Recording(AutopilotEndpoint):
         def datagram_received(self, data, addr):
             if len(data) >= 10 and data[0] == _V2 and (data[7] | data[8] << 8 | data[9] << 16) in _SETPOINT_IDS:
-                setpoint_t.append(time.monotonic() * scale)
+                rig.setpoint_t.append(rig.clock.now())
                 for m in watcher.parse_buffer(data) or []:
                     if m.get_type().startswith("SET_POSITION_TARGET"):
-                        vals = (m.vx, m.vy, m.vz)
-                        if not all(math.isfinite(v) for v in vals):
-                            nonfinite.append(str(m))
+                        if not all(math.isfinite(v) for v in (m.vx, m.vy, m.vz)):
+                            rig.nonfinite.append(str(m))
             super().datagram_received(data, addr)
 
     loop = asyncio.get_running_loop()
     ep = _Recording(ap)
     ap_transport, _ = await loop.create_datagram_endpoint(lambda: ep, local_addr=("127.0.0.1", 0))
-    sink = _Sink()
-    sink_transport, _ = await loop.create_datagram_endpoint(lambda: sink, local_addr=("127.0.0.1", 0))
-    ap_port = ap_transport.get_extra_info("sockname")[1]
+    sink_transport, _ = await loop.create_datagram_endpoint(_Sink, local_addr=("127.0.0.1", 0))
+    rig.transports = [ap_transport, sink_transport]
+    rig.ap_port = ap_transport.get_extra_info("sockname")[1]
     team_port = sink_transport.get_extra_info("sockname")[1]
-    settings = dataclasses.replace(settings_from_team(team, boat), autopilot=f"udpout:127.0.0.1:{ap_port}",
+    settings = dataclasses.replace(settings_from_team(team, boat), autopilot=f"udpout:127.0.0.1:{rig.ap_port}",
                                    team_link=f"udpout:127.0.0.1:{team_port}", engage_auto=True,
                                    flavour="ardupilot", signing_key=None)
-    dcfg = decision_config(team, dataclasses.replace(boat, flavour="ardupilot"))
-    nominal_s = dcfg.period_s
-    daemon = Daemon(settings, dcfg, clock_scale=scale)
-    exc_counter = _ExcCounter()
-    dlog = logging.getLogger("mav_bridge.daemon")
-    dlog.addHandler(exc_counter)
-    saved = (dlog.level, dlog.propagate)
-    if dlog.getEffectiveLevel() > logging.ERROR:
-        dlog.setLevel(logging.ERROR)        # the counter must see the tracebacks the daemon logs
+    rig.dcfg = decision_config(team, dataclasses.replace(boat, flavour="ardupilot"))
+    rig.daemon = Daemon(settings, rig.dcfg, clock=rig.clock, make_link=make_link)
+    rig.dlog.addHandler(rig.exc_counter)
+    if rig.dlog.getEffectiveLevel() > logging.ERROR:
+        rig.dlog.setLevel(logging.ERROR)        # the counter must see the tracebacks the daemon logs
     if quiet:
-        dlog.propagate = False
+        rig.dlog.propagate = False
 
     async def physics():
         while True:
-            dt = clock.tick()
+            dt = sim.tick()
             if dt > 0:
                 ep.send_all(ap.update(dt))
             await asyncio.sleep(0.01)
 
-    result: dict = {}
-    tasks = [asyncio.ensure_future(physics()), asyncio.ensure_future(daemon.run(install_signals=False))]
+    rig.tasks = [asyncio.ensure_future(physics()), asyncio.ensure_future(rig.daemon.run(install_signals=False))]
+    return rig
+
+
+async def _wait_engaged(rig: _Rig, timeout_s: float) -> None:
+    """Step 1: the daemon arms the mock and switches it to GUIDED by itself, and streams."""
+    t_wall = time.perf_counter()
+    ap = rig.ap
+    while not (ap.armed and ap.mode == "GUIDED" and len(rig.setpoint_t) >= 10):
+        if time.perf_counter() - t_wall > timeout_s:
+            raise RuntimeError(f"the daemon did not engage the mock autopilot within {timeout_s} s "
+                               f"(mode {ap.mode}, armed {ap.armed}, {len(rig.setpoint_t)} setpoints)")
+        await asyncio.sleep(0.02)
+
+
+async def _window(rig: _Rig, seconds: float) -> tuple[float, float]:
+    """Steps 2 and 4: let ``seconds`` of daemon time pass; (start, end) on the daemon's clock."""
+    t_start = rig.clock.now()
+    await asyncio.sleep(seconds / rig.clock.scale)
+    return t_start, rig.clock.now()
+
+
+def _frame_source(rig: _Rig, frames: int, seed: int, team_share: float, categories, script):
+    """Step 3's input: a function that returns the next (link name, category, datagram), and the
+    per-category counters. Generated frames go to the autopilot link (as the autopilot, to our
+    system id) or, with probability ``team_share``, the team link (as team-mates or the AIS
+    gateway); a script is fed as it is."""
+    team, boat = rig.team, rig.boat
+    if script is not None:
+        scripted = iter(list(script))
+
+        def next_scripted():
+            name, data = next(scripted)
+            return name, "script", data
+        return next_scripted, {"script": Counter()}
+    factory_ap = FrameFactory(seed, trusted=((boat.sysid, 1),), targets=(boat.sysid,),
+                              exclude=(("HEARTBEAT", (boat.sysid, 1)),), categories=categories)
+    mates = [(int(b.sysid), 191) for b in team.boats if b is not boat] + [(250, 1)]
+    factory_team = FrameFactory(seed + 1, trusted=tuple(mates), targets=(boat.sysid,), categories=categories)
+    gen_ap, gen_team = factory_ap.frames(frames), factory_team.frames(frames)
+    pick = random.Random(seed + 2)
+
+    def next_generated():
+        name = "team" if pick.random() < team_share else "autopilot"
+        cat, data = next(gen_team if name == "team" else gen_ap)
+        return name, cat, data
+    return next_generated, {c: Counter() for c in CATEGORIES}
+
+
+async def _feed(rig: _Rig, next_frame, per_cat: dict, frames: int, rate_hz: float, dog: _Watchdog) -> dict:
+    """Step 3: ``frames`` datagrams, paced at ``rate_hz`` wall frames per second in batches every 5 ms,
+    straight into the ``datagram_received`` of the protocol objects the daemon's own UDP transports
+    deliver to (the exact input path). Counts per category what decoded, and times each frame;
+    an exception escaping the input path is a crash."""
+    links = {"autopilot": rig.daemon.ap, "team": rig.daemon.team}
+    protocols = {n: link._transport.get_protocol() for n, link in links.items()}
+    peer = ("127.0.0.1", rig.ap_port)
+    errs0 = {n: link.parse_errors for n, link in links.items()}
+    fed = {"autopilot": 0, "team": 0}
+    escaped: Counter = Counter()
+    durations: list[float] = []
+    batch_s = 0.005
+    t_fuzz_wall = time.perf_counter()
+    sent = 0
+    dog.arm()
+    while sent < frames:
+        due = min(frames, int((time.perf_counter() - t_fuzz_wall) * rate_hz) + 1)
+        while sent < due:
+            name, cat, data = next_frame()
+            link = links[name]
+            n0 = link.messages_in
+            t_a = time.perf_counter()
+            try:
+                protocols[name].datagram_received(data, peer)
+            except Exception as exc:        # noqa: BLE001 - the input path must never raise
+                escaped[_crash_key(exc, f"{name} link datagram_received")] += 1
+            durations.append(time.perf_counter() - t_a)
+            got = link.messages_in - n0
+            per_cat[cat]["frames"] += 1
+            per_cat[cat]["decoded_messages"] += got
+            if not got:
+                per_cat[cat]["rejected"] += 1
+            fed[name] += 1
+            sent += 1
+        dog.arm()
+        await asyncio.sleep(batch_s)
+    dog.disarm()
+    return {"fed": fed, "escaped": escaped, "durations": durations, "fuzz_wall_s": time.perf_counter() - t_fuzz_wall,
+            "parse_errors": {n: link.parse_errors - errs0[n] for n, link in links.items()}}
+
+
+def _fuzz_report(rig: _Rig, fed: dict, per_cat: dict, times: tuple, statustexts_before: int, *, frames: int,
+                 seed: int, rate_hz: float) -> dict:
+    """Step 5: what the fuzz did to the daemon and the stream (see :func:`fuzz_daemon`)."""
+    t0, t1, t2, t3 = times
+    ap, daemon, nominal_s = rig.ap, rig.daemon, rig.dcfg.timing.period_s
+    engaged_after = daemon.engagement.state == "engaged" and ap.mode == "GUIDED" and ap.armed
+    failsafe_texts = [t for t in ap.statustexts[statustexts_before:] if "not received" in t]
+    return {
+        "frames": frames, "seed": seed, "clock_scale": rig.clock.scale, "rate_hz": rate_hz,
+        "fuzz_wall_s": fed["fuzz_wall_s"], "fuzz_sim_s": t2 - t1,
+        "fed": fed["fed"],
+        "rejected": sum(c["rejected"] for c in per_cat.values()),
+        "parse_errors": fed["parse_errors"],
+        "crashes": sum(fed["escaped"].values()), "crash_kinds": dict(fed["escaped"]),
+        "contained_exceptions": rig.exc_counter.count, "contained_kinds": dict(rig.exc_counter.samples),
+        "per_category": {c: dict(v) for c, v in per_cat.items()},
+        **_time_stats(fed["durations"]),
+        "setpoint_period": {
+            "baseline": period_stats([t for t in rig.setpoint_t if t0 <= t < t1], nominal_s),
+            "during_fuzz": period_stats([t for t in rig.setpoint_t if t1 <= t < t2], nominal_s),
+            "after": period_stats([t for t in rig.setpoint_t if t2 <= t < t3], nominal_s),
+        },
+        "nonfinite_setpoints": len(rig.nonfinite), "nonfinite_examples": rig.nonfinite[:3],
+        "autopilot_guided_timeouts": len(failsafe_texts),
+        "engaged_after": engaged_after,
+        "daemon_stats": daemon.stats.summary(),
+        "autopilot_counters": dict(ap.counters),
+    }
+
+
+async def _close_rig(rig: _Rig) -> None:
+    """Step 6: stop the daemon (bounded), cancel the tasks, restore the daemon's logger, close the sockets."""
+    rig.daemon.stop()
+    with contextlib.suppress(Exception):
+        await asyncio.wait_for(asyncio.shield(rig.tasks[1]), 10)
+    for t in rig.tasks:
+        t.cancel()
+    for t in rig.tasks:
+        with contextlib.suppress(BaseException):
+            await t
+    rig.dlog.removeHandler(rig.exc_counter)
+    rig.dlog.setLevel(rig.saved_log[0])
+    rig.dlog.propagate = rig.saved_log[1]
+    for tr in rig.transports:
+        tr.close()
+
+
+async def _daemon_fuzz(frames: int, seed: int, *, team_path, clock_scale: float, rate_hz: float,
+                       baseline_s: float, after_s: float, team_share: float, hang_s: float,
+                       engage_timeout_s: float, quiet: bool, categories, script) -> dict:
+    """:func:`fuzz_daemon` as its steps: start, engage, baseline, fuzz, after, report, close."""
+    if script is not None:
+        script = list(script)
+        frames = len(script)
+    rig = await _start_rig(team_path, float(clock_scale), quiet)
     dog = _Watchdog(hang_s)
     try:
-        # 1. engage (the daemon arms the mock and switches it to GUIDED by itself)
-        t_wall = time.perf_counter()
-        while not (ap.armed and ap.mode == "GUIDED" and len(setpoint_t) >= 10):
-            if time.perf_counter() - t_wall > engage_timeout_s:
-                raise RuntimeError(f"the daemon did not engage the mock autopilot within {engage_timeout_s} s "
-                                   f"(mode {ap.mode}, armed {ap.armed}, {len(setpoint_t)} setpoints)")
-            await asyncio.sleep(0.02)
-        # 2. baseline
-        t0 = time.monotonic() * scale
-        await asyncio.sleep(baseline_s / scale)
-        t1 = time.monotonic() * scale
-        statustexts_before = len(ap.statustexts)
-        # 3. the fuzz, paced at rate_hz wall frames per second, in batches every 5 ms
-        factory_ap = FrameFactory(seed, trusted=((boat.sysid, 1),), targets=(boat.sysid,),
-                                  exclude=(("HEARTBEAT", (boat.sysid, 1)),), categories=categories)
-        mates = [(int(b.sysid), 191) for b in team.boats if b is not boat] + [(250, 1)]
-        factory_team = FrameFactory(seed + 1, trusted=tuple(mates), targets=(boat.sysid,),
-                                    categories=categories)
-        gen_ap, gen_team = factory_ap.frames(frames), factory_team.frames(frames)
-        pick = random.Random(seed + 2)
-        per_cat = {c: Counter() for c in CATEGORIES}
-        scripted = None
-        if script is not None:
-            scripted = iter(list(script))
-            per_cat = {"script": Counter()}
-        escaped: Counter = Counter()
-        durations: list[float] = []
-        links = {"autopilot": daemon.ap, "team": daemon.team}
-        # the protocol objects the daemon's own UDP transports deliver datagrams to: the exact input path
-        protocols = {n: link._transport.get_protocol() for n, link in links.items()}
-        peer = ("127.0.0.1", ap_port)
-        errs0 = {n: link.parse_errors for n, link in links.items()}
-        fed = {"autopilot": 0, "team": 0}
-        batch_s = 0.005
-        t_fuzz_wall = time.perf_counter()
-        sent = 0
-        dog.arm()
-        while sent < frames:
-            due = min(frames, int((time.perf_counter() - t_fuzz_wall) * rate_hz) + 1)
-            while sent < due:
-                if scripted is not None:
-                    (name, data), cat = next(scripted), "script"
-                else:
-                    name = "team" if pick.random() < team_share else "autopilot"
-                    cat, data = next(gen_team if name == "team" else gen_ap)
-                link = links[name]
-                proto = protocols[name]
-                n0 = link.messages_in
-                t_a = time.perf_counter()
-                try:
-                    proto.datagram_received(data, peer)
-                except Exception as exc:        # noqa: BLE001 - the input path must never raise
-                    escaped[_crash_key(exc, f"{name} link datagram_received")] += 1
-                durations.append(time.perf_counter() - t_a)
-                got = link.messages_in - n0
-                per_cat[cat]["frames"] += 1
-                per_cat[cat]["decoded_messages"] += got
-                if not got:
-                    per_cat[cat]["rejected"] += 1
-                fed[name] += 1
-                sent += 1
-            dog.arm()
-            await asyncio.sleep(batch_s)
-        dog.disarm()
-        t2 = time.monotonic() * scale
-        fuzz_wall_s = time.perf_counter() - t_fuzz_wall
-        # 4. after the fuzz
-        await asyncio.sleep(after_s / scale)
-        t3 = time.monotonic() * scale
-        engaged_after = daemon.engagement.state == "engaged" and ap.mode == "GUIDED" and ap.armed
-        failsafe_texts = [t for t in ap.statustexts[statustexts_before:] if "not received" in t]
-        result = {
-            "frames": frames, "seed": seed, "clock_scale": scale, "rate_hz": rate_hz,
-            "fuzz_wall_s": fuzz_wall_s, "fuzz_sim_s": t2 - t1,
-            "fed": fed,
-            "rejected": sum(c["rejected"] for c in per_cat.values()),
-            "parse_errors": {n: link.parse_errors - errs0[n] for n, link in links.items()},
-            "crashes": sum(escaped.values()), "crash_kinds": dict(escaped),
-            "contained_exceptions": exc_counter.count, "contained_kinds": dict(exc_counter.samples),
-            "per_category": {c: dict(v) for c, v in per_cat.items()},
-            **_time_stats(durations),
-            "setpoint_period": {
-                "baseline": period_stats([t for t in setpoint_t if t0 <= t < t1], nominal_s),
-                "during_fuzz": period_stats([t for t in setpoint_t if t1 <= t < t2], nominal_s),
-                "after": period_stats([t for t in setpoint_t if t2 <= t < t3], nominal_s),
-            },
-            "nonfinite_setpoints": len(nonfinite), "nonfinite_examples": nonfinite[:3],
-            "autopilot_guided_timeouts": len(failsafe_texts),
-            "engaged_after": engaged_after,
-            "daemon_stats": daemon.stats.summary(),
-            "autopilot_counters": dict(ap.counters),
-        }
+        await _wait_engaged(rig, engage_timeout_s)
+        t0, t1 = await _window(rig, baseline_s)
+        statustexts_before = len(rig.ap.statustexts)
+        next_frame, per_cat = _frame_source(rig, frames, seed, team_share, categories, script)
+        fed = await _feed(rig, next_frame, per_cat, frames, rate_hz, dog)
+        t2, t3 = await _window(rig, after_s)
+        return _fuzz_report(rig, fed, per_cat, (t0, t1, t2, t3), statustexts_before, frames=frames, seed=seed,
+                            rate_hz=rate_hz)
     finally:
         dog.disarm()
-        daemon.stop()
-        with contextlib.suppress(Exception):
-            await asyncio.wait_for(asyncio.shield(tasks[1]), 10)
-        for t in tasks:
-            t.cancel()
-        for t in tasks:
-            with contextlib.suppress(BaseException):
-                await t
-        dlog.removeHandler(exc_counter)
-        dlog.setLevel(saved[0])
-        dlog.propagate = saved[1]
-        ap_transport.close()
-        sink_transport.close()
-    return result
+        await _close_rig(rig)
 
 
 def fuzz_daemon(frames: int, seed: int, *, team_path=None, clock_scale: float = 5.0, rate_hz: float = 2000.0,

@@ -103,7 +103,7 @@ def _offset_m(lonlat_a, lonlat_b) -> float:
 async def _team_check(site_dir: Path, scale: float, n_each: int, seed: int, engage_timeout_s: float) -> dict:
     from sitl_mock.world import BoatSpec, World, WorldConfig
 
-    from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
+    from mav_bridge.daemon.app import Clock, Daemon, decision_config, make_link, settings_from_team
 
     team = load_team(site_dir)
     b1, b2 = team.boats[0], team.boats[1]
@@ -130,7 +130,7 @@ async def _team_check(site_dir: Path, scale: float, n_each: int, seed: int, enga
                                     autopilot=f"udpout:127.0.0.1:{world.autopilot_port(b.id)}",
                                     team_link=f"udpout:127.0.0.1:{world.team_port(b.id)}",
                                     engage_auto=True, signing_key=TEAM_KEY)
-            daemons[b.id] = Daemon(s, decision_config(team, b), clock_scale=scale)
+            daemons[b.id] = Daemon(s, decision_config(team, b), clock=Clock(scale), make_link=make_link)
             tasks[b.id] = asyncio.ensure_future(daemons[b.id].run(install_signals=False))
         d1, ap1 = daemons["b1"], world.autopilots["b1"]
 

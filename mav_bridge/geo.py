@@ -14,21 +14,37 @@ central meridian at high latitude) and by the projection's scale factor; for a
 non-conformal projection (the azimuthal equidistant one) also by a small
 shear. ``grid_to_true`` therefore applies the exact local Jacobian of the
 projection, measured with the WGS 84 geodesic: no small-angle shortcut.
+
+The daemon converts a few velocities every setpoint period and the exact
+Jacobian costs two geodesic steps and three projections each time, so the frame
+also offers the same transform on a Jacobian cached per cell of
+``JACOBIAN_CELL_DEG`` (``true_to_grid_cell``, ``grid_to_true_cell``), with the
+error bound ``CELL_REL_ERROR`` stated and tested against the exact one.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from pyproj import CRS, Geod, Proj, Transformer
 from pyproj.exceptions import CRSError
 
-__all__ = ["LocalFrame", "GEOD"]
+__all__ = ["LocalFrame", "GEOD", "JACOBIAN_CELL_DEG", "CELL_REL_ERROR"]
 
 #: the WGS 84 ellipsoid: RFC 7946 coordinates and every geodesic distance we report
 GEOD = Geod(ellps="WGS84")
 
 # A step of 1 m along true north/east: the projection is linear to ~1e-7 over it.
 _STEP_M = 1.0
+
+#: the cached transform takes the Jacobian at the centre of the cell of this many degrees of
+#: longitude by as many of latitude that holds the point (about 110 m x 90 m at 34 deg S)
+JACOBIAN_CELL_DEG = 1e-3
+#: the cached transform's error, relative to the exact result (derivation in LocalFrame.true_to_grid_cell)
+CELL_REL_ERROR = 1e-5
+#: cells remembered per frame before the cache starts again (a boat stays within a few)
+_CELL_CACHE_SIZE = 4096
 
 
 class LocalFrame:
@@ -78,6 +94,7 @@ class LocalFrame:
         self._fwd = Transformer.from_crs("EPSG:4326", crs_obj, always_xy=True)
         self._inv = Transformer.from_crs(crs_obj, "EPSG:4326", always_xy=True)
         self._proj = Proj(crs_obj)
+        self._cells: dict[tuple[int, int], np.ndarray] = {}     # (lon cell, lat cell) -> jacobian
 
     @classmethod
     def centred(cls, lon0_deg: float, lat0_deg: float) -> "LocalFrame":
@@ -165,6 +182,61 @@ class LocalFrame:
         vt = np.stack(np.broadcast_arrays(np.asarray(ve_true, float), np.asarray(vn_true, float)), axis=-1)
         vg = np.einsum("...ij,...j->...i", j, vt)
         return vg[..., 0], vg[..., 1]
+
+    def cell_jacobian(self, lon_deg: float, lat_deg: float) -> np.ndarray | None:
+        """The exact :meth:`jacobian` (2, 2) at the centre of the ``JACOBIAN_CELL_DEG`` cell holding
+        (lon, lat); None when the point is not finite. Remembered per cell: the result depends on the
+        point only, not on what was asked before."""
+        if not (math.isfinite(lon_deg) and math.isfinite(lat_deg)):
+            return None
+        key = (round(lon_deg / JACOBIAN_CELL_DEG), round(lat_deg / JACOBIAN_CELL_DEG))
+        j = self._cells.get(key)
+        if j is None:
+            j = np.asarray(self.jacobian(key[0] * JACOBIAN_CELL_DEG, key[1] * JACOBIAN_CELL_DEG),
+                           dtype=float).reshape(2, 2)
+            if len(self._cells) > _CELL_CACHE_SIZE:
+                self._cells.clear()
+            self._cells[key] = j
+        return j
+
+    def true_to_grid_cell(self, lon_deg: float, lat_deg: float, vn_true: float, ve_true: float):
+        """:meth:`true_to_grid` of one vector on the Jacobian of its cell (:meth:`cell_jacobian`):
+        (ve_grid, vn_grid) as floats. A non-finite point takes the exact transform.
+
+        Error bound: |result - exact| <= ``CELL_REL_ERROR`` * |exact|. The point is at most half a
+        cell, h = 0.0005 deg = 8.7e-6 rad, from its cell's centre in longitude and in latitude. For
+        a conformal projection J = k R(-gamma) (scale k, meridian convergence gamma), and across h
+        gamma turns by at most |d gamma / d lon| h + |d gamma / d lat| h: in a transverse Mercator
+        (UTM) zone d gamma / d lon is about sin(lat) <= 1 and d gamma / d lat about
+        (lon - lon0) cos(lat), below 0.06 within a zone, while k changes by less than 1e-6 per cell;
+        the default azimuthal equidistant frame behaves alike within a site (its shear and scale
+        change by less than 1e-7 across a cell). So |J(cell) - J(point)| <= 1e-5 |J| (measured:
+        8.7e-6 at 70-80 deg N, 4.9e-6 at 34 deg S), a 0.1 mm/s error at 10 m/s.
+
+        >>> f = LocalFrame.centred(151.30, -33.83)
+        >>> [round(float(v), 9) for v in f.true_to_grid_cell(151.30, -33.83, 1.0, 0.0)]
+        [0.0, 1.0]
+        """
+        j = self.cell_jacobian(float(lon_deg), float(lat_deg))
+        if j is None:
+            ve_g, vn_g = self.true_to_grid(lon_deg, lat_deg, vn_true, ve_true)
+            return float(np.asarray(ve_g)), float(np.asarray(vn_g))
+        ve, vn = float(ve_true), float(vn_true)
+        return float(j[0, 0] * ve + j[0, 1] * vn), float(j[1, 0] * ve + j[1, 1] * vn)
+
+    def grid_to_true_cell(self, lon_deg: float, lat_deg: float, ve_grid: float, vn_grid: float):
+        """:meth:`grid_to_true` of one vector on the Jacobian of its cell: (vn_true, ve_true) as
+        floats, the inverse of :meth:`true_to_grid_cell`; the same error bound, ``CELL_REL_ERROR``
+        relative to the exact result."""
+        j = self.cell_jacobian(float(lon_deg), float(lat_deg))
+        if j is None:
+            vn, ve = self.grid_to_true(lon_deg, lat_deg, ve_grid, vn_grid)
+            return float(np.asarray(vn)), float(np.asarray(ve))
+        det = j[0, 0] * j[1, 1] - j[0, 1] * j[1, 0]
+        xe, xn = float(ve_grid), float(vn_grid)
+        ve = (j[1, 1] * xe - j[0, 1] * xn) / det
+        vn = (j[0, 0] * xn - j[1, 0] * xe) / det
+        return float(vn), float(ve)
 
     def meridian_convergence_deg(self, lon_deg, lat_deg):
         """Angle from true north to grid north, clockwise positive, degrees (pyproj's factors)."""

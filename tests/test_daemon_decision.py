@@ -16,9 +16,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from guidance import Region
-from mav_bridge.daemon.decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track,
-                                        decide, law_functions, make_setpoint, rank_boats, track_fresh_s,
-                                        track_target)
+from mav_bridge.daemon.decision import (Command, DecisionConfig, DecisionState, Fix, Inputs, Track, decide,
+                                        law_functions, make_setpoint, rank_boats, track_fresh_s, track_target)
+from mav_bridge.daemon.model import HullConfig, LawConfig, MarginsConfig, TimingConfig
 from mav_bridge.geo import GEOD, LocalFrame
 
 V_R = 10.0
@@ -46,7 +46,10 @@ def polar():
     return frame, region, end
 
 
-def _cfg(frame, region, *, u=0.0, sysid=1, law=None, **kw):
+def _cfg(frame, region, *, u=0.0, sysid=1, law=None, law_params=None, **groups):
+    """A DecisionConfig on (frame, region): ``law`` a LawFunctions, a (speeds, patrol, margin) tuple, or
+    None (every boat asked for ``u``, patrol at the static barrier); ``law_params`` the rest of its
+    LawConfig; ``groups`` the other groups (hull=, margins=, timing=, gate=)."""
     if law is None:
         law = dict(speeds_fn=lambda c, x: np.full(len(c), u),
                    patrol_fn=lambda n: (2 * np.arange(1, n + 1) - 1) * region.boundary.length_m / (2 * n))
@@ -54,7 +57,8 @@ def _cfg(frame, region, *, u=0.0, sysid=1, law=None, **kw):
         law = dict(speeds_fn=law[0], patrol_fn=law[1], margin_fn=law[2])
     else:
         law = law._asdict()
-    return DecisionConfig(region=region, frame=frame, own_sysid=sysid, v_r_m_s=V_R, v_i_m_s=V_I, **law, **kw)
+    return DecisionConfig(region=region, frame=frame, own_sysid=sysid, v_r_m_s=V_R, v_i_m_s=V_I,
+                          law=LawConfig(**law, **(law_params or {})), **groups)
 
 
 def _fix(frame, xy, t, vn=0.0, ve=0.0):
@@ -100,7 +104,7 @@ def _track(frame, region, s_m, off_m, t, mmsi=503000001):
 
 def test_cross_track_pulls_boat_back_onto_S(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, cross_track_gain_per_s=0.5, deadman_s=None)
+    cfg = _cfg(frame, region, law_params=dict(cross_track_gain_per_s=0.5), hull=HullConfig(deadman_s=None))
     p = _water_point(region, 400.0, 6.0)              # 6 m off S, no along-track demand
     kind, v, hold, u = make_setpoint(cfg, p, 400.0, 0.0)
     foot = region.boundary.point_at(400.0)
@@ -110,7 +114,7 @@ def test_cross_track_pulls_boat_back_onto_S(polar):
 
 def test_speed_capped_at_v_r(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, cross_track_gain_per_s=2.0, deadman_s=None)
+    cfg = _cfg(frame, region, law_params=dict(cross_track_gain_per_s=2.0), hull=HullConfig(deadman_s=None))
     p = _water_point(region, 500.0, 50.0)             # far off S and full along-track demand
     kind, v, _, _ = make_setpoint(cfg, p, 500.0, V_R)
     assert kind == "velocity"
@@ -123,9 +127,9 @@ def test_a_dead_daemons_last_setpoint_cannot_carry_the_boat_across_S(polar, off_
     guided timeout) and then brake along it: the landward travel of that run stays within the boat's
     distance from S, and the component along S is untouched."""
     frame, region, _ = polar
-    cfg = _cfg(frame, region, cross_track_gain_per_s=2.0, deadman_s=3.0, brake_accel_m_s2=1.0)
+    cfg = _cfg(frame, region, law_params=dict(cross_track_gain_per_s=2.0), hull=HullConfig(deadman_s=3.0, brake_accel_m_s2=1.0))
     p = _water_point(region, 400.0, off_m)
-    free = make_setpoint(_cfg(frame, region, cross_track_gain_per_s=2.0, deadman_s=None), p, 400.0, u)[1]
+    free = make_setpoint(_cfg(frame, region, law_params=dict(cross_track_gain_per_s=2.0), hull=HullConfig(deadman_s=None)), p, 400.0, u)[1]
     kind, v, _, _ = make_setpoint(cfg, p, 400.0, u)
     b = region.boundary
     t = b.tangent_at(400.0)
@@ -141,7 +145,7 @@ def test_a_dead_daemons_last_setpoint_cannot_carry_the_boat_across_S(polar, off_
 
 def test_never_past_the_ends_of_S(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, period_s=0.1)
+    cfg = _cfg(frame, region, timing=TimingConfig(period_s=0.1))
     L = region.boundary.length_m
     _, v, _, u = make_setpoint(cfg, region.boundary.point_at(L - 0.3), L - 0.3, V_R)
     assert u == pytest.approx(3.0)                    # 0.3 m left in one 0.1 s period
@@ -158,7 +162,7 @@ def test_command_never_leaves_R_within_a_period(s, off, u, gain):
     segment it would travel in one period stays in R; from a boat just outside R (GPS noise on
     the land side of S) the command brings it closer to S. Speed never exceeds v_r."""
     frame, region = _TENT
-    cfg = _cfg(frame, region, cross_track_gain_per_s=gain, period_s=0.5)
+    cfg = _cfg(frame, region, law_params=dict(cross_track_gain_per_s=gain), timing=TimingConfig(period_s=0.5))
     s = min(s, region.boundary.length_m)
     p = _water_point(region, s, off)
     kind, v, hold, _ = make_setpoint(cfg, p, s, u)
@@ -166,7 +170,7 @@ def test_command_never_leaves_R_within_a_period(s, off, u, gain):
     if kind == "position":
         assert region.contains(hold)
         return
-    q = p + v * cfg.period_s
+    q = p + v * cfg.timing.period_s
     if region.contains(p):
         assert region.segments_inside(p, q)[0]
     else:
@@ -178,7 +182,7 @@ def test_a_boat_just_outside_R_still_moves_along_S(polar):
     """Seen in the mock: a boat that stopped 0.4 m on the land side of S must not be frozen by the
     "never out of R" rule; it may run along S (getting no further from the water) and is pulled in."""
     frame, region, _ = polar
-    cfg = _cfg(frame, region, cross_track_gain_per_s=0.5)
+    cfg = _cfg(frame, region, law_params=dict(cross_track_gain_per_s=0.5))
     p = _water_point(region, 400.0, -0.4)
     assert not region.contains(p)
     kind, v, _, u = make_setpoint(cfg, p, 400.0, -V_R)
@@ -200,14 +204,14 @@ _TENT = _tent_site()
 
 def test_corner_of_tent_uses_the_chord():
     frame, region = _TENT
-    cfg = _cfg(frame, region, period_s=1.0, cross_track_gain_per_s=0.0)
+    cfg = _cfg(frame, region, timing=TimingConfig(period_s=1.0), law_params=dict(cross_track_gain_per_s=0.0))
     s = region.boundary.vertex_s_m[1] - 2.0           # 2 m before the corner, heading past it
     p = region.boundary.point_at(s) + np.array([0.0, 0.01])
     kind, v, _, _ = make_setpoint(cfg, p, s, V_R)
     t_in = region.boundary.tangent_at(s)
     assert kind == "velocity"
-    assert region.segments_inside(p, p + v * cfg.period_s)[0]
-    assert not region.segments_inside(p, p + V_R * t_in * cfg.period_s)[0]   # the plain tangent would leave R
+    assert region.segments_inside(p, p + v * cfg.timing.period_s)[0]
+    assert not region.segments_inside(p, p + V_R * t_in * cfg.timing.period_s)[0]   # the plain tangent would leave R
 
 
 def test_hold_still_is_a_position_target_on_ardupilot_and_zero_on_px4(polar):
@@ -220,7 +224,7 @@ def test_hold_still_is_a_position_target_on_ardupilot_and_zero_on_px4(polar):
     lon, lat = frame.to_lonlat(p[0], p[1])
     assert d.command.lat_deg == pytest.approx(float(lat), abs=1e-7)
     assert d.command.lon_deg == pytest.approx(float(lon), abs=1e-7)
-    px4 = _cfg(frame, region, u=0.0, hold_with_position=False)
+    px4 = _cfg(frame, region, u=0.0, hull=HullConfig(hold_with_position=False))
     d = decide(px4, Inputs(5.0, _fix(frame, p, 5.0), {}, {7: _track(frame, region, 500, 300, 5.0, 7)}))
     assert d.command.kind == "velocity"
     assert math.hypot(d.command.vn_m_s, d.command.ve_m_s) < 1e-6
@@ -240,7 +244,7 @@ def test_rank_boats_orders_by_arc_length_then_sysid():
 
 def test_lost_and_new_team_mates_change_the_rank(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, sysid=2, mate_timeout_s=3.0)
+    cfg = _cfg(frame, region, sysid=2, timing=TimingConfig(mate_timeout_s=3.0))
     b = region.boundary
     own = _fix(frame, b.point_at(500.0), 10.0)
     mates = {1: _fix(frame, b.point_at(100.0), 9.0), 3: _fix(frame, b.point_at(900.0), 9.5)}
@@ -278,7 +282,7 @@ def test_patrol_holds_the_barrier_point_of_its_rank(polar):
 
 def test_own_position_stale_sends_nothing_and_reports_failsafe(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, own_timeout_s=1.0)
+    cfg = _cfg(frame, region, timing=TimingConfig(own_timeout_s=1.0))
     own = _fix(frame, region.boundary.point_at(100.0), 0.0)
     d1 = decide(cfg, Inputs(0.9, own, {}, {}))
     assert d1.command.kind != "none"
@@ -296,7 +300,7 @@ def test_own_fix_that_arrived_late_is_as_old_as_its_measured_delay(polar):
     against own_timeout_s from the sample, not the arrival (an own fix 1.2 s old that just arrived
     is stale), and a smaller delay is not (the fix is used)."""
     frame, region, _ = polar
-    cfg = _cfg(frame, region, own_timeout_s=1.0)
+    cfg = _cfg(frame, region, timing=TimingConfig(own_timeout_s=1.0))
     own = dataclasses.replace(_fix(frame, region.boundary.point_at(100.0), 0.0), t_s=5.0, transit_s=1.2)
     d = decide(cfg, Inputs(5.0, own, {}, {}))
     assert d.command == Command("none")
@@ -308,7 +312,7 @@ def test_own_fix_that_arrived_late_is_as_old_as_its_measured_delay(polar):
 
 def test_stale_track_returns_to_patrol_with_an_event(polar):
     frame, region, _ = polar
-    cfg = _cfg(frame, region, u=V_R, track_timeout_s=5.0, track_predict_s=10.0)
+    cfg = _cfg(frame, region, u=V_R, timing=TimingConfig(track_timeout_s=5.0, track_predict_s=10.0))
     own = lambda t: _fix(frame, region.boundary.point_at(100.0), t)  # noqa: E731
     tr = {42: _track(frame, region, 600.0, 200.0, 0.0, 42)}
     d1 = decide(cfg, Inputs(4.9, own(4.9), {}, tr))
@@ -400,7 +404,7 @@ def test_a_track_s_transit_adds_to_its_prediction_but_not_to_its_staleness(polar
     got.clear()
     d = decide(cfg, Inputs(fresh_s + 0.01, _fix(frame, own, fresh_s + 0.01), {}, {1: tr}))
     assert "x" not in got and d.command.posture != "intercept"
-    off = _cfg(frame, region, law=(law, lambda n: np.zeros(n), None), predict_input_age=False)
+    off = _cfg(frame, region, law=(law, lambda n: np.zeros(n), None), timing=TimingConfig(predict_input_age=False))
     decide(off, Inputs(0.5, _fix(frame, own, 0.5), {}, {1: tr}))
     assert np.hypot(*(got["x"] - xy)) == pytest.approx(5.0, rel=1e-3)
 
@@ -427,7 +431,7 @@ def test_braking_profile_stops_a_slew_limited_hull_at_its_target(d, v0):
     toward the target at a speed it can still stop from, it never overshoots by more than the hold
     band plus 1 m (a plain |e|/tau law overshoots by about v^2/2a and has to turn round)."""
     frame, region = _TENT
-    cfg = _cfg(frame, region, brake_accel_m_s2=1.0, law_tau_s=0.5, hold_band_m=1.0)
+    cfg = _cfg(frame, region, hull=HullConfig(brake_accel_m_s2=1.0), law_params=dict(tau_s=0.5, hold_band_m=1.0))
     dt, a = 0.1, 1.0
     s, v = 500.0, math.copysign(min(v0, math.sqrt(2 * a * abs(d))), d)
     goal = 500.0 + d
@@ -438,7 +442,7 @@ def test_braking_profile_stops_a_slew_limited_hull_at_its_target(d, v0):
         v += float(np.clip(cmd - v, -a * dt, a * dt))
         s += v * dt
         worst = max(worst, (s - goal) * math.copysign(1.0, d))
-    assert worst <= cfg.hold_band_m + 1.0
+    assert worst <= cfg.law.hold_band_m + 1.0
     assert abs(s - goal) < 2.0
 
 
@@ -483,30 +487,183 @@ def test_a_track_or_mate_that_cannot_be_placed_is_ignored_not_fatal(polar):
     assert d.command.kind == "none"
 
 
-def test_cell_jacobian_matches_the_exact_one_and_depends_on_the_point_only():
-    """true_to_grid / grid_to_true use the frame's jacobian at the centre of a 0.001 deg cell: on the
-    shipped site's frame, within 1e-4 of the exact transform everywhere in the site, the same result
-    whatever was asked before (decide stays a function of its inputs), and the inverse of each other."""
-    from mav_bridge.config import load_team
-    from mav_bridge.daemon import decision as D
+# -- decide's steps, one by one ------------------------------------------------------------------
 
-    team = load_team(Path(__file__).resolve().parent.parent / "configs" / "sydney-heads" / "team.toml")
-    frame = team.site.frame
-    rng = np.random.default_rng(3)
-    minx, miny, maxx, maxy = team.site.region.polygon.bounds
-    for _ in range(200):
-        x, y = rng.uniform(minx, maxx), rng.uniform(miny, maxy)
-        lon, lat = (float(v) for v in frame.to_lonlat(x, y))
-        vn, ve = rng.uniform(-10, 10, 2)
-        eg, ng = (float(np.asarray(v)) for v in frame.true_to_grid(lon, lat, vn, ve))
-        got = D.true_to_grid(frame, lon, lat, vn, ve)
-        assert math.hypot(got[0] - eg, got[1] - ng) <= 1e-4 * math.hypot(vn, ve) + 1e-12
-        back = D.grid_to_true(frame, lon, lat, *got)
-        assert back == pytest.approx((vn, ve), abs=1e-9)
-    D._JACOBIANS.clear()
-    lon, lat = (round(float(v), 3) for v in frame.to_lonlat(0.4 * minx + 0.6 * maxx, 0.5 * (miny + maxy)))
-    lon, lat = lon - 0.0002, lat + 0.0002          # in the cell centred on the rounded point
-    first = D.true_to_grid(frame, lon, lat, 3.0, 4.0)
-    D._JACOBIANS.clear()
-    D.true_to_grid(frame, lon + 0.0004, lat - 0.0004, 1.0, 1.0)      # same cell, asked first
-    assert D.true_to_grid(frame, lon, lat, 3.0, 4.0) == first
+from mav_bridge.daemon import decision as D  # noqa: E402  (the steps by name)
+
+
+def test_step_own_position_freshness_placement_and_events(polar):
+    """own_position: None with a failsafe WARNING when the own fix goes stale or cannot be placed (only on
+    the change: a boat already stale says nothing again); the dead-reckoned position, and 'position OK'
+    when it was not fresh before; with predict_input_age off, the reported position as it is."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, timing=TimingConfig(own_timeout_s=1.0))
+    xy = _water_point(region, 300.0, 20.0)
+    fresh, stale = DecisionState(own_fresh=True), DecisionState()
+    moving = _fix(frame, xy, 9.5, vn=2.0, ve=0.0)
+    p, ev = D.own_position(cfg, Inputs(10.0, moving), stale)
+    ve_g, vn_g = frame.true_to_grid_cell(moving.lon_deg, moving.lat_deg, 2.0, 0.0)
+    assert p == pytest.approx(np.asarray(xy) + 0.5 * np.array([ve_g, vn_g]), abs=1e-6)
+    assert [e.kind for e in ev] == ["position"]
+    assert D.own_position(cfg, Inputs(10.0, moving), fresh)[1] == []
+    off = _cfg(frame, region, timing=TimingConfig(own_timeout_s=1.0, predict_input_age=False))
+    assert D.own_position(off, Inputs(10.0, moving), fresh)[0] == pytest.approx(xy, abs=1e-6)
+    p, ev = D.own_position(cfg, Inputs(11.6, moving), fresh)
+    assert p is None and [(e.kind, e.severity) for e in ev] == [("failsafe", 4)] and "2.1 s old" in ev[0].text
+    assert D.own_position(cfg, Inputs(11.6, moving), stale) == (None, [])
+    assert D.own_position(cfg, Inputs(11.6, None), fresh)[1][0].text.startswith("own position stale (never)")
+    p, ev = D.own_position(cfg, Inputs(10.0, Fix(15.0, 91.0, 0.0, 0.0, 10.0)), fresh)
+    assert p is None and "unusable" in ev[0].text
+
+
+def test_step_mate_positions_drops_self_silent_and_unplaceable_mates(polar):
+    """mate_positions: every team-mate heard within mate_timeout_s (from arrival), dead-reckoned over its
+    arrival age plus transit; not the own sysid, not the silent, not one outside the frame."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, sysid=1, timing=TimingConfig(mate_timeout_s=3.0))
+    a, b = _water_point(region, 200.0, 10.0), _water_point(region, 700.0, 10.0)
+    heard = _fix(frame, a, 9.0, vn=1.0)
+    mates = {1: _fix(frame, a, 10.0), 2: Fix(heard.lon_deg, heard.lat_deg, 1.0, 0.0, 9.0, transit_s=0.25),
+             3: _fix(frame, b, 6.5), 4: Fix(15.0, 95.0, 0.0, 0.0, 10.0)}     # 3 silent for 3.5 s
+    got = D.mate_positions(cfg, Inputs(10.0, None, mates))
+    assert sorted(got) == [2]
+    ve_g, vn_g = frame.true_to_grid_cell(mates[2].lon_deg, mates[2].lat_deg, 1.0, 0.0)
+    assert got[2] == pytest.approx(np.asarray(a) + 1.0 * np.array([ve_g, vn_g]), abs=1e-6)   # 1.25 s capped at 1
+
+
+def test_step_rank_events_say_who_joined_and_who_was_lost():
+    """rank_events: nothing when the ranked boats are the same; own rank / count, joined (not on the
+    first ranking) and lost boats otherwise."""
+    assert D.rank_events((1, 2), (1, 2), 0) == []
+    assert [e.text for e in D.rank_events((), (1, 2), 1)] == ["rank 2/2"]
+    assert [e.text for e in D.rank_events((1, 3), (1, 2, 4), 0)] == ["rank 1/3 joined 2,4 lost 3"]
+
+
+def test_step_fresh_tracks_by_mmsi_predicted_and_fresh_only(polar):
+    """fresh_tracks: sorted by MMSI, only those reported within track_fresh_s, each predicted over its
+    age plus transit (transit only with predict_input_age), the unplaceable left out."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, timing=TimingConfig(track_timeout_s=5.0, track_predict_s=3.0))
+    xy = _water_point(region, 500.0, 300.0)
+    lon, lat = (float(v) for v in frame.to_lonlat(*xy))
+    tracks = {9: Track(9, lon, lat, 0.0, 5.0, 8.0, transit_s=0.5), 7: Track(7, lon, lat, 0.0, 0.0, 9.0),
+              8: Track(8, lon, lat, 0.0, 0.0, 6.9), 6: Track(6, 15.0, 91.0, 0.0, 0.0, 9.5)}
+    got = D.fresh_tracks(cfg, Inputs(10.0, None, {}, tracks))
+    assert [t.mmsi for t in got] == [7, 9] and got[1].track is tracks[9]
+    ve_g, vn_g = frame.true_to_grid_cell(lon, lat, 0.0, 5.0)
+    assert got[1].xy == pytest.approx(np.asarray(xy) + 2.5 * np.array([ve_g, vn_g]), abs=1e-6)
+    off = _cfg(frame, region, timing=TimingConfig(track_timeout_s=5.0, track_predict_s=3.0, predict_input_age=False))
+    assert D.fresh_tracks(off, Inputs(10.0, None, {}, tracks))[1].xy == pytest.approx(
+        np.asarray(xy) + 2.0 * np.array([ve_g, vn_g]), abs=1e-6)
+
+
+def test_step_intercept_speed_one_track_several_tracks_and_targets(polar):
+    """intercept_speed: one track, the law's speed for the own rank (answered 0, no plan); a law with
+    targets, track_target toward c_i* with the feed-forward of c_i* at the track lookahead_s ahead;
+    several tracks with a team_fn, the plan's intruder for the own rank and its speed or target."""
+    frame, region, _ = polar
+    c = np.array([100.0, 400.0, 800.0])
+    xy = _water_point(region, 500.0, 300.0)
+    lon, lat = (float(v) for v in frame.to_lonlat(*xy))
+    one = [D.PlacedTrack(7, Track(7, lon, lat, 0.0, 3.0, 10.0), np.asarray(xy, dtype=float))]
+    law = (lambda c_, x: np.array([1.0, 2.0, 3.0]), lambda n: np.zeros(n), None)
+    assert D.intercept_speed(_cfg(frame, region, law=law), c, 1, one) == (2.0, None, 0, None)
+
+    def targets(c_, x):
+        return np.full(len(c_), float(x[0]) - 100.0)
+    cfg = _cfg(frame, region, law_params=dict(targets_fn=targets, lookahead_s=0.5))
+    ve_g, _ = frame.true_to_grid_cell(lon, lat, 0.0, 3.0)
+    want = D.track_target(cfg, 400.0, float(xy[0]) - 100.0, ve_g)
+    got = D.intercept_speed(cfg, c, 1, one)
+    assert got.u_m_s == pytest.approx(want[0], rel=1e-9) and got.answered == 0 and got.hold_s_m == want[1]
+
+    class Plan:
+        target_s_m = np.array([np.nan, 450.0, np.nan])
+    calls = []
+
+    def team_fn(c_, xs, ids, prev):
+        calls.append((xs.shape, tuple(ids), prev))
+        return np.array([0.5, 0.6, 0.7]), np.array([0, 1, -1]), Plan()
+    two = one + [D.PlacedTrack(8, one[0].track, one[0].xy + 50.0)]
+    cfg = _cfg(frame, region, law_params=dict(team_fn=team_fn))
+    got = D.intercept_speed(cfg, c, 1, two, prev_plan="before")
+    assert calls == [((2, 2), (7, 8), "before")] and got.answered == 1 and isinstance(got.plan, Plan)
+    assert got.u_m_s == D.track_target(cfg, 400.0, 450.0)[0]
+    assert D.intercept_speed(cfg, c, 0, two).u_m_s == 0.5            # no target point: the plan's speed
+    assert D.intercept_speed(cfg, c, 2, two).answered == -1           # this boat answers nobody
+
+
+def test_step_patrol_speed_tracks_the_patrol_target_of_the_own_rank(polar):
+    """patrol_speed: track_target toward patrol_fn(n)[rank]."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region)
+    c = np.array([100.0, 400.0, 820.0])
+    L = region.boundary.length_m
+    for rank in range(3):
+        assert D.patrol_speed(cfg, c, rank) == D.track_target(cfg, c[rank], (2 * rank + 1) * L / 6)
+
+
+def test_step_grid_setpoint_holds_within_the_band_and_shapes_turns(polar):
+    """grid_setpoint: a hold at the hold point it is given, or at s + u tau when that is within
+    hold_band_m of s; make_setpoint's velocity otherwise, shaped by shape_turn with the own fix."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0))
+    p = _water_point(region, 500.0, 2.0)
+    kind, v, hold, u = D.grid_setpoint(cfg, p, 500.0, 1.5)                # 0.75 m within tau: hold
+    assert kind == "position" and u == 0.0 and hold is not None
+    kind, _, hold2, _ = D.grid_setpoint(cfg, p, 500.0, 5.0, hold_s_m=520.0)
+    assert kind == "position" and np.hypot(*(hold2 - D.aim_point(cfg, 520.0))) < 1e-9
+    assert D.grid_setpoint(cfg, p, 500.0, 5.0)[:2][1] == pytest.approx(make_setpoint(cfg, p, 500.0, 5.0)[1])
+    lon, lat = (float(x) for x in frame.to_lonlat(*p))
+    landward = np.degrees(np.arctan2(*(-D.inward_normal(cfg, 500.0)))) % 360   # grid bearing to the land
+    own = Fix(lon, lat, 0.0, 0.0, 0.0, hdg_deg=float(landward))
+    shaped = D.grid_setpoint(cfg, p, 500.0, -5.0, own=own)[1]
+    assert np.hypot(*shaped) < np.hypot(*make_setpoint(cfg, p, 500.0, -5.0)[1]) - 1.0   # slowed to turn
+    assert shaped == pytest.approx(D.shape_turn(cfg, p, 500.0, make_setpoint(cfg, p, 500.0, -5.0)[1],
+                                                D.own_heading_grid(cfg, own), 0.0))
+
+
+def test_step_target_events_on_change_only():
+    """target_events: assigned (WARNING) on a new intruder, track_lost when none is answered any more."""
+    assert D.target_events(7, 7) == [] and D.target_events(None, None) == []
+    assert [(e.kind, e.severity) for e in D.target_events(7, 8)] == [("assigned", 4)]
+    assert D.target_events(7, None)[0].text == "track 7 lost: patrol"
+
+
+def test_step_true_command_converts_to_true_north_and_caps_true_speed(polar):
+    """true_command: a hold in lat/lon of the hold point; a velocity through the frame's cached
+    grid -> TRUE transform at the boat, its TRUE speed at most v_r."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region)
+    p = _water_point(region, 500.0, 20.0)
+    hold = _water_point(region, 510.0, 12.0)
+    cmd = D.true_command(cfg, p, "position", np.zeros(2), hold)
+    lon, lat = frame.to_lonlat(*hold)
+    assert cmd.kind == "position" and (cmd.lat_deg, cmd.lon_deg) == (float(lat), float(lon))
+    lon, lat = (float(v) for v in frame.to_lonlat(*p))
+    cmd = D.true_command(cfg, p, "velocity", np.array([3.0, 4.0]), None)
+    assert (cmd.vn_m_s, cmd.ve_m_s) == frame.grid_to_true_cell(lon, lat, 3.0, 4.0)
+    fast = D.true_command(cfg, p, "velocity", np.array([30.0, 40.0]), None)
+    assert math.hypot(fast.vn_m_s, fast.ve_m_s) == pytest.approx(V_R, rel=1e-12)
+
+
+def test_decide_is_the_composition_of_its_steps(polar):
+    """decide = own_position, mate_positions, rank_boats, fresh_tracks, intercept_speed / patrol_speed,
+    grid_setpoint, target_events, true_command: the same command and events, with and without a track."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, u=4.0, margins=MarginsConfig(standoff_m=12.0))
+    own = _fix(frame, _water_point(region, 300.0, 15.0), 9.9, vn=1.0, ve=0.5)
+    mates = {2: _fix(frame, _water_point(region, 700.0, 15.0), 9.5)}
+    for tracks in ({}, {7: _track(frame, region, 600.0, 250.0, 9.8)}):
+        inputs = Inputs(10.0, own, mates, tracks)
+        d = decide(cfg, inputs)
+        p, events = D.own_position(cfg, inputs, DecisionState())
+        order, c, rank = rank_boats(region.boundary, 1, {1: p, **D.mate_positions(cfg, inputs)})
+        placed = D.fresh_tracks(cfg, inputs)
+        u, hold_s = (D.intercept_speed(cfg, c, rank, placed)[:2] if placed else D.patrol_speed(cfg, c, rank))
+        kind, v, hold_xy, u = D.grid_setpoint(cfg, p, float(c[rank]), u, hold_s, own)
+        events += D.rank_events((), order, rank) + D.target_events(None, placed[0].mmsi if placed else None)
+        want = D.true_command(cfg, p, kind, v, hold_xy)
+        assert (d.command.kind, d.command.vn_m_s, d.command.ve_m_s, d.command.u_m_s) == (
+            want.kind, want.vn_m_s, want.ve_m_s, u)
+        assert d.events == tuple(events)

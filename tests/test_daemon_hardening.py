@@ -19,10 +19,12 @@ from guidance import Region
 from sitl_mock.teamfile import load_mock
 from mav_bridge.config import load_team
 from mav_bridge.daemon.app import Daemon, decision_config, settings_from_team
+from mav_bridge.daemon.links import make_link
 from mav_bridge.daemon.decision import (DecisionConfig, Fix, Inputs, Track, aim_point, decide,
                                         default_standoff_m, gate_track, inward_normal, make_setpoint,
                                         track_fresh_s)
 from mav_bridge.daemon.links import mavlink2
+from mav_bridge.daemon.model import GateConfig, HullConfig, LawConfig, MarginsConfig, TimingConfig
 from mav_bridge.errors import ConfigError
 from mav_bridge.geo import LocalFrame
 
@@ -40,11 +42,13 @@ def site():
     return frame, region
 
 
-def _cfg(frame, region, *, u=0.0, **kw):
+def _cfg(frame, region, *, u=0.0, law_params=None, **groups):
+    """A DecisionConfig on (frame, region): every boat asked for ``u``, patrol at the static barrier;
+    ``law_params`` the rest of its LawConfig, ``groups`` the other groups (hull=, margins=, ...)."""
     L = region.boundary.length_m
-    return DecisionConfig(region=region, frame=frame, own_sysid=1, v_r_m_s=V_R, v_i_m_s=V_I,
-                          speeds_fn=lambda c, x: np.full(len(c), u),
-                          patrol_fn=lambda n: (2 * np.arange(1, n + 1) - 1) * L / (2 * n), **kw)
+    law = LawConfig(speeds_fn=lambda c, x: np.full(len(c), u),
+                    patrol_fn=lambda n: (2 * np.arange(1, n + 1) - 1) * L / (2 * n), **(law_params or {}))
+    return DecisionConfig(region=region, frame=frame, own_sysid=1, v_r_m_s=V_R, v_i_m_s=V_I, law=law, **groups)
 
 
 def _ll(frame, xy):
@@ -105,7 +109,7 @@ def test_a_real_jump_is_confirmed_after_n_consistent_reports_so_the_lock_out_is_
     """If the accepted track was the wrong one (or the intruder reappears elsewhere), the new position
     is taken after track_confirm_n reports that agree with each other; not before."""
     frame, region = site
-    cfg = _cfg(frame, region, track_confirm_n=3)
+    cfg = _cfg(frame, region, gate=GateConfig(confirm_n=3))
     g = gate_track(cfg, None, _track(frame, (100, 400), 0.0))
     verdicts = []
     for k in range(1, 5):
@@ -127,7 +131,7 @@ def test_scattered_implausible_reports_do_not_confirm_each_other(site):
 
 def test_after_a_long_gap_the_allowance_grows_and_a_forgotten_track_starts_anew(site):
     frame, region = site
-    cfg = _cfg(frame, region, track_timeout_s=5.0)
+    cfg = _cfg(frame, region, timing=TimingConfig(track_timeout_s=5.0))
     g0 = gate_track(cfg, None, _track(frame, (500, 600), 0.0))
     g = gate_track(cfg, g0.gate, _track(frame, (500, 600 - 4.0 * V_I), 4.0))      # 4 s at v_i: plausible
     assert g.verdict == "accepted"
@@ -158,7 +162,7 @@ def test_gate_property(site, dt, speed, heading, noise, jump):
     d = np.array([math.cos(heading), math.sin(heading)])
     ok = gate_track(cfg, g0, _track(frame, np.array([500, 400]) + (speed * dt + noise) * d, dt))
     assert ok.verdict == "accepted"
-    far = 1.5 * V_I * dt + cfg.track_noise_m + jump
+    far = 1.5 * V_I * dt + cfg.gate.noise_m + jump
     bad = gate_track(cfg, g0, _track(frame, np.array([500, 400]) + far * d, dt))
     assert bad.verdict == "rejected" and bad.gate.track == g0.track
 
@@ -169,8 +173,7 @@ def test_track_is_predicted_at_constant_velocity_across_a_lost_packet_then_stale
     """A lost AIS report must not freeze the law on a 1-s-old position: the certified targets keep
     moving with the dead-reckoned intruder up to track_predict_s; after that: track_lost, patrol."""
     frame, region = site
-    cfg = _cfg(frame, region, u=0.0, track_timeout_s=5.0, track_predict_s=3.0,
-               margin_fn=lambda c, x: (float(x[0]), float(x[1])))     # echo the placed intruder
+    cfg = _cfg(frame, region, u=0.0, timing=TimingConfig(track_timeout_s=5.0, track_predict_s=3.0), law_params=dict(margin_fn=lambda c, x: (float(x[0]), float(x[1]))))     # echo the placed intruder
     own = _fix(frame, (500, 0), 0.0)
     tr = {MMSI: _track(frame, (300, 500), 0.0, 10.0, 0.0)}           # 10 m/s along +x
     placed = {}
@@ -184,7 +187,7 @@ def test_track_is_predicted_at_constant_velocity_across_a_lost_packet_then_stale
         assert placed[t] == pytest.approx(300 + 10 * t, abs=0.5)
     d = decide(cfg, Inputs(3.1, Fix(own.lon_deg, own.lat_deg, 0, 0, 3.1), {}, tr), state)
     assert d.command.posture == "patrol" and [e.kind for e in d.events] == ["track_lost"]
-    assert track_fresh_s(cfg) == 3.0 and track_fresh_s(_cfg(frame, region, track_timeout_s=1.0)) == 1.0
+    assert track_fresh_s(cfg) == 3.0 and track_fresh_s(_cfg(frame, region, timing=TimingConfig(track_timeout_s=1.0))) == 1.0
 
 
 # -- 3. input-age compensation --------------------------------------------------------------
@@ -196,7 +199,7 @@ def test_input_age_compensation_moves_own_and_mates_forward_and_can_be_switched_
     own = _fix(frame, (400, 20), 0.0, 10.0, 0.0)
     mate = _fix(frame, (420, 20), 0.0, -10.0, 0.0)
     for predict, want in ((True, 403.0), (False, 400.0)):
-        cfg = _cfg(frame, region, predict_input_age=predict)
+        cfg = _cfg(frame, region, timing=TimingConfig(predict_input_age=predict))
         d = decide(cfg, Inputs(0.3, own, {2: mate}, {}))
         assert d.command.s_m == pytest.approx(want, abs=0.05)
         assert d.command.n_boats == 2 and d.command.neighbours == (None, 2)
@@ -204,7 +207,7 @@ def test_input_age_compensation_moves_own_and_mates_forward_and_can_be_switched_
     own = _fix(frame, (400, 20), 0.0, 1.5, 0.0)
     mate = _fix(frame, (401, 20), 0.6, 0.0, 0.0)
     assert decide(_cfg(frame, region), Inputs(0.9, own, {2: mate}, {})).command.rank == 2
-    assert decide(_cfg(frame, region, predict_input_age=False), Inputs(0.9, own, {2: mate}, {})).command.rank == 1
+    assert decide(_cfg(frame, region, timing=TimingConfig(predict_input_age=False)), Inputs(0.9, own, {2: mate}, {})).command.rank == 1
 
 
 class _HandClock:
@@ -220,14 +223,13 @@ class _HandClock:
         return self.offset
 
 
-def _daemon(**team_kw):
+def _daemon(*, predict_input_age=True):
     team = load_team(SYDNEY)
     boat = team.boats[0]
     dcfg = decision_config(team, boat)
-    if team_kw:
-        dcfg = dataclasses.replace(dcfg, **team_kw)
-    d = Daemon(settings_from_team(team, boat), dcfg)
-    d.clock = _HandClock()
+    if not predict_input_age:
+        dcfg = dataclasses.replace(dcfg, timing=dataclasses.replace(dcfg.timing, predict_input_age=False))
+    d = Daemon(settings_from_team(team, boat), dcfg, clock=_HandClock(), make_link=make_link)
     return d, team
 
 
@@ -302,14 +304,14 @@ def test_an_ais_report_is_aged_by_the_radio_s_measured_transit():
     d._on_ais(_ais(team, start + [3.0, 0.0]))
     assert d.tracks[MMSI].t_s == d.clock.t                              # freshness counts from arrival
     assert d.tracks[MMSI].transit_s == pytest.approx(0.4, abs=2e-3)
-    d.clock.t += d.dcfg.mate_timeout_s - 0.2                            # mates' fixes now ~mate_timeout old
+    d.clock.t += d.dcfg.timing.mate_timeout_s - 0.2                            # mates' fixes now ~mate_timeout old
     d._on_team(_gpi(d, team, 4, d._shared_ms(d.clock.t - 0.6)), None)   # only mate 4 is still heard
     d._on_ais(_ais(team, start + [6.0, 0.0]))
     assert d.tracks[MMSI].transit_s == pytest.approx(0.6, abs=2e-3)
     # a mate's transit includes its publishing lag (1.8 s is still believed): a track's is capped
     d._on_team(_gpi(d, team, 4, d._shared_ms(d.clock.t - 1.8)), None)
     d._on_ais(_ais(team, start + [9.0, 0.0]))
-    assert d.tracks[MMSI].transit_s == d.dcfg.max_extrapolation_s == 1.0
+    assert d.tracks[MMSI].transit_s == d.dcfg.timing.max_extrapolation_s == 1.0
     off, _ = _daemon(predict_input_age=False)
     off._on_team(_gpi(off, team, 2, off._shared_ms(now - 0.3)), None)
     off._on_ais(_ais(team, start))
@@ -321,12 +323,12 @@ def test_an_ais_report_is_aged_by_the_radio_s_measured_transit():
 def test_default_standoff_is_one_turn_radius():
     assert default_standoff_m(10.0) == pytest.approx(10.0 / math.radians(45.0))
     team = load_team(SYDNEY)
-    assert decision_config(team, team.boats[0]).standoff_m == pytest.approx(12.73, abs=0.01)
+    assert decision_config(team, team.boats[0]).margins.standoff_m == pytest.approx(12.73, abs=0.01)
 
 
 def test_cross_track_aims_at_the_standoff_line_in_the_water(site):
     frame, region = site
-    cfg = _cfg(frame, region, standoff_m=12.0)
+    cfg = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0))
     assert inward_normal(cfg, 500.0) == pytest.approx([0.0, 1.0])
     assert aim_point(cfg, 500.0) == pytest.approx([500.0, 12.0])
     # a boat on S moving along S is pulled into the water, never toward the land
@@ -354,7 +356,7 @@ def test_aim_points_keep_the_shore_clearance_at_the_ends_of_S(folder):
     2 m of GPS noise a boat went 1.19 m onto land in the faults campaign."""
     team = load_team(folder)
     cfg = decision_config(team, team.boats[0])
-    assert cfg.shore_clearance_m == 5.0
+    assert cfg.margins.shore_clearance_m == 5.0
     region, L = cfg.region, cfg.region.boundary.length_m
     coast = _coast(region)
     for s_m in np.linspace(0.0, L, 101):
@@ -365,10 +367,10 @@ def test_aim_points_keep_the_shore_clearance_at_the_ends_of_S(folder):
     assert kind == "position" and coast.distance(shapely.Point(*hold)) >= 5.0 - 1e-6
     # off, the old behaviour: on sydney-heads the end of S aims (almost) at the coast
     if folder == SYDNEY:
-        bare = dataclasses.replace(cfg, shore_clearance_m=0.0)
+        bare = dataclasses.replace(cfg, margins=dataclasses.replace(cfg.margins, shore_clearance_m=0.0))
         assert coast.distance(shapely.Point(*aim_point(bare, L))) < 0.5
     # in mid-S, far from any coast, the clearance changes nothing
-    assert aim_point(cfg, L / 2) == pytest.approx(aim_point(dataclasses.replace(cfg, shore_clearance_m=0.0), L / 2))
+    assert aim_point(cfg, L / 2) == pytest.approx(aim_point(dataclasses.replace(cfg, margins=dataclasses.replace(cfg.margins, shore_clearance_m=0.0)), L / 2))
 
 
 def test_shore_clearance_gives_way_where_the_water_is_too_narrow(site):
@@ -376,11 +378,11 @@ def test_shore_clearance_gives_way_where_the_water_is_too_narrow(site):
     rule (in R); 8 m wide, the standoff line is pulled to 5 m from the far shore."""
     frame, _ = site
     narrow = Region([[0, 0], [1000, 0], [1000, 4], [0, 4]], [[0, 0], [1000, 0]])
-    cfg = _cfg(frame, narrow, standoff_m=3.0, shore_clearance_m=5.0)
+    cfg = _cfg(frame, narrow, margins=MarginsConfig(standoff_m=3.0, shore_clearance_m=5.0))
     assert aim_point(cfg, 500.0) == pytest.approx([500.0, 3.0])
     assert bool(narrow.contains(aim_point(cfg, 0.0)))
     wider = Region([[0, 0], [1000, 0], [1000, 8], [0, 8]], [[0, 0], [1000, 0]])
-    cfg = _cfg(frame, wider, standoff_m=4.0, shore_clearance_m=5.0)
+    cfg = _cfg(frame, wider, margins=MarginsConfig(standoff_m=4.0, shore_clearance_m=5.0))
     assert aim_point(cfg, 500.0) == pytest.approx([500.0, 3.0])
     assert aim_point(cfg, 0.0) == pytest.approx([5.0, 3.0])
 
@@ -390,7 +392,7 @@ def test_at_a_sharp_headland_the_aim_point_keeps_its_standoff_from_S(site):
     (-5.77, 0); the aim point now is the nearest one that is also a standoff from S."""
     frame, _ = site
     corner = Region([[-1000, 0], [0, 0], [-400, 692.8], [-1000, 692.8]], [[-1000, 0], [0, 0]])
-    cfg = _cfg(frame, corner, standoff_m=12.0, shore_clearance_m=5.0)
+    cfg = _cfg(frame, corner, margins=MarginsConfig(standoff_m=12.0, shore_clearance_m=5.0))
     coast = _coast(corner)
     L = corner.boundary.length_m
     for s_m in (L, L - 3.0, L - 10.0):
@@ -407,16 +409,16 @@ def test_an_aim_point_is_never_across_land(site):
     shell = [[0, 0], [100, 0], [100, 50], [0, 50]]
     island = [[10, 8], [90, 8], [90, 10], [10, 10]]
     region = Region(shapely.Polygon(shell, [island]), [[0, 0], [100, 0]])
-    bare = _cfg(frame, region, standoff_m=12.0)
+    bare = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0))
     assert aim_point(bare, 50.0) == pytest.approx([50.0, 6.0])
-    q = aim_point(_cfg(frame, region, standoff_m=12.0, shore_clearance_m=5.0), 50.0)
+    q = aim_point(_cfg(frame, region, margins=MarginsConfig(standoff_m=12.0, shore_clearance_m=5.0)), 50.0)
     assert q == pytest.approx([50.0, 3.0]) and bool(region.segments_inside([50.0, 0.0], q)[0])
 
 
 def test_standoff_shrinks_where_the_water_is_narrower(site):
     frame, _ = site
     narrow = Region([[0, 0], [1000, 0], [1000, 5], [0, 5]], [[0, 0], [1000, 0]])
-    cfg = _cfg(frame, narrow, standoff_m=12.0)
+    cfg = _cfg(frame, narrow, margins=MarginsConfig(standoff_m=12.0))
     a = aim_point(cfg, 500.0)
     assert bool(narrow.contains(a)) and 0.0 < a[1] < 5.0
 
@@ -435,7 +437,7 @@ def test_team_keys_predict_input_age_and_standoff(tmp_path):
     team = load_team(_team_copy(tmp_path, "predict_input_age = false\nstandoff_m = 4.5"))
     assert team.team.predict_input_age is False and team.team.standoff_m == 4.5
     dcfg = decision_config(team, team.boats[0])
-    assert dcfg.predict_input_age is False and dcfg.standoff_m == 4.5
+    assert dcfg.timing.predict_input_age is False and dcfg.margins.standoff_m == 4.5
     d = load_team(SYDNEY)
     assert d.team.predict_input_age is True and d.team.standoff_m is None
 
@@ -455,10 +457,10 @@ def test_bad_team_keys_are_refused_naming_the_key(tmp_path, line, key):
 def test_landward_sweep_of_a_turn():
     """A U-turn along S toward the land swings 2 r across; the same U-turn through the water, none;
     a boat heading out to sea that turns back sweeps nothing landward during the turn."""
-    from mav_bridge.daemon.decision import _landward_sweep_m
+    from mav_bridge.daemon.setpoint import _landward_sweep_m
 
     class C:
-        turn_rate_deg_s = 45.0
+        hull = HullConfig(turn_rate_deg_s=45.0)
     r = 10.0 / math.radians(45.0)
     n = np.array([0.0, 1.0])
     assert _landward_sweep_m(C, np.array([1.0, 0.0]), n, -math.pi, 10.0) == pytest.approx(2 * r, rel=1e-3)
@@ -471,8 +473,8 @@ def test_a_u_turn_on_the_standoff_line_is_commanded_through_the_water(site):
     Heading (1, -1e-3) makes the shortest turn the landward (clockwise) one: 2 r = 25 m > 12 m, so the
     command turns it toward the water (+y) first; the same boat far out is left alone."""
     frame, region = site
-    from mav_bridge.daemon.decision import shape_turn
-    cfg = _cfg(frame, region, standoff_m=12.0)
+    from mav_bridge.daemon.setpoint import shape_turn
+    cfg = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0))
     h = np.array([1.0, -1e-3]) / np.hypot(1.0, 1e-3)
     v = shape_turn(cfg, (500.0, 12.0), 500.0, np.array([-10.0, 0.0]), h, 10.0)
     assert v[1] > 9.0 and abs(v[0]) < 1.0 and np.hypot(*v) == pytest.approx(10.0)
@@ -500,28 +502,28 @@ def test_a_turn_from_rest_or_with_an_uncertain_fix_goes_through_the_water(site):
     the short (landward) way round with a perfect fix (2 r = 1.27 m), not with 2 m of GNSS error (the
     faults campaign's 2 m GPS-noise cell went 1.05 m onto land before)."""
     frame, region = site
-    from mav_bridge.daemon.decision import shape_turn
-    cfg = _cfg(frame, region, standoff_m=12.0)
+    from mav_bridge.daemon.setpoint import shape_turn
+    cfg = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0))
     h = np.array([1.0, -1e-3]) / np.hypot(1.0, 1e-3)                      # along S, a hair landward
     at_rest = shape_turn(cfg, (500.0, 0.2), 500.0, np.array([-10.0, 0.0]), h, 0.0)
     assert at_rest[1] > 0.4 and abs(at_rest[0]) < 0.1                    # turned toward the water first
     exact = shape_turn(cfg, (500.0, 1.5), 500.0, np.array([-0.5, 0.0]), h, 0.5)
     assert exact == pytest.approx([-0.5, 0.0])                            # 1.27 m sweep fits in 1.5 m
-    unsure = shape_turn(dataclasses.replace(cfg, position_error_m=2.0), (500.0, 1.5), 500.0,
+    unsure = shape_turn(dataclasses.replace(cfg, margins=dataclasses.replace(cfg.margins, position_error_m=2.0)), (500.0, 1.5), 500.0,
                         np.array([-0.5, 0.0]), h, 0.5)
     assert unsure[1] > 0.45 and abs(unsure[0]) < 0.05
     team = load_team(SYDNEY)
-    assert decision_config(team, team.boats[0]).position_error_m == 2.0
+    assert decision_config(team, team.boats[0]).margins.position_error_m == 2.0
 
 
 def test_the_dead_man_bound_counts_the_position_error(site):
     """A boat believed 4 m into the water may head for the land at most (d - e) / (deadman_s + v / 2a)."""
     frame, region = site
-    from mav_bridge.daemon.decision import _deadman_bound
+    from mav_bridge.daemon.setpoint import _deadman_bound
     cfg = _cfg(frame, region)
     v = np.array([0.0, -5.0])
     exact = _deadman_bound(cfg, np.array([500.0, 4.0]), 500.0, v)
-    unsure = _deadman_bound(dataclasses.replace(cfg, position_error_m=2.0), np.array([500.0, 4.0]), 500.0, v)
+    unsure = _deadman_bound(dataclasses.replace(cfg, margins=dataclasses.replace(cfg.margins, position_error_m=2.0)), np.array([500.0, 4.0]), 500.0, v)
     assert -exact[1] == pytest.approx(4.0 / (3.0 + 2.5), rel=1e-6)
     assert -unsure[1] == pytest.approx(2.0 / (3.0 + 2.5), rel=1e-6)
 
@@ -530,8 +532,8 @@ def test_a_boat_on_S_facing_the_land_turns_before_it_accelerates(site):
     """The demo's engage: boats start on S facing north, the land. Asked for the water at 10 m/s, the
     command is cut to the floor speed until the heading has come round (cos of the heading error)."""
     frame, region = site
-    from mav_bridge.daemon.decision import TURN_SPEED_FLOOR_M_S, shape_turn
-    cfg = _cfg(frame, region, standoff_m=12.0)
+    from mav_bridge.daemon.setpoint import TURN_SPEED_FLOOR_M_S, shape_turn
+    cfg = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0))
     v = shape_turn(cfg, (500.0, 0.5), 500.0, np.array([0.0, 10.0]), np.array([0.0, -1.0]), 0.0)
     assert np.hypot(*v) == pytest.approx(TURN_SPEED_FLOOR_M_S)
     half = shape_turn(cfg, (500.0, 0.5), 500.0, np.array([0.0, 10.0]), np.array([1.0, -1.0]) / math.sqrt(2), 0.0)
@@ -545,7 +547,7 @@ def test_a_boat_on_S_facing_the_land_turns_before_it_accelerates(site):
 def test_decide_uses_the_reported_heading(site):
     """GLOBAL_POSITION_INT hdg reaches the decision step: facing land on S, the command is slow."""
     frame, region = site
-    cfg = _cfg(frame, region, standoff_m=12.0)
+    cfg = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0))
     lon, lat = _ll(frame, (100.0, 0.5))                  # patrol target s = 500: it has to move
     base = dict(lon_deg=lon, lat_deg=lat, vn_m_s=0.0, ve_m_s=0.0, t_s=0.0)
     true_north_of_grid_south = (math.degrees(math.atan2(*frame.grid_to_true(lon, lat, 0.0, -1.0)[::-1])) % 360)

@@ -18,7 +18,8 @@ import pytest
 
 from daemon_fake import GUIDED, HOLD, Capture, FakeAutopilot
 from mav_bridge.config import load_team
-from mav_bridge.daemon.app import POSITION_MASK, VELOCITY_MASK, Daemon, decision_config, settings_from_team
+from mav_bridge.daemon.app import (POSITION_MASK, VELOCITY_MASK, Clock, Daemon, decision_config, make_link,
+                                  settings_from_team)
 from mav_bridge.daemon.links import MavLink, mavlink2, parse_connection
 
 SITE = pathlib.Path(__file__).resolve().parent.parent / "configs" / "sydney-heads" / "team.toml"
@@ -75,7 +76,8 @@ async def _start(team, *, auto=True, flavour="ardupilot", key=None, ap_kw=None, 
     s = settings_from_team(team, b1)
     s = dataclasses.replace(s, autopilot=f"udpout:127.0.0.1:{ap_port}", team_link=f"udpout:127.0.0.1:{hub_port}",
                             engage_auto=auto, flavour=flavour, signing_key=key)
-    d = Daemon(s, decision_config(team, dataclasses.replace(b1, flavour=flavour)), clock_scale=SCALE, **fake_kw)
+    d = Daemon(s, decision_config(team, dataclasses.replace(b1, flavour=flavour)), clock=Clock(SCALE),
+               make_link=make_link, **fake_kw)
     task = asyncio.ensure_future(d.run(install_signals=False))
     _OPEN.append((d, ap, hub, task))
     return d, ap, hub, task

@@ -142,3 +142,78 @@ def test_vectorised_shapes():
 def test_bad_crs_rejected(crs, words):
     with pytest.raises(ValueError, match=words):
         LocalFrame(crs)
+
+
+# -- the cached (per cell) transform -------------------------------------------------------------
+
+#: (frame, lon0, lat0): the shipped site's frame over its water; a UTM zone 5 deg off its central
+#: meridian at 70 N (convergence about 4.7 deg, turning fastest with longitude); the default frame
+#: at 70 N, 5 km off its centre
+CELL_FRAMES = {
+    "sydney-heads": (None, None, None),
+    "utm33-70N": ("EPSG:32633", 20.0, 70.0),
+    "aeqd-70N": ("centred", 20.0, 70.0),
+}
+
+
+def _cell_frame(name):
+    crs, lon0, lat0 = CELL_FRAMES[name]
+    if crs is None:
+        from pathlib import Path
+
+        from mav_bridge.config import load_team
+
+        team = load_team(Path(__file__).resolve().parent.parent / "configs" / "sydney-heads" / "team.toml")
+        frame = team.site.frame
+        minx, miny, maxx, maxy = team.site.region.polygon.bounds
+        lon_a, lat_a = (float(v) for v in frame.to_lonlat(minx, miny))
+        lon_b, lat_b = (float(v) for v in frame.to_lonlat(maxx, maxy))
+        return frame, (min(lon_a, lon_b), max(lon_a, lon_b)), (min(lat_a, lat_b), max(lat_a, lat_b))
+    frame = LocalFrame.centred(lon0 - 0.04, lat0 - 0.02) if crs == "centred" else LocalFrame(crs)
+    return frame, (lon0 - 0.05, lon0 + 0.05), (lat0 - 0.05, lat0 + 0.05)
+
+
+@pytest.mark.parametrize("name", sorted(CELL_FRAMES))
+def test_cell_transform_is_within_its_stated_bound_of_the_exact_one(name):
+    """The transform on the Jacobian of a point's 0.001 deg cell (what the daemon uses every period)
+    is within CELL_REL_ERROR (1e-5) of the exact one, relative to the exact result, both ways, at 300
+    points spread over the site's cells; exact at the cells' centres; and each way the inverse of the
+    other. The bound is not loose by orders: at 70 N the error reaches more than a third of it."""
+    from mav_bridge.geo import CELL_REL_ERROR, JACOBIAN_CELL_DEG
+
+    frame, (lon_lo, lon_hi), (lat_lo, lat_hi) = _cell_frame(name)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(300):
+        lon, lat = rng.uniform(lon_lo, lon_hi), rng.uniform(lat_lo, lat_hi)
+        vn, ve = rng.uniform(-10, 10, 2)
+        eg, ng = (float(np.asarray(v)) for v in frame.true_to_grid(lon, lat, vn, ve))
+        got = frame.true_to_grid_cell(lon, lat, vn, ve)
+        err = np.hypot(got[0] - eg, got[1] - ng) / np.hypot(eg, ng)
+        assert err <= CELL_REL_ERROR
+        tn, te = (float(np.asarray(v)) for v in frame.grid_to_true(lon, lat, ve, vn))   # a grid vector
+        back = frame.grid_to_true_cell(lon, lat, ve, vn)
+        err_back = np.hypot(back[0] - tn, back[1] - te) / np.hypot(tn, te)
+        assert err_back <= CELL_REL_ERROR
+        worst = max(worst, err, err_back)
+        assert frame.grid_to_true_cell(lon, lat, *got) == pytest.approx((vn, ve), abs=1e-9)
+        centre = (round(lon / JACOBIAN_CELL_DEG) * JACOBIAN_CELL_DEG, round(lat / JACOBIAN_CELL_DEG) * JACOBIAN_CELL_DEG)
+        exact_c = [float(np.asarray(v)) for v in frame.true_to_grid(*centre, vn, ve)]
+        assert frame.true_to_grid_cell(*centre, vn, ve) == pytest.approx(exact_c, abs=1e-12)
+    if name != "sydney-heads":
+        assert worst > CELL_REL_ERROR / 3
+
+
+def test_cell_transform_depends_on_the_point_only():
+    """The cache holds one Jacobian per cell and frame: a point's result is the same whatever was asked
+    before (so decide stays a function of its inputs), across two frames of the same CRS, for any
+    point of the cell; a non-finite point takes the exact transform (nan, no error)."""
+    a, b = LocalFrame("EPSG:32633"), LocalFrame("EPSG:32633")
+    lon, lat = 20.0002, 70.0003                     # in the cell centred on (20.000, 70.000)
+    first = a.true_to_grid_cell(lon, lat, 3.0, 4.0)
+    b.true_to_grid_cell(lon + 0.002, lat - 0.0006, 1.0, 1.0)       # another cell
+    b.true_to_grid_cell(lon - 0.0006, lat + 0.0001, 1.0, 1.0)      # same cell, another point, asked first
+    assert b.true_to_grid_cell(lon, lat, 3.0, 4.0) == first
+    assert a.true_to_grid_cell(lon - 0.0006, lat + 0.0001, 3.0, 4.0) == b.true_to_grid_cell(lon, lat, 3.0, 4.0)
+    assert all(np.isnan(v) for v in a.true_to_grid_cell(float("nan"), lat, 3.0, 4.0))
+    assert all(np.isnan(v) for v in a.grid_to_true_cell(lon, float("nan"), 3.0, 4.0))

@@ -1,5 +1,12 @@
 """The per-boat guidance daemon: one asyncio loop, every task in one TaskGroup.
 
+One piece because every task and handler below shares the daemon's state (the
+latest own fix, tracks and mates, the engagement machine, the links) and runs on
+one event loop; the parts that need none of it live beside it: the pure decision
+step (``decision``), the engagement machine (``engage``), the links (``links``),
+the configuration (``settings``), the clock (``clock``) and the counters and log
+format (``reporting``).
+
 Tasks (DESIGN sec. 4, 7):
 
 - ``heartbeat``: our HEARTBEAT at 1 Hz on both links, as a companion computer
@@ -17,13 +24,19 @@ Tasks (DESIGN sec. 4, 7):
   holds the boat (position target on ArduPilot, zero velocity on PX4), switches
   to HOLD if it engaged by itself, closes the links and returns 0.
 
-Inputs are timestamped on arrival with the daemon's clock (``time.monotonic()``
-times ``clock_scale``: with ``--clock-scale X`` every rate and timeout runs X
-times faster, to match a mock running at ``--speedup X``). The autopilot's
-fixes also carry its stamp (``time_boot_ms``); how much later than the link's
-best they arrive (``stamps.BacklogMeter``) is logged (``event=own_fix_late``,
-``own_fix_delay_max_s``) but not acted on: a queue on the link and an
+Time: the daemon is given its :class:`~mav_bridge.daemon.clock.Clock` and every
+behaviour (timeouts, rates, input stamps) runs on it. Wall-clock reads
+(``time.perf_counter``, ``time.process_time``) appear only where something is
+measured for the counters (latency, tick intervals, work per tick, CPU).
+Inputs are timestamped on arrival with the clock; the autopilot's fixes also
+carry its stamp (``time_boot_ms``): how much later than the link's best they
+arrive (``stamps.BacklogMeter``) is logged (``event=own_fix_late``,
+``own_fix_delay_max_s``) but not acted on, because a queue on the link and an
 autopilot clock that runs slower than the daemon's look the same.
+
+The daemon logs through ``logging`` only (``mav_bridge.daemon``); the command
+line puts a queue between its loggers and stderr, so a slow stderr never stalls
+the loop.
 """
 
 from __future__ import annotations
@@ -35,19 +48,20 @@ import signal
 import statistics
 import time
 from collections import deque
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .decision import (DEFAULT_TURN_RATE_DEG_S, Command, DecisionConfig, DecisionState, Fix, Inputs, Track,
-                       TrackGate, decide, default_standoff_m, gate_track, law_functions)
+from .clock import Clock
+from .decision import Command, DecisionConfig, DecisionState, Fix, Inputs, Track, TrackGate, decide, gate_track
 from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
                      Engagement, Heartbeat)
-from .links import MavLink, mavlink2, parse_connection
+from .links import LinkMaker, MavLink, make_link, mavlink2
+from .reporting import EventFormatter, Stats
+from .settings import DaemonSettings, decision_config, settings_from_team
 from .stamps import BacklogMeter
 
-__all__ = ["Daemon", "DaemonSettings", "settings_from_team", "decision_config", "Clock",
-           "VELOCITY_MASK", "POSITION_MASK", "EventFormatter"]
+__all__ = ["Daemon", "DaemonSettings", "settings_from_team", "decision_config", "Clock", "make_link",
+           "VELOCITY_MASK", "POSITION_MASK", "EventFormatter", "Stats"]
 
 log = logging.getLogger("mav_bridge.daemon")
 
@@ -70,86 +84,11 @@ def _valid_latlon_e7(lat_e7: int, lon_e7: int) -> bool:
         and not (lat_e7 == 0 and lon_e7 == 0)
 
 
-class EventFormatter(logging.Formatter):
-    """One structured line per record: ``t=... level=... boat=... event=... key=value ... msg="..."``."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        fields = getattr(record, "fields", {}) or {}
-        parts = [f"t={time.strftime('%Y-%m-%dT%H:%M:%S', time.gmtime(record.created))}."
-                 f"{int(record.msecs):03d}Z", f"level={record.levelname}"]
-        for k, v in fields.items():
-            parts.append(f"{k}={_fmt(v)}")
-        parts.append(f"msg={_fmt(record.getMessage())}")
-        if record.exc_info:
-            parts.append(f"exc={_fmt(self.formatException(record.exc_info))}")
-        return " ".join(parts)
-
-
-def _fmt(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    s = str(v)
-    if not s or any(c in s for c in ' "=\n'):
-        return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    return s
-
-
-class Clock:
-    """The daemon's clock: monotonic seconds times ``scale`` (simulation speed-up)."""
-
-    def __init__(self, scale: float = 1.0):
-        if not scale > 0:
-            raise ValueError(f"clock scale must be > 0, got {scale}")
-        self.scale = float(scale)
-
-    def now(self) -> float:
-        return time.monotonic() * self.scale
-
-    def shared_offset_s(self) -> float:
-        """Add to :meth:`now` to get the time every daemon shares: Unix time times ``scale``
-        (boats' clocks synchronised by GPS / NTP; on one machine exactly)."""
-        return (time.time() - time.monotonic()) * self.scale
-
-    async def sleep(self, dt_s: float) -> None:
-        await asyncio.sleep(max(dt_s, 0.0) / self.scale)
-
-
-@dataclass(frozen=True)
-class DaemonSettings:
-    """Everything the loop needs that is not the decision step's (from the team file)."""
-
-    boat_id: str
-    sysid: int
-    flavour: str                       # ardupilot | px4
-    autopilot: str                     # connection strings
-    team_link: str
-    team_sysids: frozenset
-    engage_auto: bool
-    setpoint_rate_hz: float = 10.0
-    publish_rate_hz: float = 5.0
-    telemetry_rate_hz: float = 1.0
-    heartbeat_rate_hz: float = 1.0
-    heartbeat_timeout_s: float = 3.0
-    #: ask the autopilot for its HEARTBEAT at this rate (SET_MESSAGE_INTERVAL; ArduPilot and PX4
-    #: honour it) so an operator's mode switch is seen within 1/rate; 0 = leave the autopilot's 1 Hz
-    heartbeat_request_hz: float = 20.0
-    #: a longer interval (simulated s) between two setpoints of one streaming run is a missed
-    #: period beyond tolerance (team file [team] setpoint_gap_tolerance_s)
-    setpoint_gap_tolerance_s: float = 0.5
-    signing_key: bytes | None = None
-    #: with a key, also take AIS_VESSEL unsigned on the team link (an AIS gateway that cannot
-    #: sign). Off by default: anyone on the radio could then inject an intruder.
-    accept_unsigned_ais: bool = False
-
-
 #: phase lock of the streamer onto the position stream: tick this fraction of a period after a fix,
 #: correct by this gain of the phase error per tick, never more than this fraction of a period
 _LOCK_OFFSET = 0.1
 _LOCK_GAIN = 0.2
 _LOCK_MAX_STEP = 0.05
-
-#: tracking response time of the law (see DecisionConfig.law_tau_s)
-_LAW_TAU_S = 0.5
 
 #: a team-mate's published fix is stamped (time_boot_ms) with its sample time on the shared clock
 #: (Clock.shared_offset_s); a transit outside [0, this] (clocks not synchronised, a foreign sender)
@@ -159,93 +98,6 @@ _MAX_TRANSIT_S = 2.0
 OWN_FIX_LATE_S = 0.25
 #: a rejected AIS report: STATUSTEXT at most once per this many seconds per MMSI (the log has them all)
 _REJECT_STATUSTEXT_S = 5.0
-
-
-def decision_config(team, boat) -> DecisionConfig:
-    """The decision step's configuration from a loaded team file (``mav_bridge.config``)."""
-    t, th, site = team.team, team.threat, team.site
-    rate = float(t.setpoint_rate_hz)
-    law = law_functions(t.law, site.region, float(t.v_r_m_s), float(th.v_i_m_s),
-                                           delta_m=float(getattr(t, "delta_m", 0.0)),
-                                           min_spacing_m=float(getattr(t, "min_spacing_m", 0.0)),
-                                           dt_s=_LAW_TAU_S)
-    standoff = getattr(t, "standoff_m", None)
-    if standoff is None:
-        standoff = default_standoff_m(float(t.v_r_m_s))
-    return DecisionConfig(
-        region=site.region, frame=site.frame, own_sysid=int(boat.sysid),
-        v_r_m_s=float(t.v_r_m_s), v_i_m_s=float(th.v_i_m_s),
-        **law._asdict(), law=t.law,
-        period_s=1.0 / rate, own_timeout_s=float(t.own_timeout_s), mate_timeout_s=float(t.mate_timeout_s),
-        track_timeout_s=float(th.track_timeout_s),
-        cross_track_gain_per_s=float(getattr(t, "cross_track_gain_per_s", 0.5)),
-        law_tau_s=_LAW_TAU_S, hold_with_position=(boat.flavour != "px4"),
-        predict_input_age=bool(getattr(t, "predict_input_age", True)), standoff_m=float(standoff),
-        shore_clearance_m=float(getattr(t, "shore_clearance_m", 5.0)),
-        position_error_m=float(getattr(t, "position_error_m", 2.0)), turn_rate_deg_s=DEFAULT_TURN_RATE_DEG_S)
-
-
-def settings_from_team(team, boat) -> DaemonSettings:
-    t = team.team
-    key = boat.signing_key() if hasattr(boat, "signing_key") else None
-    return DaemonSettings(
-        boat_id=str(boat.id), sysid=int(boat.sysid), flavour=str(boat.flavour),
-        autopilot=str(boat.autopilot), team_link=str(boat.team_link),
-        team_sysids=frozenset(int(b.sysid) for b in team.boats),
-        engage_auto=(str(t.engage) == "auto"),
-        setpoint_rate_hz=float(t.setpoint_rate_hz), publish_rate_hz=float(t.publish_rate_hz),
-        setpoint_gap_tolerance_s=float(getattr(t, "setpoint_gap_tolerance_s", 0.5)), signing_key=key)
-
-
-@dataclass
-class Stats:
-    """Counters a benchmark or a test can read (and the daemon logs at exit)."""
-
-    periods: int = 0
-    late_ticks: int = 0                  # control ticks more than half a period late (diagnostic)
-    #: intervals between two setpoints of one streaming run longer than setpoint_gap_tolerance_s
-    setpoint_gaps_over_tolerance: int = 0
-    setpoint_gap_max_s: float = 0.0      # the longest such interval, simulated s
-    setpoints_sent: int = 0
-    positions_sent: int = 0
-    suppressed_stale: int = 0
-    proof_of_life_sent: int = 0          # PX4, not engaged: zero-velocity setpoints
-    inputs_rejected: int = 0             # position / AIS reports out of range (ignored)
-    fixes_in: int = 0
-    #: the largest extra delay of the autopilot's stamped fixes (s; stamps.BacklogMeter)
-    own_fix_delay_max_s: float = 0.0
-    mates_in: int = 0
-    tracks_in: int = 0
-    tracks_rejected: int = 0             # AIS reports refused by the plausibility gate
-    tracks_confirmed: int = 0            # jumps accepted after track_confirm_n agreeing reports
-    #: own fix arrival -> first setpoint using it (wall seconds; last 10 000)
-    latency_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
-    #: wall seconds between control ticks (last 10 000)
-    tick_intervals_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
-    #: measured transit of team-mates' fixes (daemon-clock seconds; last 10 000)
-    mate_transit_s: deque = field(default_factory=lambda: deque(maxlen=10_000))
-
-    def summary(self) -> dict:
-        out = {k: getattr(self, k) for k in ("periods", "late_ticks", "setpoint_gaps_over_tolerance",
-                                             "setpoint_gap_max_s", "setpoints_sent", "positions_sent",
-                                             "proof_of_life_sent", "suppressed_stale", "fixes_in",
-                                             "own_fix_delay_max_s", "mates_in",
-                                             "tracks_in", "tracks_rejected", "tracks_confirmed",
-                                             "inputs_rejected")}
-        if self.latency_s:
-            lat = sorted(self.latency_s)
-            out["latency_median_ms"] = 1e3 * statistics.median(lat)
-            out["latency_p99_ms"] = 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))]
-        if len(self.tick_intervals_s) > 2:
-            iv = np.asarray(self.tick_intervals_s)
-            dev = np.abs(iv - np.median(iv))
-            out["tick_interval_ms_median"] = 1e3 * float(np.median(iv))
-            out["tick_jitter_ms_p99"] = 1e3 * float(np.quantile(dev, 0.99))
-            out["tick_jitter_ms_max"] = 1e3 * float(dev.max())
-        if self.mate_transit_s:
-            out["mate_transit_ms_median"] = 1e3 * statistics.median(self.mate_transit_s)
-        out["cpu_s"] = time.process_time()
-        return out
 
 
 class _Stop(Exception):
@@ -259,17 +111,23 @@ class Daemon:
     ----------
     settings : DaemonSettings
     dcfg : DecisionConfig
-    clock_scale : float
-        Simulation only: every rate and timeout runs this many times faster.
+    clock : Clock
+        The one time source of the daemon's behaviour (``now``, ``sleep``, ``shared_offset_s``,
+        ``scale``): ``Clock(scale)`` in the field and in simulation (every rate and timeout runs
+        ``scale`` times faster), a hand-driven one in tests.
+    make_link : LinkMaker
+        Makes the (not yet open) link of a connection string: :func:`mav_bridge.daemon.links.make_link`
+        opens real sockets.
     dry_run : bool
         Connect, read, compute and log; never send setpoints or mode / arm commands.
     """
 
-    def __init__(self, settings: DaemonSettings, dcfg: DecisionConfig, *, clock_scale: float = 1.0,
+    def __init__(self, settings: DaemonSettings, dcfg: DecisionConfig, *, clock: Clock, make_link: LinkMaker,
                  dry_run: bool = False):
         self.s = settings
         self.dcfg = dcfg
-        self.clock = Clock(clock_scale)
+        self.clock = clock
+        self._make_link = make_link
         self.dry_run = dry_run
         self.stats = Stats()
         self.engagement = Engagement(settings.flavour, settings.engage_auto,
@@ -328,12 +186,12 @@ class Daemon:
             hdg = msg.hdg * 0.01 if msg.hdg != 65535 else math.nan       # UINT16_MAX: unknown
             # how much later than the link's best the fix arrives, from the autopilot's stamp: logged,
             # NOT acted on. A queue on the link and an autopilot clock slower than ours (SITL or a
-            # lockstep simulator below real time) look the same from stamps; acting on it (as 7685cbb
-            # did) would make a boat on a 0.95x SITL stale after 20 s, for good (review of 0b6cc4f)
+            # lockstep simulator below real time) look the same from stamps, and ageing fixes by it
+            # would make a boat on a slow simulator stale for good
             self._note_own_delay(self._own_backlog.update(now, int(msg.time_boot_ms)))
             self.own = Fix(msg.lon * 1e-7, msg.lat * 1e-7, msg.vx * 0.01, msg.vy * 0.01, now, hdg)
             self._own_raw = msg
-            self._own_rx_wall = time.perf_counter()
+            self._own_rx_wall = time.perf_counter()     # measured: fix -> setpoint latency (Stats)
             self._own_used = False
             self._last_fix_rx_s = now
             self._fix_times.append(now)
@@ -401,7 +259,7 @@ class Daemon:
 
     def _transit_s(self, now: float, stamp_ms: int) -> float | None:
         """Seconds from a team-mate's sample (its stamp) to ``now``, or None when not believable."""
-        if not self.dcfg.predict_input_age:
+        if not self.dcfg.timing.predict_input_age:
             return None
         d = (self._shared_ms(now) - stamp_ms) & 0xFFFFFFFF
         if d >= 1 << 31:
@@ -412,14 +270,13 @@ class Daemon:
     def _radio_transit_s(self, now: float) -> float:
         """The team radio's transit now: the median of the last measured transit of every team-mate
         heard within the team-mate timeout (0 when none, or input-age compensation is off), at most
-        ``max_extrapolation_s``. A mate's measured transit includes its own publishing lag, which an
-        AIS report does not have (8x faults runs on a saturated 2-core machine measured 1.4-1.5 s for
-        about 0.7 s of radio delay)."""
+        ``timing.max_extrapolation_s``: a mate's measured transit includes its own publishing lag
+        (up to a publish period, more on a loaded machine), which an AIS report does not have."""
         recent = [self.mate_transit_s[src] for src, fix in self.mates.items()
-                  if src in self.mate_transit_s and now - fix.t_s <= self.dcfg.mate_timeout_s]
+                  if src in self.mate_transit_s and now - fix.t_s <= self.dcfg.timing.mate_timeout_s]
         if not recent:
             return 0.0
-        return min(float(statistics.median(recent)), self.dcfg.max_extrapolation_s)
+        return min(float(statistics.median(recent)), self.dcfg.timing.max_extrapolation_s)
 
     def _reject(self, kind: str, text: str) -> None:
         """Count an unusable input; log it at most once per 10 s per kind."""
@@ -467,7 +324,7 @@ class Daemon:
                 self._statustext(f"AIS {mmsi % 100000} implausible {g.implied_speed_m_s:.0f}m/s: ignored", 4)
         elif g.verdict == "confirmed":
             self.stats.tracks_confirmed += 1
-            self.event("track_confirmed", f"AIS {mmsi}: new position confirmed by {self.dcfg.track_confirm_n} "
+            self.event("track_confirmed", f"AIS {mmsi}: new position confirmed by {self.dcfg.gate.confirm_n} "
                        "consistent reports: taken", logging.WARNING, mmsi=mmsi, distance_m=g.distance_m)
             self._statustext(f"AIS {mmsi % 100000} jump confirmed: track moved", 4)
 
@@ -532,7 +389,7 @@ class Daemon:
         period = 1.0 / self.s.publish_rate_hz
         while True:
             own, raw = self.own, self._own_raw
-            if own is not None and raw is not None and self.clock.now() - own.t_s <= self.dcfg.own_timeout_s:
+            if own is not None and raw is not None and self.clock.now() - own.t_s <= self.dcfg.timing.own_timeout_s:
                 # time_boot_ms: the fix's arrival on the shared clock, so a team-mate can measure its age
                 self.team.send(self.team.mav.global_position_int_encode(
                     self._shared_ms(own.t_s), raw.lat, raw.lon, raw.alt, raw.relative_alt, raw.vx, raw.vy, raw.vz,
@@ -578,7 +435,7 @@ class Daemon:
         tele_every = max(1, int(round(self.s.setpoint_rate_hz / self.s.telemetry_rate_hz)))
         next_t = self.clock.now()
         last_tick_wall = None
-        k = 0
+        tick_n = 0
         while True:
             now = self.clock.now()
             late = now - next_t
@@ -588,16 +445,16 @@ class Daemon:
                 next_t += skipped * period
                 self.event("late", "control tick late", logging.DEBUG, late_ms=1e3 * late / self.clock.scale,
                            last_work_ms=1e3 * self._last_work_s)
-            wall = time.perf_counter()
+            wall = time.perf_counter()      # measured: tick intervals and work per tick (Stats, logs)
             if last_tick_wall is not None:
                 self.stats.tick_intervals_s.append(wall - last_tick_wall)
             last_tick_wall = wall
             try:
-                self._tick(now, telemetry=(k % tele_every == 0))
+                self._tick(now, telemetry=(tick_n % tele_every == 0))
             except Exception:   # noqa: BLE001 - nothing in a tick may stop the stream
                 self.event("error", "control tick failed", logging.ERROR, exc_info=True)
             self._last_work_s = time.perf_counter() - wall
-            k += 1
+            tick_n += 1
             self.stats.periods += 1
             next_t += period
             next_t -= self._phase_correction(next_t, period)
@@ -725,10 +582,10 @@ class Daemon:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, self._stop_event.set)
             loop.add_signal_handler(signal.SIGUSR1, self.dump_stats)
-        self.ap = MavLink(parse_connection(self.s.autopilot, key="boat.autopilot"), self.s.sysid, COMP_ONBOARD,
-                          name="autopilot", on_message=self._on_autopilot)
-        self.team = MavLink(parse_connection(self.s.team_link, key="boat.team_link"), self.s.sysid, COMP_ONBOARD,
-                            name="team", on_message=self._on_team)
+        self.ap = self._make_link(self.s.autopilot, key="boat.autopilot", src_system=self.s.sysid,
+                                  src_component=COMP_ONBOARD, name="autopilot", on_message=self._on_autopilot)
+        self.team = self._make_link(self.s.team_link, key="boat.team_link", src_system=self.s.sysid,
+                                    src_component=COMP_ONBOARD, name="team", on_message=self._on_team)
         if self.s.signing_key is not None:
             # Everything signed on both links, RADIO_STATUS excepted (a SiK radio injects it). The
             # AIS gateway of the team signs its AIS_VESSEL with the team key, unless told otherwise.

@@ -30,13 +30,14 @@ import os
 import socket
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..errors import ConfigError
 
-__all__ = ["Endpoint", "parse_connection", "MavLink", "open_link", "mavlink2", "signing_timestamp"]
+__all__ = ["Endpoint", "parse_connection", "MavLink", "LinkMaker", "make_link", "open_link", "mavlink2",
+           "signing_timestamp"]
 
 log = logging.getLogger("mav_bridge.daemon.links")
 
@@ -47,7 +48,8 @@ _NEW_STREAM_WINDOW = 60 * 100_000
 
 
 def signing_timestamp(unix_s: float | None = None) -> int:
-    """The MAVLink 2 signing timestamp (10 us units since 2015-01-01) of a Unix time."""
+    """The MAVLink 2 signing timestamp (10 us units since 2015-01-01) of a Unix time (default: now;
+    the signing protocol defines its timestamps on the calendar clock, not on the daemon's)."""
     t = time.time() if unix_s is None else unix_s
     return int((t - _SIGNING_EPOCH_S) * 100_000)
 
@@ -156,7 +158,6 @@ class MavLink:
         self.messages_in = self.messages_out = 0
         self.parse_errors = 0          # bad data, bad CRC, bad signature, callback exceptions
         self.write_errors = 0          # dropped writes (link down, no peer yet, socket error)
-        self.last_rx_s: float | None = None   # time.monotonic() of the last decoded message
         self._transport = None
         self._peer = None
         self._serial = None
@@ -243,7 +244,6 @@ class MavLink:
             out.append(m)
         if out:
             self.messages_in += len(out)
-            self.last_rx_s = time.monotonic()
             if self.on_message is not None:
                 for m in out:
                     try:
@@ -389,11 +389,25 @@ class _Stream(asyncio.Protocol):
         self.link._lost()
 
 
+class LinkMaker(Protocol):
+    """What makes a daemon's links: a connection string -> a :class:`MavLink`, not yet open."""
+
+    def __call__(self, text: str, *, key: str, src_system: int, src_component: int, name: str,
+                 on_message: Callable | None = None) -> "MavLink": ...
+
+
+def make_link(text: str, *, key: str, src_system: int, src_component: int, name: str,
+              on_message: Callable | None = None) -> MavLink:
+    """The real :class:`LinkMaker`: parse ``text`` (``key`` names it in errors) into a link whose
+    :meth:`MavLink.open` opens the socket, TCP connection or serial port."""
+    return MavLink(parse_connection(text, key=key), src_system, src_component, name=name, on_message=on_message)
+
+
 async def open_link(text: str, src_system: int, src_component: int, *, name: str, key: str,
                     on_message: Callable | None = None) -> MavLink:
     """Parse ``text`` and open the link."""
-    link = MavLink(parse_connection(text, key=key), src_system, src_component, name=name,
-                   on_message=on_message)
+    link = make_link(text, key=key, src_system=src_system, src_component=src_component, name=name,
+                     on_message=on_message)
     await link.open()
     return link
 
