@@ -9,7 +9,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_run", "instants"]
+__all__ = ["plot_run", "instants", "boat_colours"]
+
+
+def boat_colours(n: int) -> list:
+    """n distinct boat colours, none of them the guarded line's red, the crossing's orange or the
+    intercept green (tab10 without those three; tab20's pale halves beyond seven boats)."""
+    import matplotlib
+
+    tab10 = matplotlib.colormaps["tab10"].colors
+    tab20 = matplotlib.colormaps["tab20"].colors
+    order = (0, 4, 5, 9, 6, 8, 7)                   # blue purple brown cyan pink olive grey
+    pool = [tab10[i] for i in order] + [tab20[2 * i + 1] for i in order]
+    return [pool[i % len(pool)] for i in range(n)]
 
 
 def instants(result, count: int = 4) -> np.ndarray:
@@ -86,8 +98,8 @@ def plot_run(region, result, out_path, *, title: str = "") -> None:
     ax.set_title("boats at instants a-d (arrows: motion along S)", fontsize=10)
 
     t = result.t_s
-    for i in range(result.boats_s_m.shape[1]):
-        ay.plot(t, result.boats_s_m[:, i], lw=1.3, label=f"boat {i + 1}")
+    for i, col in enumerate(boat_colours(result.boats_s_m.shape[1])):
+        ay.plot(t, result.boats_s_m[:, i], lw=1.3, color=col, label=f"boat {i + 1}")
     for j in range(m):
         s_int = bd.arclength_of(xy[:, j, :])
         ay.plot(t, s_int, "k--", lw=1.5, label="intruder c(x)" if j == 0 else None)

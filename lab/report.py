@@ -2,10 +2,16 @@
 
 Numbers come from the mock's judgement with TRUE positions (results.json)
 and from guidance (the certificate, W(t0) at the first traced instant).
-Pictures are drawn in the site's local metric frame: the map (water, S with
-P1/P2, scale bar, north arrow, tracks, crossing point, nearest boat) and the
-timeline (arc length of every boat and the intruder's projection over time,
-as in the paper's figures 5, 7 and 8).
+summary.md's reading says what the certificate is, why runs escape when eps
+is below it, and which certified runs are not within it (TRUE miss >
+certificate + (v_i + v_r) x setpoint period, issue 15's definition with the
+kinematic certificate) and why. Pictures are drawn in the site's local metric
+frame: the map, per run the whole site (water, S with P1/P2, scale bar, north
+arrow, tracks, crossing point, nearest boat) beside a panel along S (arc
+length across, distance off S up, stretched so the tracks show), and the
+timeline (arc length of every boat and the intruder's projection over time
+with an eps band about its threat point, as in the paper's figures 5, 7 and
+8), every run on one time axis.
 """
 
 from __future__ import annotations
@@ -16,7 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["summarise_run", "one_line", "write_report", "default_t_max_s", "draw_site"]
+from .plots import boat_colours         # one palette for every figure of the lab
+
+__all__ = ["summarise_run", "one_line", "write_report", "summary_md", "default_t_max_s", "draw_site", "reading",
+           "within_certificate", "certificate_tolerance_m", "hull_accel_m_s2", "along_s", "figures",
+           "plot_map", "plot_timeline"]
 
 
 def default_t_max_s(team_cfg) -> float:
@@ -25,6 +35,35 @@ def default_t_max_s(team_cfg) -> float:
     minx, miny, maxx, maxy = region.polygon.bounds
     diag_m = math.hypot(maxx - minx, maxy - miny)
     return max(120.0, 3.0 * diag_m / team_cfg.threat.v_i_m_s)
+
+
+def certificate_tolerance_m(team_cfg) -> float:
+    """(v_i + v_r) x the setpoint period: how far boat and intruder close within one setpoint, m."""
+    return (team_cfg.threat.v_i_m_s + team_cfg.team.v_r_m_s) / team_cfg.team.setpoint_rate_hz
+
+
+def within_certificate(miss_m, certificate_m, tolerance_m) -> bool | None:
+    """TRUE miss <= certificate + tolerance (issue 15's definition); None when either is unknown.
+
+    >>> within_certificate(64.0, 62.2, 2.5), within_certificate(65.0, 62.2, 2.5), within_certificate(None, 62.2, 2.5)
+    (True, False, None)
+    """
+    if miss_m is None or certificate_m is None or tolerance_m is None:
+        return None
+    return bool(miss_m <= certificate_m + tolerance_m)
+
+
+def hull_accel_m_s2(team_cfg) -> float | None:
+    """The boats' acceleration limit, m/s^2: the team file's when it has one, else the mock hull's."""
+    a = getattr(team_cfg.team, "accel_m_s2", None)
+    if a is None:
+        try:
+            from sitl_mock.dynamics import BoatParams
+
+            a = BoatParams().max_accel_m_s2
+        except (ImportError, TypeError, AttributeError):
+            return None
+    return float(a)
 
 
 def _local(site, lonlat) -> np.ndarray:
@@ -108,13 +147,22 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
             "nearest_boat": rec.get("nearest_boat"),
         })
     main = intruders[0] if intruders else {}
+    certified = law == "certified"
+    lag_m = _formation_lag_at_crossing(team_cfg, trace, main) if certified else None
+    tol_m = certificate_tolerance_m(team_cfg) if certified else None
     return {
         "attack": attack,
         "law": law,
         "outcome": main.get("outcome"),
         "miss_m": main.get("miss_m"),
         "eps_m": team_cfg.threat.eps_m,
-        "certificate_m": cert_m,
+        "certificate_m": cert_m,                  # kinematic, in formation (DESIGN sec. 3)
+        "certificate_kind": "kinematic",
+        # issue 15's 'within the certificate', with the kinematic certificate; null for the paper law
+        "certificate_tolerance_m": tol_m,
+        "within_certificate": within_certificate(main.get("miss_m"), cert_m, tol_m) if certified else None,
+        # |c_j - c_j*| of the boat nearest the crossing, at the crossing (the certificate assumes 0)
+        "formation_lag_at_crossing_m": lag_m,
         "margin_t0_m": margin_t0_m,
         "t_cross_s": main.get("t_cross_s"),
         "s_cross_m": main.get("s_cross_m"),
@@ -131,6 +179,33 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
         "radio_packets_lost": lost,
         "intruders": intruders,
     }
+
+
+def _formation_lag_at_crossing(team_cfg, trace, rec) -> float | None:
+    """How far the boat nearest the crossing was from its place in the certified formation
+    c_j* = k a(x) + (1 - k) b_j (rank j along S) when the intruder crossed, m.
+
+    The kinematic certificate assumes every boat holds its place; a hull that cannot keep up
+    (acceleration, turns) shows here. None without a crossing or a trace record at it.
+    """
+    from guidance.certified import certified_targets
+
+    nb, t_cross = rec.get("nearest_boat"), rec.get("t_cross_s")
+    if nb is None or t_cross is None or not trace:
+        return None
+    site = team_cfg.site
+    n = len(team_cfg.boats)
+    near = [r for r in trace if len(r.get("boats", {})) == n and r.get("intruders") and nb in r["boats"]]
+    if not near:
+        return None
+    r = min(near, key=lambda r: abs(r["t_s"] - t_cross))
+    ids = list(r["boats"])
+    c = site.boundary.arclength_of(_local(site, [b[:2] for b in r["boats"].values()]))
+    iid = str(rec.get("mmsi")) if str(rec.get("mmsi")) in r["intruders"] else next(iter(r["intruders"]))
+    x = _local(site, [r["intruders"][iid][:2]])[0]
+    target = certified_targets(site.region, n, x, team_cfg.team.v_r_m_s, team_cfg.threat.v_i_m_s)
+    rank = int(np.argsort(np.argsort(c))[ids.index(nb)])
+    return float(abs(c[ids.index(nb)] - target[rank]))
 
 
 def _num(v):
@@ -162,7 +237,116 @@ def one_line(row: dict) -> str:
             f"crossed at s = {_fmt(row['s_cross_m'], '.0f')} m, t = {_fmt(row['t_cross_s'])} s")
 
 
+# -- the reading ------------------------------------------------------------------
+
+def _why_outside(row, cert_m, tol_m, accel_m_s2, v_r) -> str:
+    """Why a certified run's TRUE miss is above certificate + tolerance: what the kinematic
+    in-formation certificate leaves out, measured in this run (the nearest boat's lag behind its
+    place in the formation) and its size from the hull (v_r^2 / (2a))."""
+    excess = row["miss_m"] - cert_m - tol_m
+    parts = []
+    lag = row.get("formation_lag_at_crossing_m")
+    if lag is not None and lag > tol_m:
+        parts.append(f"at the crossing the boat nearest it ({row.get('nearest_boat')}) was {lag:.1f} m from its "
+                     "place in the certified formation, which the kinematic certificate assumes it holds")
+    if accel_m_s2:
+        slide = v_r ** 2 / (2 * accel_m_s2)
+        parts.append(f"the hulls accelerate at {accel_m_s2:g} m/s^2, not instantly: a boat whose place starts "
+                     f"moving along S at v_r falls v_r^2 / (2a) = {slide:.0f} m behind before it matches the speed "
+                     f"(2 v_r^2 / a = {4 * slide:.0f} m if the place reverses)")
+    trouble = [f"{v} {k}" for k, v in (("setpoint gaps beyond tolerance", row.get("missed_periods")),
+                                        ("radio packets lost", row.get("radio_packets_lost"))) if v]
+    if trouble:
+        parts.append("the run also had " + ", ".join(trouble))
+    why = "; ".join(parts) if parts else "no term the report measures explains it: read the run's logs"
+    return (f"{row['attack']} / {row['law']}: TRUE miss {row['miss_m']:.1f} m > {cert_m:.1f} + {tol_m:.1f} m "
+            f"(by {excess:.1f} m). Why: {why}.")
+
+
+def reading(team_cfg, rows, *, notes=()) -> list[str]:
+    """The paragraph of summary.md that makes the table read on its own (Markdown lines).
+
+    What the certificate is, why runs 'escape' when eps is below it, and which certified runs
+    are not within it (TRUE miss > certificate + (v_i + v_r) x setpoint period) and why.
+    """
+    from guidance.certified import team_size_certified
+
+    site = team_cfg.site
+    n = len(team_cfg.boats)
+    v_r, v_i, eps = team_cfg.team.v_r_m_s, team_cfg.threat.v_i_m_s, team_cfg.threat.eps_m
+    k = min(v_r / v_i, 1.0)
+    L = site.boundary.length_m
+    cert_m = rows[0]["certificate_m"] if rows else None
+    if cert_m is None:
+        from guidance import certificate
+
+        cert_m = float(certificate(site.region, n, v_r, v_i))
+    tol_m = certificate_tolerance_m(team_cfg)
+    out = [
+        "## Reading",
+        "",
+        f"**The certificate** eps* = (1 - k) L / (2n) = (1 - {k:.3f}) x {L:.0f} m / (2 x {n}) = {cert_m:.1f} m "
+        f"(k = v_r / v_i{'' if site.boundary.is_straight else ', plus the term for a bent S'}; DESIGN sec. 3) "
+        "is what the certified law guarantees: once the boats are in formation, no intruder motion gets a "
+        "miss above it, and on a straight S no strategy guarantees less. It holds in formation (a run that "
+        "starts out of formation carries that error on top) and it is kinematic: it assumes boats change "
+        "speed instantly. A dynamic certificate carrying the hulls' acceleration is to come (issue 15).",
+        "",
+    ]
+    if eps < cert_m:
+        need = team_size_certified(site.region, eps, v_r, v_i)
+        out += [
+            f"**Why the runs 'escape'.** eps = {eps:g} m is the operator's tolerance from the team file "
+            f"(`threat.eps_m`), not what the law can do: it is below the certificate, so an intruder can "
+            f"always pass more than eps from every boat, and 'escaped' at eps is the expected outcome. The "
+            f"number to read is the TRUE miss against the certificate"
+            + (f"; {need} boats would guarantee eps (`usv-intercept site show`)." if need else "."),
+            "",
+        ]
+    else:
+        out += [f"**eps** = {eps:g} m (the operator's tolerance) is at or above the certificate, so a certified "
+                "run that starts in formation intercepts.", ""]
+    certified = [r for r in rows if r.get("law") == "certified" and r.get("miss_m") is not None]
+    outside = [r for r in certified if r.get("within_certificate") is False]
+    rule = (f"A certified run is *within the certificate* when its TRUE miss <= certificate + (v_i + v_r) x "
+            f"setpoint period = {cert_m:.1f} + {tol_m:.1f} m (boat and intruder close {tol_m:.1f} m in one "
+            f"setpoint period). The paper's law has no certificate: its runs are for comparison.")
+    if not certified:
+        out += [rule + " No certified run finished.", ""]
+    elif not outside:
+        out += [rule + f" {'Every one' if len(certified) > 1 else 'The'} certified run "
+                f"({', '.join(r['attack'] for r in certified)}) is within it.", ""]
+    else:
+        out += [rule + f" **Not within the certificate** ({len(outside)} of {len(certified)}):", ""]
+        out += [f"- {_why_outside(r, cert_m, tol_m, hull_accel_m_s2(team_cfg), v_r)}" for r in outside]
+        out += [""]
+    if any(len(r.get("intruders") or []) > 1 for r in rows):
+        out += ["This site sends several intruders at once; the certificate is proven for one, and the "
+                "table's miss is the first intruder's (summary.json has each one's).", ""]
+    out += [f"- {note}" for note in notes] + ([""] if notes else [])
+    return out
+
+
 # -- pictures -------------------------------------------------------------------
+
+#: S, P1 and P2; no boat is drawn in it
+S_COLOUR = "#c0392b"
+ESCAPED_COLOUR = "#f39c12"
+INTERCEPTED_COLOUR = "#27ae60"
+INTRUDER_COLOUR = "black"
+#: one line style per intruder (several on one site)
+INTRUDER_STYLES = ("--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)))
+
+
+def _end_labels(ax, s_xy, span) -> None:
+    """P1 and P2 beyond the ends of S, each pushed away from the line so nothing sits on it."""
+    for name, p, q in (("P1", s_xy[0], s_xy[1]), ("P2", s_xy[-1], s_xy[-2])):
+        ax.plot(*p, "o", color=S_COLOUR, ms=6, zorder=3)
+        d = (p - q) / max(np.hypot(*(p - q)), 1e-9)
+        ax.annotate(name, p, xytext=(22 * d[0], 22 * d[1]), textcoords="offset points", ha="center",
+                    va="center", fontsize=9, weight="bold", zorder=7,
+                    bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
+
 
 def draw_site(ax, site) -> None:
     """Water, keep-out holes, S with P1/P2, a scale bar and a north arrow, in local metres."""
@@ -170,17 +354,16 @@ def draw_site(ax, site) -> None:
     ext = np.asarray(poly.exterior.coords)
     ax.fill(ext[:, 0], ext[:, 1], color="#cfe6f5", zorder=0, label="water R")
     ax.plot(ext[:, 0], ext[:, 1], color="#6a9fc4", lw=0.8, zorder=1)
-    for hole in poly.interiors:
+    for i, hole in enumerate(poly.interiors):
         h = np.asarray(hole.coords)
-        ax.fill(h[:, 0], h[:, 1], color="#e8e2d0", hatch="//", edgecolor="#9b8f6f", zorder=1)
+        ax.fill(h[:, 0], h[:, 1], facecolor="#e8e2d0", hatch="//", edgecolor="#9b8f6f", zorder=1,
+                label="land or keep-out (not R)" if i == 0 else None)
     s = site.boundary.vertices
-    ax.plot(s[:, 0], s[:, 1], color="#c0392b", lw=3, zorder=2, label="guarded line S")
-    for name, p in (("P1", s[0]), ("P2", s[-1])):
-        ax.plot(*p, "o", color="#c0392b", zorder=3)
-        ax.annotate(name, p, textcoords="offset points", xytext=(6, 6), fontsize=9, weight="bold")
-    ax.set_aspect("equal")
+    ax.plot(s[:, 0], s[:, 1], color=S_COLOUR, lw=3, zorder=2, label="guarded line S")
     minx, miny, maxx, maxy = poly.bounds
     span = max(maxx - minx, maxy - miny)
+    _end_labels(ax, s, span)
+    ax.set_aspect("equal")
     bar = 10 ** math.floor(math.log10(span / 4))
     bar *= 5 if span / bar > 20 else (2 if span / bar > 8 else 1)
     x0, y0 = maxx - 0.05 * (maxx - minx) - bar, miny + 0.04 * (maxy - miny)
@@ -200,73 +383,200 @@ def draw_site(ax, site) -> None:
     ax.set_ylabel("y (m)")
 
 
-def _plot_map(ax, team_cfg, row, trace) -> None:
+def _end_ticks(axis, L: float) -> None:
+    """Ticks along S with its ends named: 'P1' at 0, 'P2' at L (round ticks too near an end dropped)."""
+    from matplotlib.ticker import MaxNLocator
+
+    inner = [v for v in MaxNLocator(nbins=6).tick_values(0.0, L) if 0.08 * L < v < 0.92 * L]
+    axis.set_ticks([0.0, *inner, L])
+    axis.set_ticklabels(["P1  0", *(f"{v:g}" for v in inner), f"P2  {L:.0f}"])
+
+
+def _water_side(site) -> float:
+    """+1 if R lies to the left of S (walking P1 -> P2), else -1."""
+    import shapely
+
+    bd = site.boundary
+    mid = 0.5 * bd.length_m
+    t = bd.tangent_at(mid)
+    p = bd.point_at(mid) + 1.0 * np.array([-t[1], t[0]])
+    return 1.0 if shapely.contains_xy(site.region.polygon, p[0], p[1]) else -1.0
+
+
+def along_s(site, xy):
+    """(s, d): arc length along S and signed distance from S, positive on the water side, m."""
+    bd = site.boundary
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    s, d = bd.project(xy)
+    foot = bd.point_at(s)
+    t = bd.tangent_at(s)
+    cross = t[:, 0] * (xy[:, 1] - foot[:, 1]) - t[:, 1] * (xy[:, 0] - foot[:, 0])
+    return s, np.where(cross * _water_side(site) < 0, -d, d)
+
+
+def _crossings(site, row):
+    """(rec, xy) of every intruder that crossed, in local metres."""
+    out = []
+    for rec in row["intruders"]:
+        if rec.get("lon_deg") is not None:
+            out.append((rec, _local(site, [[rec["lon_deg"], rec["lat_deg"]]])[0]))
+    return out
+
+
+def _crossing_style(rec, several: bool = False) -> dict:
+    won = rec.get("outcome") == "intercepted"
+    who = f" of {rec.get('mmsi')}" if several else ""
+    return dict(marker="X", color=INTERCEPTED_COLOUR if won else ESCAPED_COLOUR, ms=11, mec="k", ls="none",
+                zorder=8, label=f"crossing{who} ({rec['outcome']}, TRUE miss {_fmt(rec['miss_m'])} m)")
+
+
+def plot_map(fig, gs_row, team_cfg, row, trace, *, legend: bool = True):
+    """One run's map: the whole site (left) and a panel along S, the across-S scale stretched (right).
+
+    Returns the two axes. The legend (to the right) holds every symbol of both panels.
+    """
     site = team_cfg.site
+    bd = site.boundary
+    ax = fig.add_subplot(gs_row[0])
+    az = fig.add_subplot(gs_row[1])
     draw_site(ax, site)
     boats = _boat_arrays(site, trace)
-    colors = _colors(len(boats))
-    for (bid, (_, xy, _)), col in zip(boats.items(), colors):
-        ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.6, label=f"boat {bid}", zorder=3)
-        ax.plot(*xy[0], "s", color=col, ms=4)
-    for iid, (_, xy, _) in _intruder_arrays(site, trace).items():
-        ax.plot(xy[:, 0], xy[:, 1], color="k", lw=1.2, ls="--", label=f"intruder {iid}")
-        ax.plot(*xy[0], "k^", ms=6)
-    for rec in row["intruders"]:
-        if rec.get("lon_deg") is None:
-            continue
-        cp = _local(site, [[rec["lon_deg"], rec["lat_deg"]]])[0]
-        ax.plot(*cp, "X", color="#e67e22" if rec["outcome"] != "intercepted" else "#27ae60", ms=11,
-                mec="k", zorder=6, label=f"crossing ({rec['outcome']}, miss {_fmt(rec['miss_m'])} m)")
+    intruders = _intruder_arrays(site, trace)
+    colours = boat_colours(len(boats))
+    d_max = 0.0
+    for (bid, (_, xy, _)), col in zip(boats.items(), colours):
+        ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.6, zorder=4, label=f"boat {bid}")
+        ax.plot(*xy[0], "s", color=col, mec="k", mew=0.5, ms=5, zorder=5)
+        s, d = along_s(site, xy)
+        d_max = max(d_max, float(np.max(np.abs(d))))
+        az.plot(s, d, color=col, lw=1.6, zorder=4)
+        az.plot(s[0], d[0], "s", color=col, mec="k", mew=0.5, ms=5, zorder=5)
+    for j, (iid, (_, xy, _)) in enumerate(intruders.items()):
+        lab = "intruder" + (f" {iid}" if len(intruders) > 1 else "")
+        ls = INTRUDER_STYLES[j % len(INTRUDER_STYLES)]
+        ax.plot(xy[:, 0], xy[:, 1], color=INTRUDER_COLOUR, lw=1.2, ls=ls, zorder=4, label=lab + " track")
+        ax.plot(*xy[0], "^", color=INTRUDER_COLOUR, ms=7, zorder=5)
+        s, d = along_s(site, xy)
+        az.plot(s, d, color=INTRUDER_COLOUR, lw=1.2, ls=ls, zorder=4)
+        az.plot(s[0], d[0], "^", color=INTRUDER_COLOUR, ms=7, zorder=5)
+    several = len(row["intruders"]) > 1
+    for rec, cp in _crossings(site, row):
+        ax.plot(*cp, **_crossing_style(rec, several))
+        s_c = rec["s_cross_m"] if rec.get("s_cross_m") is not None else float(bd.arclength_of(cp[None])[0])
+        az.plot(s_c, 0.0, **_crossing_style(rec, several))
+        if rec.get("t_cross_s") is not None:
+            for (bid, (t, xy, _)), col in zip(boats.items(), colours):
+                j = int(np.argmin(np.abs(t - rec["t_cross_s"])))
+                s, d = along_s(site, xy[j])
+                az.plot(s[0], d[0], "o", color=col, mec="k", mew=0.6, ms=6, zorder=6)
         nb = rec.get("nearest_boat")
         if nb in boats and rec.get("t_cross_s") is not None:
             t, xy, _ = boats[nb]
             j = int(np.argmin(np.abs(t - rec["t_cross_s"])))
-            ax.plot(*xy[j], "o", mfc="none", mec="k", ms=12, mew=1.5, zorder=6,
-                    label=f"nearest boat {nb} at crossing")
+            ring = dict(marker="o", mfc="none", mec="k", ms=14, mew=1.5, ls="none", zorder=7)
+            ax.plot(*xy[j], **ring)
+            s, d = along_s(site, xy[j])
+            az.plot(s[0], d[0], **ring)
+    # the panel along S: S is the x axis, P1 at 0 and P2 at L; the water side up
+    L = bd.length_m
+    top = max(4.0 * d_max, 3.0 * team_cfg.threat.eps_m, 40.0)
+    az.axhline(0.0, xmin=0, xmax=1, color=S_COLOUR, lw=3, zorder=2)
+    az.set_xlim(-0.03 * L, 1.03 * L)
+    az.set_ylim(-0.12 * top, top)
+    _end_ticks(az.xaxis, L)
+    az.set_xlabel("along S (m, from P1)")
+    az.set_ylabel("off S toward the water (m)")
+    az.set_title("along S (across-S scale stretched; tracks beyond the top are cut)", fontsize=9)
+    az.grid(True, color="0.85", lw=0.5)
     ax.set_title(f"{row['attack']} vs {row['law']} law", fontsize=10)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    if legend:
+        handles, labels = ax.get_legend_handles_labels()
+        from matplotlib.lines import Line2D
+
+        extra = [(Line2D([], [], marker="s", color="0.5", mec="k", mew=0.5, ls="none", ms=5), "boat start"),
+                 (Line2D([], [], marker="o", color="0.5", mec="k", mew=0.6, ls="none", ms=6),
+                  "boat at the crossing (right panel)"),
+                 (Line2D([], [], marker="^", color=INTRUDER_COLOUR, ls="none", ms=7), "intruder start"),
+                 (Line2D([], [], marker="o", mfc="none", mec="k", ms=12, mew=1.5, ls="none"),
+                  "nearest boat at the crossing")]
+        for h, lab in extra:
+            handles.append(h)
+            labels.append(lab)
+        az.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    return ax, az
 
 
-def _plot_timeline(ax, team_cfg, row, trace) -> None:
+def plot_timeline(ax, team_cfg, row, trace, *, legend: bool = True) -> None:
+    """Arc length along S over simulated time: each boat, the intruder's projection, an eps band
+    around its threat point a(x), the crossing, and the ends of S (P1 at 0, P2 at L)."""
+    from guidance.certified import threat_point
+
     site = team_cfg.site
+    L = site.boundary.length_m
+    eps = team_cfg.threat.eps_m
     boats = _boat_arrays(site, trace)
-    for (bid, (t, _, s)), col in zip(boats.items(), _colors(len(boats))):
-        ax.plot(t, s, color=col, lw=1.2, label=f"boat {bid}")
-    for iid, (t, _, s) in _intruder_arrays(site, trace).items():
-        ax.plot(t, s, color="k", ls="--", lw=1.2, label=f"intruder {iid} (projection on S)")
+    for (bid, (t, _, s)), col in zip(boats.items(), boat_colours(len(boats))):
+        ax.plot(t, s, color=col, lw=1.3, label=f"boat {bid}", zorder=3)
+    for j, (iid, (t, xy, s)) in enumerate(_intruder_arrays(site, trace).items()):
+        who = "intruder" + (f" {iid}" if j or len(row["intruders"]) > 1 else "")
+        ax.plot(t, s, color=INTRUDER_COLOUR, ls=INTRUDER_STYLES[j % len(INTRUDER_STYLES)], lw=1.2,
+                label=f"{who}: projection on S", zorder=4)
+        a = np.asarray(threat_point(site.region, xy), dtype=float)
+        ax.fill_between(t, np.clip(a - eps, 0, L), np.clip(a + eps, 0, L), color="#f4d03f", alpha=0.8, lw=0,
+                        zorder=1, label=f"threat point a(x) +/- eps ({eps:g} m)" if j == 0 else None)
+    several = len(row["intruders"]) > 1
     for rec in row["intruders"]:
         if rec.get("t_cross_s") is not None and rec.get("s_cross_m") is not None:
-            ax.plot(rec["t_cross_s"], rec["s_cross_m"], "X", ms=10, mec="k",
-                    color="#27ae60" if rec["outcome"] == "intercepted" else "#e67e22")
-    ax.axhline(0, color="#c0392b", lw=0.6)
-    ax.axhline(site.boundary.length_m, color="#c0392b", lw=0.6)
-    ax.set_xlabel("simulated time (s)")
+            ax.plot(rec["t_cross_s"], rec["s_cross_m"], **_crossing_style(rec, several))
+    if row.get("t0_s") is not None:
+        ax.axvline(row["t0_s"], color="0.4", lw=0.8, ls=":", label="intruder sets off (t0)")
+    for s_end in (0.0, L):
+        ax.axhline(s_end, color=S_COLOUR, lw=0.8)
+    ax.set_ylim(-0.06 * L, 1.06 * L)
+    _end_ticks(ax.yaxis, L)
     ax.set_ylabel("arc length along S (m)")
-    ax.set_title(f"{row['attack']} vs {row['law']} law: miss {_fmt(row['miss_m'])} m, "
-                 f"certificate {_fmt(row['certificate_m'])} m", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax.set_title(f"{row['attack']} vs {row['law']} law: TRUE miss {_fmt(row['miss_m'])} m, "
+                 f"certificate {_fmt(row['certificate_m'])} m, eps {_fmt(row['eps_m'], 'g')} m", fontsize=9)
+    ax.grid(True, color="0.9", lw=0.5)
+    if legend:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 
-def _colors(n):
-    import matplotlib
+def _map_figure(team_cfg, runs):
+    from matplotlib.figure import Figure
 
-    cmap = matplotlib.colormaps["tab10"]
-    return [cmap(i % 10) for i in range(n)]
-
-
-def _grid(n):
-    cols = min(2, n)
-    rows = math.ceil(n / cols)
-    return rows, cols
+    fig = Figure(figsize=(17, 5.8 * len(runs)))
+    gs = fig.add_gridspec(len(runs), 2, width_ratios=[1.0, 1.55], wspace=0.18, hspace=0.3)
+    for i, (row, trace) in enumerate(runs):
+        plot_map(fig, (gs[i, 0], gs[i, 1]), team_cfg, row, trace)
+    return fig
 
 
-def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: float, runs) -> dict:
-    """summary.json, summary.md, map.png, timeline.png in ``out``; returns the summary."""
-    import matplotlib
+def _timeline_figure(team_cfg, runs):
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    fig = Figure(figsize=(13, 3.6 * len(runs) + 0.6))
+    axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (row, trace) in zip(axes, runs):
+        plot_timeline(ax, team_cfg, row, trace)
+    axes[-1].set_xlabel("simulated time (s), one axis for every run")
+    ends = [rec["t_s"] for _, trace in runs for rec in trace[-1:]]
+    if ends:
+        axes[0].set_xlim(0.0, 1.02 * max(ends))
+    return fig
 
+
+def figures(team_cfg, runs) -> dict:
+    """{"map.png": Figure, "timeline.png": Figure} for ``runs`` [(row, trace), ...] (not saved)."""
+    return {"map.png": _map_figure(team_cfg, runs), "timeline.png": _timeline_figure(team_cfg, runs)}
+
+
+def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: float, runs, *,
+                 notes=()) -> dict:
+    """summary.json, summary.md, map.png, timeline.png in ``out``; returns the summary.
+
+    ``notes``: one line each for what the demo left out (a comparison the site refuses).
+    """
     rows = [r for r, _ in runs]
     summary = {
         "site": site_dir.name,
@@ -277,42 +587,45 @@ def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: fl
         "length_m": team_cfg.site.boundary.length_m,
         "speedup": speedup,
         "wall_s": round(wall_s, 2),
+        "notes": list(notes),
         "runs": rows,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    for name, fn, size in (("map.png", _plot_map, (9, 6)), ("timeline.png", _plot_timeline, (9, 4))):
-        r, c = _grid(len(runs))
-        fig, axes = plt.subplots(r, c, figsize=(size[0] * c, size[1] * r), squeeze=False)
-        for ax, (row, trace) in zip(axes.flat, runs):
-            fn(ax, team_cfg, row, trace)
-        for ax in list(axes.flat)[len(runs):]:
-            ax.set_visible(False)
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110, bbox_inches="tight")
-        plt.close(fig)
+    if runs:
+        for name, fig in figures(team_cfg, runs).items():
+            fig.savefig(out / name, dpi=110, bbox_inches="tight")
+    (out / "summary.md").write_text(summary_md(team_cfg, site_dir.name, speedup, wall_s, rows, notes=notes))
+    return summary
+
+
+def summary_md(team_cfg, site_name: str, speedup: float, wall_s: float, rows, *, notes=()) -> str:
+    """The text of summary.md: the setting, the table, the reading, the pictures."""
     lines = [
-        f"# usv-intercept demo: {site_dir.name}",
+        f"# usv-intercept demo: {site_name}",
         "",
         f"{len(team_cfg.boats)} boats at v_r = {team_cfg.team.v_r_m_s:g} m/s against an intruder of "
         f"v_i = {team_cfg.threat.v_i_m_s:g} m/s; S is {team_cfg.site.boundary.length_m:.0f} m long, "
         f"eps = {team_cfg.threat.eps_m:g} m. Mock and daemons ran at {speedup:g}x; {wall_s:.1f} s wall.",
-        "Misses are measured by the mock from TRUE boat positions. The certificate is the certified "
-        "law's proven bound (DESIGN sec. 3); the paper's law has no such bound.",
+        "Misses are measured by the mock from TRUE boat positions.",
         "",
-        "| attack | law | outcome | miss (m) | certificate (m) | W(t0) (m) | t cross (s) | s cross (m) "
-        "| crossing lon, lat | setpoints sent | radio lost |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| attack | law | outcome | TRUE miss (m) | certificate (m) | within certificate | W(t0) (m) "
+        "| t cross (s) | s cross (m) | crossing lon, lat | setpoints sent | radio lost |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ll = ("-" if r["cross_lon_deg"] is None
               else f"{r['cross_lon_deg']:.5f}, {r['cross_lat_deg']:.5f}")
+        within = {True: "yes", False: "**NO**", None: "-"}[r.get("within_certificate")]
         lines.append(
             f"| {r['attack']} | {r['law']} | {r['outcome']} | {_fmt(r['miss_m'], '.2f')} | "
-            f"{_fmt(r['certificate_m'], '.2f')} | {_fmt(r['margin_t0_m'], '.2f')} | "
+            f"{_fmt(r['certificate_m'], '.2f')} | {within} | {_fmt(r['margin_t0_m'], '.2f')} | "
             f"{_fmt(r['t_cross_s'])} | {_fmt(r['s_cross_m'], '.0f')} | {ll} | "
             f"{_fmt(r['setpoints_sent'], 'd')} | {_fmt(r['radio_packets_lost'], 'd')} |")
-    lines += ["", "![map](map.png)", "", "![timeline](timeline.png)", "",
+    lines += ["", *reading(team_cfg, rows, notes=notes),
+              "![map](map.png)", "",
+              "The map: left the whole site; right the same tracks along S (P1 at 0, P2 at L), the "
+              "distance off S stretched so the boats' tracks show.", "",
+              "![timeline](timeline.png)", "",
               "Per-boat MAVLink logs (.tlog, for MAVExplorer or mavlogdump.py) are in each run's "
               "`tlogs/` folder.", ""]
-    (out / "summary.md").write_text("\n".join(lines))
-    return summary
+    return "\n".join(lines)
