@@ -6,10 +6,17 @@ exactly as a user would by hand, on free loopback ports, with ``engage =
 "auto"``. It shows one live status line, waits for the intruder's outcome
 (judged by the mock from TRUE boat positions), stops everything, and writes
 summary.json, summary.md, map.png, timeline.png and the per-boat .tlog files.
+
+Every argument is checked before anything starts (no folder, no process): a bad
+one is one line with exit code 2. The comparison law runs only where the site's
+team file accepts it (the paper law is refused on a non-convex R unless
+``team.allow_nonconvex``); a refused comparison is skipped with one line saying why.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
 import sys
 import time
@@ -17,33 +24,122 @@ import tomllib
 from datetime import datetime, timezone
 from pathlib import Path
 
+from guidance.attackers import ATTACKERS
 from mav_bridge.errors import UsageError
+from .cli import adopt
 from .loopback import RunSpec, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
 
-__all__ = ["add_arguments", "run", "DEFAULT_SITE"]
+__all__ = ["add_arguments", "run", "DEFAULT_SITE", "ATTACKS", "LAWS", "law_refusal", "plan_laws"]
 
 DEFAULT_SITE = "sydney-heads"
 DEFAULT_ATTACKS = ("greedy", "slide")
 LAWS = ("certified", "paper")
+#: every single-intruder policy that needs no parameters (``waypoints`` needs a path the demo cannot give)
+ATTACKS = tuple(a for a in ATTACKERS if a != "waypoints")
+
+STATUS_KEY = """\
+while a run goes, one status line (on a terminal it is redrawn in place):
+  [greedy/certified] wall  12.3s sim   48.2s  b1:GUIDED* b2:HOLD ...  intruder to S:    457 m
+    [ATTACK/LAW]    the run: the intruder's attack and the law under test
+    wall, sim       wall-clock and simulated seconds since the run started
+    b1:GUIDED*      a boat's id and its autopilot's mode; * = armed (no * = disarmed)
+    intruder to S   each intruder's TRUE distance to the guarded line S
+then one result line per run: outcome, TRUE miss, the certified law's certificate, eps,
+W(t0) (the escape margin when the intruder set off), and where and when it crossed S.
+"""
+
+
+def _speedup(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and 0.1 <= v <= 100):
+        raise argparse.ArgumentTypeError(f"must be between 0.1 and 100 (got {text})")
+    return v
+
+
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be > 0 simulated seconds (got {text})")
+    return v
 
 
 def add_arguments(parser, command):
-    parser.add_argument("site", nargs="?", default=DEFAULT_SITE,
-                        help=f"site folder (or a name under configs/); default {DEFAULT_SITE}")
-    parser.add_argument("--attacker", action="append", dest="attackers", metavar="A",
-                        help="attack to run (repeatable); default: greedy, slide, and waypoints "
-                             "if the site defines them")
+    parser = adopt(parser)
+    parser.epilog = STATUS_KEY
+    parser.add_argument("site", nargs="?", default=DEFAULT_SITE, metavar="SITE",
+                        help=f"site folder holding team.toml, or the name of a site under configs/ "
+                             f"(default {DEFAULT_SITE})")
+    parser.add_argument("--attacker", action="append", dest="attackers", choices=ATTACKS,
+                        help="attack to run (repeatable; default: " + ", ".join(DEFAULT_ATTACKS) + ")")
     parser.add_argument("--law", choices=LAWS, default="certified",
-                        help="law under test (default certified); the other law runs too for comparison")
-    parser.add_argument("--only", action="store_true", help="run only --law, without the comparison law")
-    parser.add_argument("--speedup", type=float, default=None,
-                        help="simulated seconds per wall second for the mock and the daemons "
+                        help="law under test; the other law runs too for comparison, unless --no-compare "
+                             "or the site's team file refuses it")
+    parser.add_argument("--no-compare", action="store_true", dest="no_compare",
+                        help="run only --law, without the comparison law")
+    parser.add_argument("--speedup", type=_speedup, default=None, metavar="X",
+                        help="simulated seconds per wall second for the mock and the daemons, 0.1 to 100 "
                              "(default: the site's [mock] speedup, else 4; at 8x five boats saturate 2 cores)")
-    parser.add_argument("--out", type=Path, default=None,
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="report folder (default ./demo-report/<UTC timestamp>/)")
-    parser.add_argument("--t-max", type=float, default=None, dest="t_max_s",
-                        help="simulated seconds before an undecided intrusion counts as timeout")
+    parser.add_argument("--t-max", type=_seconds, default=None, dest="t_max_s", metavar="S",
+                        help="simulated seconds before an undecided intrusion counts as timeout "
+                             "(default: three times R's diagonal at v_i, at least 120 s)")
+
+
+def law_refusal(base: dict, team_cfg, law: str) -> str | None:
+    """Why the site's team file refuses ``law``, in the loader's words, or None if it accepts it.
+
+    The loader is asked (``load_team`` on a copy of the team file with ``team.law = law``), so
+    the demo skips exactly the runs the mock world would refuse to start: today the paper law
+    on a non-convex R without ``team.allow_nonconvex``.
+    """
+    import tempfile
+
+    import tomli_w
+
+    from mav_bridge.config import load_team
+    from mav_bridge.errors import ConfigError
+
+    cfg = json.loads(json.dumps(base))                 # deep copy of plain TOML data
+    cfg.setdefault("team", {})["law"] = law
+    cfg.setdefault("site", {})["geojson"] = str(team_cfg.site.geojson_path)
+    for table, boat in zip(cfg.get("boat", []), team_cfg.boats):
+        if boat.signing_key_file is not None:
+            table["signing_key_file"] = str(boat.signing_key_file)
+    with tempfile.TemporaryDirectory(prefix="usv-demo-law-") as tmp:
+        path = Path(tmp) / "team.toml"
+        path.write_text(tomli_w.dumps(cfg))
+        try:
+            load_team(path)
+        except ConfigError as exc:
+            text = str(exc)
+            return text.removeprefix(f"{exc.file}: ") if exc.file else text
+    return None
+
+
+def plan_laws(base: dict, team_cfg, law: str, compare: bool) -> tuple[list[str], list[str]]:
+    """The laws to run and one line for each comparison law skipped (and why).
+
+    ``law`` itself must be accepted (a UsageError otherwise: nothing has started yet).
+    """
+    reason = law_refusal(base, team_cfg, law) if law != team_cfg.team.law else None
+    if reason is not None:
+        raise UsageError(f"--law {law}: the site's team file refuses it: {reason}")
+    laws, skipped = [law], []
+    for other in (l for l in LAWS if l != law) if compare else ():
+        reason = law_refusal(base, team_cfg, other) if other != team_cfg.team.law else None
+        if reason is None:
+            laws.append(other)
+        else:
+            skipped.append(f"comparison with the {other} law skipped: {reason}")
+    return laws, skipped
 
 
 class _Status:
@@ -88,10 +184,9 @@ def run(args) -> int:
     speedup = args.speedup if args.speedup is not None else (
         mock_cfg.speedup if mock_cfg.speedup and mock_cfg.speedup != 1.0 else 4.0)
     if not (math.isfinite(speedup) and 0.1 <= speedup <= 100):
-        raise UsageError(f"--speedup must be between 0.1 and 100 (got {speedup})")
-    attacks = args.attackers or list(DEFAULT_ATTACKS) + (
-        ["waypoints"] if getattr(mock_cfg, "waypoints", None) else [])
-    laws = [args.law] + ([] if args.only else [l for l in LAWS if l != args.law])
+        raise UsageError(f"[mock] speedup must be between 0.1 and 100 for the demo (got {speedup})")
+    attacks = args.attackers or list(DEFAULT_ATTACKS)
+    laws, skipped = plan_laws(base, team_cfg, args.law, not args.no_compare)
     t_max_s = args.t_max_s or report.default_t_max_s(team_cfg)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     out = (args.out or Path("demo-report") / stamp).resolve()
@@ -100,6 +195,8 @@ def run(args) -> int:
     status = _Status()
     status.line(f"usv-intercept demo: site {site_dir.name}, {len(team_cfg.boats)} boats, "
                 f"attacks {', '.join(attacks)}, laws {', '.join(laws)}, speedup {speedup:g}x -> {out}")
+    for line in skipped:
+        status.line(f"usv-intercept demo: {line}")
     runs = []
     t0 = time.monotonic()
     with sigterm_as_interrupt() as interrupted:      # SIGTERM behaves like Ctrl-C
@@ -121,7 +218,8 @@ def run(args) -> int:
         except KeyboardInterrupt:
             status.line("usv-intercept demo: interrupted; every process stopped")
             return 130 if not interrupted else 143
-    summary = report.write_report(out, team_cfg, site_dir, speedup, time.monotonic() - t0, runs)
+    summary = report.write_report(out, team_cfg, site_dir, speedup, time.monotonic() - t0, runs,
+                                 notes=skipped)
     status.line(f"report: {out / 'summary.md'} ({len(summary['runs'])} runs, "
                 f"{summary['wall_s']:.1f} s wall at {speedup:g}x)")
     return 0

@@ -73,25 +73,35 @@ _PARTS = ("fuzz", "mutations", "signing", "soak")
 
 
 def add_arguments(parser, command):
-    parser.add_argument("site", nargs="?", default="sydney-heads",
-                        help="site folder (or a name under configs/); default sydney-heads")
+    from .cli import adopt
+
+    parser = adopt(parser)
+    parser.add_argument("site", nargs="?", default="sydney-heads", metavar="SITE",
+                        help="site folder holding team.toml, or the name of a site under configs/ "
+                             "(default sydney-heads)")
     parser.add_argument("--quick", action="store_true",
                         help="a handful of cells (30%% loss, a killed boat, a cut link), the 10,000-frame "
                              "fuzz and the config mutations: the CI version")
     parser.add_argument("--json", action="store_true", help="print faults.json on stdout")
-    parser.add_argument("--out", type=Path, default=None,
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="report folder (default ./faults-report/<UTC timestamp>/)")
     # 4x: at 8x the mock and five daemons use ~1.9 of this machine's 2 cores, and the starved mock
     # thinned the boats' own fixes by half in some runs (see the README's reliability section)
-    parser.add_argument("--speedup", type=float, default=4.0,
-                        help="mock and daemon clock scale (default 4; at 8x five boats saturate 2 cores)")
-    parser.add_argument("--seed", type=int, default=1, help="seed of every cell (default 1)")
-    parser.add_argument("--fuzz-frames", type=int, default=None,
+    parser.add_argument("--speedup", type=float, default=4.0, metavar="X",
+                        help="mock and daemon clock scale, 0.1 to 100 (default 4; at 8x five boats "
+                             "saturate 2 cores)")
+    parser.add_argument("--seed", type=int, default=1, metavar="N", help="seed of every cell (default 1)")
+    parser.add_argument("--fuzz-frames", type=int, default=None, metavar="N",
                         help="MAVLink frames for the fuzz (default 100,000; 10,000 with --quick; 0 = skip)")
-    parser.add_argument("--soak-s", type=float, default=None,
+    parser.add_argument("--soak-s", type=float, default=None, metavar="S",
                         help="simulated seconds of soak (default 3600; 0 with --quick; 0 = skip)")
     parser.add_argument("--only", action="append", metavar="PART",
-                        help="run only the named cell(s) and parts ('fuzz', 'mutations', 'signing', 'soak'); repeatable")
+                        help="run only this cell or part (repeatable). Parts: " + ", ".join(_PARTS)
+                             + ". Cells, by name as faults.md lists them: "
+                             + "; ".join(repr(c.name).replace("%", "%%")
+                                         for c in cells_for(["b1", "b2", "b3", "b4", "b5"], quick=False))
+                             + " (b1..b5 are the site's boat ids; --quick runs three of them). "
+                             "Default: everything")
 
 
 @dataclass

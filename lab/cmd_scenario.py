@@ -28,17 +28,20 @@ from guidance.certified import (certificate, team_size_certified, team_size_pape
 from guidance.sim import LAWS, initial_boats, simulate, simulate_batch
 
 from mav_bridge.errors import UsageError
+from .cli import adopt
 from .scenario import load_scenario
 
 __all__ = ["add_arguments", "run", "check_report", "simulate_report"]
 
 
 def add_arguments(parser, command: str) -> None:
+    parser = adopt(parser)
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file (configs/scenarios/*.toml)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     if command == "simulate":
-        parser.add_argument("--law", choices=LAWS, help="override run.law")
-        parser.add_argument("--attacker", choices=ATTACKERS, help="override intruder.attacker")
+        parser.add_argument("--law", choices=LAWS, help="override run.law (default: the scenario's)")
+        parser.add_argument("--attacker", choices=ATTACKERS,
+                            help="override intruder.attacker (default: the scenario's)")
         parser.add_argument("--seeds", type=int, metavar="N",
                             help="Monte Carlo over N seeds (batch mode); starts drawn in R per seed")
         parser.add_argument("--fixed-start", action="store_true",

@@ -1,7 +1,8 @@
 """``usv-intercept site show SITE [--plot OUT.png] [--json]``: a site at a glance.
 
 SITE is a site folder (``site.geojson`` and, if present, ``team.toml``), a
-``.geojson`` file, or a team ``.toml`` file. Everything is validated first
+``.geojson`` file, a team ``.toml`` file, or the bare name of a site under
+``configs/`` (``sydney-heads``), resolved as the demo resolves it. Everything is validated first
 (``mav_bridge.config``); a defect is one line on stderr and exit code 2.
 
 Printed: the length L of S (frame and geodesic), R's area, convex or not and
@@ -23,17 +24,23 @@ import numpy as np
 import shapely
 from shapely.geometry import Point
 
-from mav_bridge.config import Site, TeamConfig, load_site, load_team
+from mav_bridge.config import REPO_CONFIGS, Site, TeamConfig, load_site, load_team, resolve_site
 from mav_bridge.errors import UsageError
 from sitl_mock.teamfile import load_mock
+
+from .cli import adopt
 
 __all__ = ["add_arguments", "run", "summarise", "plot_site"]
 
 
 def add_arguments(parser, command: str) -> None:
+    parser = adopt(parser)
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
-    show = sub.add_parser("show", help="print a site's geometry, frame, certificate and team sizes")
-    show.add_argument("site", metavar="SITE", help="site folder, .geojson file, or team .toml file")
+    show = sub.add_parser("show", help="print a site's geometry, frame, certificate and team sizes",
+                          description="print a site's geometry, frame, certificate and team sizes")
+    show.add_argument("site", metavar="SITE",
+                      help="site folder, .geojson file, team .toml file, or the name of a site under configs/ "
+                           "(e.g. sydney-heads)")
     show.add_argument("--plot", metavar="OUT.png", help="also draw the site (metres) to this PNG file")
     show.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     show.add_argument("--crs", metavar="CRS", help="projected CRS for the frame (overrides the team file's frame.crs)")
@@ -42,7 +49,9 @@ def add_arguments(parser, command: str) -> None:
 def _load(target: str, crs: str | None) -> tuple[Site, TeamConfig | None]:
     p = Path(target)
     if not p.exists():
-        raise UsageError(f"SITE {target!r}: no such file or folder")
+        if not (REPO_CONFIGS / target).is_dir():
+            raise UsageError(f"SITE {target!r}: no such file or folder, nor a site of that name in {REPO_CONFIGS}")
+        p = resolve_site(target)          # a bare name under configs/, as the demo takes it
     team_file = p / "team.toml" if p.is_dir() else (p if p.suffix.lower() == ".toml" else None)
     if team_file is not None and team_file.is_file():
         cfg = load_team(team_file, crs=crs)

@@ -34,6 +34,7 @@ V_R = 3.0, V_I = 4.2 m/s.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -74,17 +75,23 @@ STUDY_ATTACKERS = tuple(a for a in TEAM_ATTACKERS if a != "waypoints")
 
 
 def add_arguments(parser, command: str) -> None:
+    from .cli import adopt
+
+    parser = adopt(parser)
     sub = parser.add_subparsers(dest="study", metavar="STUDY", required=True)
-    p = sub.add_parser("multi", help="several intruders: paper-22 against ours, over seeds")
+    p = sub.add_parser("multi", help="several intruders: paper-22 against ours, over seeds",
+                       description="several intruders: paper-22 against ours, over seeds")
     p.add_argument("--sites", nargs="+", default=["straight"], metavar="SITE",
-                   help="built-in (straight, tent), a scenario TOML or a site folder (default: straight)")
+                   help="built-in (straight, tent), a scenario TOML, a site folder, or the name of a site "
+                        "under configs/ (default: straight)")
     p.add_argument("--seeds", type=int, default=200, metavar="N", help="seeds per configuration (default 200)")
     p.add_argument("--m", type=_int_list, default=[2, 3], metavar="M,..", help="intruder counts (default 2,3)")
     p.add_argument("--n", type=_int_list, default=[5, 8], metavar="N,..", help="team sizes (default 5,8)")
-    p.add_argument("--attackers", type=_name_list, default=list(STUDY_ATTACKERS), metavar="A,..",
-                   help=f"team attackers (default: {','.join(STUDY_ATTACKERS)})")
-    p.add_argument("--rules", type=_name_list, default=list(RULES), metavar="R,..",
-                   help="assignment rules (default paper22,ours)")
+    p.add_argument("--attackers", type=_choice_list("attacker", TEAM_ATTACKERS), default=list(STUDY_ATTACKERS),
+                   metavar="A,..", help=f"team attackers, from {', '.join(TEAM_ATTACKERS)} "
+                                        "(default: all but waypoints, a scripted path)")
+    p.add_argument("--rules", type=_choice_list("rule", RULES), default=list(RULES), metavar="R,..",
+                   help=f"assignment rules, from {', '.join(RULES)} (default {','.join(RULES)})")
     p.add_argument("--eps", default="auto", metavar="M",
                    help="interception tolerance in metres, or 'auto' (default): the single-intruder "
                         "certificate of n boats plus (V_I + V_R) dt")
@@ -95,20 +102,34 @@ def add_arguments(parser, command: str) -> None:
                    help="boat posture at t0 (default static barrier, the same for both rules)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", metavar="OUT.png", help="bar chart of capture rates and misses")
-    s = sub.add_parser("scenario", help="one scenario with several intruders (paper figures 6-8)")
+    s = sub.add_parser("scenario", help="one scenario with several intruders (paper figures 6-8)",
+                       description="one scenario with several intruders (paper figures 6-8)")
     s.add_argument("scenario", metavar="SCENARIO", help="scenario TOML (configs/scenarios/paper-two-intruders.toml)")
-    s.add_argument("--rule", choices=list(RULES) + ["both"], default="both")
+    s.add_argument("--rule", choices=list(RULES) + ["both"], default="both", help="assignment rule to run")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     s.add_argument("--plot", metavar="OUT.png", help="map + one timeline per intruder (paper figures 6-8)")
+
+
+def _choice_list(what: str, choices):
+    """An argparse type: names separated by commas, each one of ``choices``."""
+    def parse(text):
+        names = _name_list(text)
+        bad = [v for v in names if v not in choices]
+        if bad or not names:
+            raise argparse.ArgumentTypeError(f"unknown {what} {bad[0]!r} (choose from {', '.join(choices)})"
+                                             if bad else f"expected {what} names separated by commas")
+        return names
+    parse.__name__ = f"{what} list"
+    return parse
 
 
 def _int_list(text):
     try:
         vals = [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise UsageError(f"expected integers separated by commas, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected integers separated by commas, got {text!r}") from None
     if not vals or min(vals) < 1:
-        raise UsageError(f"expected positive integers, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
     return vals
 
 
@@ -150,16 +171,20 @@ def _site(spec: str):
     if spec in SITES:
         g = SITES[spec]
         return spec, Region(g["region"], g["boundary"]), g["v_r"], g["v_i"]
+    from mav_bridge.config import REPO_CONFIGS, load_team, resolve_site
+
     path = Path(spec)
+    if not path.exists() and (REPO_CONFIGS / spec / "team.toml").is_file():
+        path = resolve_site(spec)                 # a bare name under configs/, as the demo takes it
     if not path.exists():
-        raise UsageError(f"--sites: {spec!r} is neither a built-in site ({', '.join(SITES)}) nor a file or folder")
+        raise UsageError(f"--sites: {spec!r} is neither a built-in site ({', '.join(SITES)}), a file or folder, "
+                         f"nor a site under {REPO_CONFIGS}")
     if path.suffix == ".toml" and "geometry" in _read_toml(path):
         raw = _read_toml(path)
         region = _region(raw, path)
         v_r = _number(raw, "team", "v_r", path)
         v_i = _number(raw, "intruder", "v_i", path)
         return path.stem, region, v_r, v_i
-    from mav_bridge.config import load_team
     team_path = path / "team.toml" if path.is_dir() else path
     cfg = load_team(team_path)
     return (path.name if path.is_dir() else path.parent.name), cfg.site.region, \

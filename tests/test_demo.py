@@ -57,7 +57,7 @@ def _default_sigint():
 
 def _start_demo(out, *extra):
     return subprocess.Popen(
-        [sys.executable, "-m", "lab", "demo", str(SITE), "--attacker", "greedy", "--only",
+        [sys.executable, "-m", "lab", "demo", str(SITE), "--attacker", "greedy", "--no-compare",
          "--speedup", "4", "--out", str(out), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, preexec_fn=_default_sigint,
     )
