@@ -147,7 +147,8 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
             "nearest_boat": rec.get("nearest_boat"),
         })
     main = intruders[0] if intruders else {}
-    certified = law == "certified"
+    # the certificate is proven for one intruder: a run with several is not judged against it
+    certified = law == "certified" and len(intruders) <= 1
     lag_m = _formation_lag_at_crossing(team_cfg, trace, main) if certified else None
     tol_m = certificate_tolerance_m(team_cfg) if certified else None
     return {
@@ -306,13 +307,19 @@ def reading(team_cfg, rows, *, notes=()) -> list[str]:
     else:
         out += [f"**eps** = {eps:g} m (the operator's tolerance) is at or above the certificate, so a certified "
                 "run that starts in formation intercepts.", ""]
-    certified = [r for r in rows if r.get("law") == "certified" and r.get("miss_m") is not None]
+    several = [r for r in rows if len(r.get("intruders") or []) > 1]
+    certified = [r for r in rows if r.get("within_certificate") is not None]
     outside = [r for r in certified if r.get("within_certificate") is False]
     rule = (f"A certified run is *within the certificate* when its TRUE miss <= certificate + (v_i + v_r) x "
             f"setpoint period = {cert_m:.1f} + {tol_m:.1f} m (boat and intruder close {tol_m:.1f} m in one "
             f"setpoint period). The paper's law has no certificate: its runs are for comparison.")
+    if several:
+        out += [f"This site sends {max(len(r['intruders']) for r in several)} intruders at once. The certificate "
+                "is proven for one intruder, so these runs are not judged against it (within certificate: -); "
+                "the table's miss is the first intruder's, summary.json has each one's.", ""]
     if not certified:
-        out += [rule + " No certified run finished.", ""]
+        if not several:
+            out += [rule + " No certified run finished.", ""]
     elif not outside:
         out += [rule + f" {'Every one' if len(certified) > 1 else 'The'} certified run "
                 f"({', '.join(r['attack'] for r in certified)}) is within it.", ""]
@@ -320,9 +327,6 @@ def reading(team_cfg, rows, *, notes=()) -> list[str]:
         out += [rule + f" **Not within the certificate** ({len(outside)} of {len(certified)}):", ""]
         out += [f"- {_why_outside(r, cert_m, tol_m, hull_accel_m_s2(team_cfg), v_r)}" for r in outside]
         out += [""]
-    if any(len(r.get("intruders") or []) > 1 for r in rows):
-        out += ["This site sends several intruders at once; the certificate is proven for one, and the "
-                "table's miss is the first intruder's (summary.json has each one's).", ""]
     out += [f"- {note}" for note in notes] + ([""] if notes else [])
     return out
 

@@ -166,3 +166,13 @@ def test_timeline_names_the_ends_of_s_has_an_eps_band_and_one_time_axis(cfg):
         assert ys.max() - ys.min() >= 2 * 5.0 - 1e-6
         assert "intruder sets off (t0)" in _legend_texts(ax)
     assert axes[-1].get_xlabel().startswith("simulated time (s)")
+
+
+def test_runs_with_several_intruders_are_not_judged_against_the_one_intruder_certificate(cfg):
+    row, trace = _run(cfg, "greedy", "certified", 90.0)
+    results = {"intruders": [dict(row["intruders"][0]), dict(row["intruders"][0], mmsi=503000002, miss_m=95.0)]}
+    two = report.summarise_run(cfg, "greedy", "certified", results, trace, t_go_s=2.0)
+    assert two["within_certificate"] is None and two["certificate_tolerance_m"] is None
+    text = "\n".join(report.reading(cfg, [two]))
+    assert "sends 2 intruders at once" in text and "not judged" in text
+    assert "Not within" not in text and "No certified run finished" not in text
