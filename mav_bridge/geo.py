@@ -208,10 +208,10 @@ class LocalFrame:
         a conformal projection J = k R(-gamma) (scale k, meridian convergence gamma), and across h
         gamma turns by at most |d gamma / d lon| h + |d gamma / d lat| h: in a transverse Mercator
         (UTM) zone d gamma / d lon is about sin(lat) <= 1 and d gamma / d lat about
-        (lon - lon0) cos(lat), below 0.06 within a zone, while k changes by less than 1e-6 per cell;
-        the default azimuthal equidistant frame behaves alike within a site (its shear and scale
-        change by less than 1e-7 across a cell). So |J(cell) - J(point)| <= 1e-5 |J| (measured:
-        8.7e-6 at 70-80 deg N, 4.9e-6 at 34 deg S), a 0.1 mm/s error at 10 m/s.
+        (lon - lon0) cos(lat), below 0.06 within a zone, while k changes by less than 1e-6 per cell.
+        So |J(cell) - J(point)| <= 1e-5 |J|, a 0.1 mm/s error at 10 m/s; the default azimuthal
+        equidistant frame turns its convergence the same way within a site (tests/test_geo.py
+        checks both kinds against the exact transform, at 34 deg S and 70 deg N).
 
         >>> f = LocalFrame.centred(151.30, -33.83)
         >>> [round(float(v), 9) for v in f.true_to_grid_cell(151.30, -33.83, 1.0, 0.0)]

@@ -453,7 +453,7 @@ class Daemon:
                 self._tick(now, telemetry=(tick_n % tele_every == 0))
             except Exception:   # noqa: BLE001 - nothing in a tick may stop the stream
                 self.event("error", "control tick failed", logging.ERROR, exc_info=True)
-            self._last_work_s = time.perf_counter() - wall
+            self._last_work_s = time.perf_counter() - wall      # measured (logged with late ticks, gaps)
             tick_n += 1
             self.stats.periods += 1
             next_t += period
@@ -494,7 +494,7 @@ class Daemon:
         if stream and not self.dry_run:
             self._setpoint(cmd)
             if not self._own_used and self._own_rx_wall is not None:
-                self.stats.latency_s.append(time.perf_counter() - self._own_rx_wall)
+                self.stats.latency_s.append(time.perf_counter() - self._own_rx_wall)     # measured latency
             self._own_used = True
         elif self.engagement.proof_of_life and cmd.kind != "none" and not self.dry_run:
             self._setpoint(Command("velocity", 0.0, 0.0))
