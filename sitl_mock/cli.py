@@ -46,30 +46,70 @@ _SOAK_KEYS = {"respawn": bool, "delay_s": list, "min_distance_m": float}
 _BOAT_KEYS = {"gps_noise_m": float, "gps_lock_s": float, "heading_deg": float, "udpout": str, **_HULL_KEYS}
 
 
+def _port_base(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= v <= 65000:
+        raise argparse.ArgumentTypeError(f"must be 0 (free ports) or a port up to 65000 (got {v})")
+    return v
+
+
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
+    from guidance.attackers import ATTACKERS
+
+    from .world import GCS_TCP_BASE
+
+    parser.description = (
+        (parser.description or "") + ". Each boat's autopilot listens on its UDP port from the team file (the "
+        f"daemon's link) and, for ground stations beside the daemon, on TCP {GCS_TCP_BASE} + 10 N and "
+        f"{GCS_TCP_BASE + 1} + 10 N for boat N (0, 1, ... in team-file order), as ArduPilot SITL numbers its extra "
+        f"ports: e.g. mavproxy.py --master tcp:127.0.0.1:{GCS_TCP_BASE}, or a QGroundControl TCP link. Every link "
+        "gets the telemetry and its own replies; commands from any of them act on the one autopilot. The ports "
+        "are printed at start-up.")
     parser.add_argument("team_config", metavar="TEAM_CONFIG", help="team TOML file (or a site folder holding team.toml)")
     parser.add_argument("--flavour", choices=("ardupilot", "px4"), default=None,
-                        help="autopilot flavour for every boat (default: each boat's 'flavour' in the team file)")
-    parser.add_argument("--speedup", type=float, default=None,
-                        help="simulated seconds per wall second (default: [mock] speedup)")
-    parser.add_argument("--attacker", default=None, help="intruder policy (default: [mock] attacker)")
-    parser.add_argument("--results", type=Path, default=None, help="write outcomes and counters as JSON here")
-    parser.add_argument("--trace", type=Path, default=None, help="write TRUE states as JSON lines at 5 Hz here")
-    parser.add_argument("--tlog-dir", type=Path, default=None, help="write one <boat id>.tlog per autopilot here")
+                        help="autopilot flavour for every boat: ardupilot or px4 (default: each boat's 'flavour' "
+                             "in the team file)")
+    parser.add_argument("--speedup", type=float, default=None, metavar="X",
+                        help="simulated seconds per wall second, in (0, 1000] (default: [mock] speedup)")
+    # checked (with the choices named) in build_world_config, before any socket opens: one line, exit 2
+    parser.add_argument("--attacker", default=None, metavar="POLICY",
+                        help=f"intruder policy: {', '.join(ATTACKERS)} (default: [mock] attacker)")
+    parser.add_argument("--results", type=Path, default=None, metavar="FILE",
+                        help="write outcomes and counters as JSON here (default: none)")
+    parser.add_argument("--trace", type=Path, default=None, metavar="FILE",
+                        help="write TRUE states as JSON lines at 5 Hz here (default: none)")
+    parser.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR",
+                        help="write one <boat id>.tlog per autopilot here (default: none)")
+    parser.add_argument("--gcs-tcp-base", type=_port_base, default=None, metavar="PORT",
+                        help=f"first ground-station TCP port: boat N listens on PORT + 10 N and PORT + 1 + 10 N; "
+                             f"0 = free ports (default: {GCS_TCP_BASE}; a default port in use is replaced by a "
+                             "free one, and the start-up lines say which)")
+    parser.add_argument("--no-gcs-tcp", action="store_true",
+                        help="no ground-station TCP ports (only the autopilot UDP ports)")
     parser.add_argument("--exit-when-done", action="store_true",
                         help="exit 0 about 1 s (simulated) after every intruder has an outcome")
     parser.add_argument("--t-max", type=float, default=None, metavar="S",
-                        help="simulated seconds after the intruders set off; undecided ones get 'timeout'")
+                        help="simulated seconds after the intruders set off; undecided ones get 'timeout' "
+                             "(default: no limit)")
     g = parser.add_argument_group("faults and knobs (override the --faults file)")
-    g.add_argument("--faults", type=Path, default=None, help="TOML file of mock knobs (docs/INTERFACES.md 'Mock')")
-    g.add_argument("--seed", type=int, default=None, help="seed of every random choice (default 0)")
+    g.add_argument("--faults", type=Path, default=None, metavar="FILE",
+                   help="TOML file of mock knobs (docs/INTERFACES.md 'Mock'; default: [mock] faults, else none)")
+    g.add_argument("--seed", type=int, default=None, metavar="N", help="seed of every random choice (default 0)")
     g.add_argument("--gps-lock", type=float, default=None, metavar="S",
                    help="cold start: seconds until a boat has a position and can arm (default 43)")
-    g.add_argument("--gps-noise", type=float, default=None, metavar="M", help="GPS error sigma per axis, m")
-    g.add_argument("--radio-loss", type=float, default=None, metavar="P", help="loss probability per hop, every link")
-    g.add_argument("--radio-latency", type=float, default=None, metavar="S", help="delay per hop, every link")
-    g.add_argument("--radio-jitter", type=float, default=None, metavar="S", help="extra delay U(0, S) per hop")
-    g.add_argument("--radio-duplicate", type=float, default=None, metavar="P", help="duplication probability")
+    g.add_argument("--gps-noise", type=float, default=None, metavar="M",
+                   help="GPS error sigma per axis, m (default 0)")
+    g.add_argument("--radio-loss", type=float, default=None, metavar="P",
+                   help="loss probability per hop, every link (default 0)")
+    g.add_argument("--radio-latency", type=float, default=None, metavar="S",
+                   help="delay per hop, every link, s (default 0)")
+    g.add_argument("--radio-jitter", type=float, default=None, metavar="S",
+                   help="extra delay U(0, S) per hop, s (default 0)")
+    g.add_argument("--radio-duplicate", type=float, default=None, metavar="P",
+                   help="duplication probability (default 0)")
     g.add_argument("--partition", action="append", default=[], metavar="SPEC",
                    help="cut groups of links apart: 'b1,b2/b3@T0-T1' (repeatable; '@T0-' means to the end; "
                         "'+T' = T s after the intruders set off)")
@@ -77,9 +117,10 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
                    help="cut a boat's autopilot link: 'b1@T0-T1' (repeatable; '+T' = T s after the intruders "
                         "set off, e.g. 'b2@+15-+20')")
     g.add_argument("--intruder-knows", choices=("radio", "true"), default=None,
-                   help="what the intruder policy sees of the boats (default radio)")
+                   help="what the intruder policy sees of the boats: radio or true (default radio)")
     g.add_argument("--intruder-go", choices=("engaged", "immediate"), default=None,
-                   help="when intruders set off (default: once every boat is armed in GUIDED/OFFBOARD)")
+                   help="when intruders set off: engaged (once every boat is armed in GUIDED/OFFBOARD, the "
+                        "default) or immediate")
 
 
 # ---------------------------------------------------------------------------- parsing helpers
@@ -360,6 +401,14 @@ def build_world_config(team, args, faults: dict, mock=None):
                          knows=args.intruder_knows or faults.get("intruder_knows", "radio"), ais=ais,
                          respawn=respawn)
     go = args.intruder_go or faults.get("intruder_go", "engaged")
+    from .world import GCS_TCP_BASE
+
+    gcs_base = getattr(args, "gcs_tcp_base", None)
+    gcs_strict = gcs_base is not None
+    if getattr(args, "no_gcs_tcp", False):
+        gcs_base = None
+    elif gcs_base is None:
+        gcs_base = GCS_TCP_BASE
     try:
         return WorldConfig(
             boats=boats, speedup=speedup, host=hosts.pop() if hosts else "127.0.0.1", radio_default=default,
@@ -367,7 +416,8 @@ def build_world_config(team, args, faults: dict, mock=None):
             results_path=args.results, trace_path=args.trace, tlog_dir=args.tlog_dir,
             t_max_s=args.t_max if args.t_max is not None else math.inf, exit_when_done=args.exit_when_done,
             intruder_go=go, intruder_delay_s=faults.get("intruder_delay_s", 0.0),
-            intruder_wait_max_s=faults.get("intruder_wait_max_s", 120.0))
+            intruder_wait_max_s=faults.get("intruder_wait_max_s", 120.0), gcs_tcp_base=gcs_base,
+            gcs_tcp_strict=gcs_strict)
     except ValueError as exc:
         raise ConfigError(str(exc), file=args.faults or path) from None
 

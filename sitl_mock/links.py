@@ -28,7 +28,7 @@ TCP_WRITE_BUFFER_MAX = 1 << 20
 
 
 class LinkRouter:
-    """Delivers an autopilot's output to the transport of each link; logs to the tlog."""
+    """Delivers an autopilot's output to the transport of each link; logs the UDP link to the tlog."""
 
     def __init__(self, autopilot, *, tlog=None):
         self.autopilot = autopilot
@@ -53,7 +53,9 @@ class LinkRouter:
                 self.tlog.write(t, data)
 
     def handle(self, data: bytes, key, *, stream: bool = False) -> None:
-        if self.tlog is not None:
+        """Hand bytes from a link to the autopilot, deliver what it answers. The tlog is the log of
+        the autopilot's UDP link (one packet per record); ground-station TCP traffic is not in it."""
+        if self.tlog is not None and not stream:
             self.tlog.write(self.autopilot.clock.now_s(), data)
         self.deliver(self.autopilot.handle(data, key, stream=stream))
 
@@ -177,6 +179,9 @@ class TcpListener:
                 self.router.handle(data, key, stream=True)
         except (ConnectionError, OSError):
             pass
+        except asyncio.CancelledError:
+            # the loop is shutting down: end normally (a cancelled connection callback is logged by asyncio)
+            return
         finally:
             self.router.writers.pop(key, None)
             self._writers.pop(key, None)

@@ -34,7 +34,8 @@ PX4
     One transfer at a time for all types. Requests are MISSION_REQUEST until the link has sent a
     MISSION_ITEM_INT or MISSION_REQUEST_INT, then MISSION_REQUEST_INT (so a fence upload is asked
     item 0 with MISSION_REQUEST and the rest with MISSION_REQUEST_INT, as measured); re-sent every
-    0.25 s; no message for 5 s: "Operation timeout", transfer dropped without an ACK. An item out of
+    0.25 s; a client's MISSION_ACK UNSUPPORTED switches the request type and asks again (MAVSDK
+    answers MISSION_REQUEST so); no message for 5 s: "Operation timeout", transfer dropped without an ACK. An item out of
     sequence is ignored; a count from another client while busy: ACK ERROR; the repeated last item
     after the ACK (ACK lost): ACK ACCEPTED again. Too many items: ACK NO_SPACE. Everything is
     buffered and replaces the store when complete. A polygon with fewer than 3 vertices: ACK ERROR.
@@ -486,6 +487,13 @@ class MissionServer:
         """A client's ACK: the end of a download, or a client cancelling its own upload."""
         mtype = int(getattr(m, "mission_type", 0))
         up = self._uploads.get(mtype)
-        if up is not None and self._same_client(up, m) and m.type == ml.MAV_MISSION_OPERATION_CANCELLED:
+        if up is None or not self._same_client(up, m):
+            return
+        if m.type == ml.MAV_MISSION_OPERATION_CANCELLED:
             del self._uploads[mtype]
             self.counters["uploads_failed"] += 1
+        elif m.type == ml.MAV_MISSION_UNSUPPORTED and self.flavour == "px4":
+            # PX4: the client does not take this request type: switch INT <-> float and ask again
+            self._int_mode[link] = not self._int_mode.get(link, False)
+            up.t_recv_s = now_s
+            self._request(up, now_s)

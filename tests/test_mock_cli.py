@@ -32,7 +32,7 @@ def _main_in_process(capsys, *args):
 
 
 @pytest.mark.parametrize("extra,needle", [
-    (["--attacker", "bogus"], "--attacker 'bogus' is not a policy"),
+    (["--attacker", "bogus"], "--attacker 'bogus' is not a policy (choose from straight, greedy, slide"),
     (["--speedup", "-1"], "--speedup"),
     (["--partition", "zz@1-2"], "unknown links ['zz']"),
     (["--link-cut", "b1@5-1"], "T0 <= T1"),
@@ -52,6 +52,38 @@ def test_missing_team_file_and_bad_faults_key(team, tmp_path, capsys):
     rc, err = _main_in_process(capsys, team[0], "--faults", faults)
     line = err.strip()
     assert rc == 2 and "radio.los" in line and str(faults) in line and "\n" not in line
+
+
+def test_help_names_the_ground_station_ports_choices_defaults_and_units(capsys):
+    from lab.cli import main
+    with pytest.raises(SystemExit):
+        main(["mock", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for needle in ("--speedup X", "--tlog-dir DIR", "--attacker POLICY", "straight, greedy, slide, feint, waypoints, random",
+                   "TCP 5762 + 10 N and 5763 + 10 N", "mavproxy.py --master tcp:127.0.0.1:5762", "--gcs-tcp-base PORT",
+                   "(default: 5762;", "(default 0)"):
+        assert needle in out, needle
+
+
+def test_start_up_lines_say_how_a_ground_station_connects(team):
+    path, _ = team
+    proc = subprocess.Popen(_mock(path, "--speedup", 5, "--gps-lock", 1, "--gcs-tcp-base", 0), stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True)
+    try:
+        seen = "".join(_wait_line(proc, "SIGINT/SIGTERM to stop"))
+        lines = [ln for ln in seen.splitlines() if "ground stations: tcp 127.0.0.1:" in ln]
+        assert len(lines) == 3 and all("mavproxy.py --master tcp:127.0.0.1:" in ln for ln in lines), seen
+        port = int(lines[0].split("--master tcp:127.0.0.1:")[1].split(";")[0])
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as c:
+            c.settimeout(5)
+            assert c.recv(4096)                  # telemetry flows on the ground-station port
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        proc.stderr.close()
 
 
 def test_bad_arguments_exit_2_from_the_console_script(team):

@@ -8,7 +8,7 @@ import pathlib
 import pytest
 
 SITL = pathlib.Path(__file__).resolve().parent.parent / "sitl_mock"
-CORE = ["autopilot.py", "dynamics.py", "radio.py", "clock.py", "mav.py", "tlog.py"]
+CORE = ["autopilot.py", "dynamics.py", "radio.py", "clock.py", "mav.py", "tlog.py", "mission.py", "fence.py", "links.py"]
 
 
 def _imports(path):
@@ -47,7 +47,7 @@ def test_core_modules_import_neither_guidance_nor_mav_bridge(name):
     assert not bad, f"{name} reaches {bad}"
 
 
-@pytest.mark.parametrize("name", ["dynamics.py", "autopilot.py", "radio.py"])
+@pytest.mark.parametrize("name", ["dynamics.py", "autopilot.py", "radio.py", "mission.py", "fence.py", "links.py"])
 def test_physics_and_state_machines_do_not_read_the_wall_clock(name):
     assert not {"time", "datetime"} & {_top(i) for i in _imports(SITL / name)}
 
