@@ -4,22 +4,20 @@ The boat-side commands (``mav_bridge.cli.COMMANDS``) and the world's ``mock`` ar
 gathered here with the lab's; dispatch is ``mav_bridge.cli.dispatch``.
 
 The top level (``usv-intercept``, ``--help``, ``--version``, an unknown command)
-is answered here. Every lab command's ``add_arguments`` starts with
-:func:`adopt`, which makes the parser ``dispatch`` built a :class:`LabParser`:
+is answered here. Every subcommand's parser is a ``mav_bridge.cli.CommandParser``:
 a bad command-line value is one line, ``prog: error: message``, with exit code
 2 (no usage block), and ``--help`` shows each option's default.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import sys
 
 from mav_bridge.cli import COMMANDS as BOAT_COMMANDS
-from mav_bridge.cli import DESCRIPTION, dispatch
+from mav_bridge.cli import DESCRIPTION, CommandParser, dispatch
 
-__all__ = ["main", "COMMANDS", "PROG", "LabParser", "HelpFormatter", "adopt", "version"]
+__all__ = ["main", "COMMANDS", "PROG", "version"]
 
 PROG = "usv-intercept"
 
@@ -48,64 +46,12 @@ def version() -> str:
         return "unknown (not installed)"
 
 
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Help with each option's default, unless its text already names one.
-
-    Descriptions and epilogs keep their line breaks (the demo's status-line key).
-    Nothing is added for switches, for ``None`` defaults (the help says what
-    happens then) or for positionals that must be given.
-    """
-
-    def _get_help_string(self, action):
-        text = action.help or ""
-        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS):
-            return text
-        if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction,
-                               argparse._HelpAction, argparse._VersionAction)):
-            return text
-        if not action.option_strings and action.nargs not in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
-            return text
-        default = action.default
-        if isinstance(default, (list, tuple)):
-            default = ",".join(map(str, default))
-        return f"{text} (default {str(default).replace('%', '%%')})"
-
-
-class LabParser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors are one line (``prog: error: message``, exit 2).
-
-    Sub-parsers made with ``add_subparsers`` are LabParsers too (argparse makes
-    them of the parent's class), and use :class:`HelpFormatter`.
-    """
-
-    def __init__(self, *args, **kwargs):
-        kwargs.setdefault("formatter_class", HelpFormatter)
-        super().__init__(*args, **kwargs)
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def adopt(parser: argparse.ArgumentParser) -> LabParser:
-    """Make a parser built by ``mav_bridge.cli.dispatch`` a :class:`LabParser` (in place); returns it.
-
-    LabParser adds no state to ArgumentParser, only behaviour, so the class can be
-    changed on the instance: the parser and every sub-parser made from it afterwards
-    print one-line errors and show defaults in --help.
-    """
-    if not isinstance(parser, LabParser):
-        parser.__class__ = LabParser
-        if parser.formatter_class is argparse.HelpFormatter:
-            parser.formatter_class = HelpFormatter
-    return parser
-
-
 def _available() -> dict[str, tuple[str, str]]:
     return {name: entry for name, entry in COMMANDS.items() if importlib.util.find_spec(entry[0]) is not None}
 
 
-def _top_parser(available: dict[str, tuple[str, str]]) -> LabParser:
-    p = LabParser(prog=PROG, description=DESCRIPTION,
+def _top_parser(available: dict[str, tuple[str, str]]) -> CommandParser:
+    p = CommandParser(prog=PROG, description=DESCRIPTION,
                   epilog=f"'{PROG} COMMAND --help' describes a command's arguments.")
     p.add_argument("--version", action="version", version=f"{PROG} {version()}",
                    help="print the version and exit")

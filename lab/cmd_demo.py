@@ -26,7 +26,6 @@ from pathlib import Path
 
 from guidance.attackers import ATTACKERS
 from mav_bridge.errors import UsageError
-from .cli import adopt
 from .loopback import RunSpec, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
 
@@ -71,7 +70,6 @@ def _seconds(text: str) -> float:
 
 
 def add_arguments(parser, command):
-    parser = adopt(parser)
     parser.epilog = STATUS_KEY
     parser.add_argument("site", nargs="?", default=DEFAULT_SITE, metavar="SITE",
                         help=f"site folder holding team.toml, or the name of a site under configs/ "

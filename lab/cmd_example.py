@@ -38,8 +38,6 @@ from guidance import (
 
 from mav_bridge.errors import UsageError
 
-from .cli import adopt
-
 __all__ = ["add_arguments", "run", "example", "REGION_XY", "S_XY"]
 
 REGION_XY = [(0.0, 0.0), (20.0, -8.0), (50.0, -12.0), (80.0, -8.0), (100.0, 0.0), (100.0, 60.0), (0.0, 60.0)]
@@ -57,7 +55,6 @@ NOT_A_GUARANTEE = ("if W <= eps, that is NOT a guarantee of interception: the pa
 
 
 def add_arguments(parser, command: str) -> None:
-    parser = adopt(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     parser.add_argument("--intruder", nargs=2, type=float, metavar=("X_M", "Y_M"),
                         help=f"intruder position in metres (default {INTRUDER_XY[0]:g} {INTRUDER_XY[1]:g})")

@@ -73,9 +73,6 @@ _PARTS = ("fuzz", "mutations", "signing", "soak")
 
 
 def add_arguments(parser, command):
-    from .cli import adopt
-
-    parser = adopt(parser)
     parser.add_argument("site", nargs="?", default="sydney-heads", metavar="SITE",
                         help="site folder holding team.toml, or the name of a site under configs/ "
                              "(default sydney-heads)")

@@ -28,14 +28,12 @@ from guidance.certified import (certificate, team_size_certified, team_size_pape
 from guidance.sim import LAWS, initial_boats, simulate, simulate_batch
 
 from mav_bridge.errors import UsageError
-from .cli import adopt
 from .scenario import load_scenario
 
 __all__ = ["add_arguments", "run", "check_report", "simulate_report"]
 
 
 def add_arguments(parser, command: str) -> None:
-    parser = adopt(parser)
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file (configs/scenarios/*.toml)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     if command == "simulate":

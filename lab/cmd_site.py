@@ -28,13 +28,10 @@ from mav_bridge.config import REPO_CONFIGS, Site, TeamConfig, load_site, load_te
 from mav_bridge.errors import UsageError
 from sitl_mock.teamfile import load_mock
 
-from .cli import adopt
-
 __all__ = ["add_arguments", "run", "summarise", "plot_site"]
 
 
 def add_arguments(parser, command: str) -> None:
-    parser = adopt(parser)
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     show = sub.add_parser("show", help="print a site's geometry, frame, certificate and team sizes",
                           description="print a site's geometry, frame, certificate and team sizes")

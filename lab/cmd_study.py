@@ -75,9 +75,6 @@ STUDY_ATTACKERS = tuple(a for a in TEAM_ATTACKERS if a != "waypoints")
 
 
 def add_arguments(parser, command: str) -> None:
-    from .cli import adopt
-
-    parser = adopt(parser)
     sub = parser.add_subparsers(dest="study", metavar="STUDY", required=True)
     p = sub.add_parser("multi", help="several intruders: paper-22 against ours, over seeds",
                        description="several intruders: paper-22 against ours, over seeds")

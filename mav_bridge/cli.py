@@ -22,7 +22,7 @@ from guidance import GuidanceError
 
 from .errors import ConfigError, UsageError
 
-__all__ = ["main", "dispatch", "COMMANDS", "DESCRIPTION"]
+__all__ = ["main", "dispatch", "COMMANDS", "DESCRIPTION", "CommandParser", "HelpFormatter"]
 
 DESCRIPTION = "Guidance for a team of autonomous boats guarding a line against faster intruders."
 
@@ -33,8 +33,43 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Help with each option's default, unless its text already names one.
+
+    Descriptions and epilogs keep their line breaks. Nothing is added for switches, for ``None``
+    defaults (the help says what happens then) or for positionals that must be given.
+    """
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction,
+                               argparse._HelpAction, argparse._VersionAction)):
+            return text
+        if not action.option_strings and action.nargs not in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
+            return text
+        default = action.default
+        if isinstance(default, (list, tuple)):
+            default = ",".join(map(str, default))
+        return f"{text} (default {str(default).replace('%', '%%')})"
+
+
+class CommandParser(argparse.ArgumentParser):
+    """The parser of every subcommand: a bad command-line value is one line (``prog: error: message``)
+    with exit code 2, no usage block; ``--help`` shows defaults (:class:`HelpFormatter`). Sub-parsers
+    made with ``add_subparsers`` are of this class too (argparse makes them of the parent's)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def _top_parser(prog: str, available: dict[str, tuple[str, str]]) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
+    p = CommandParser(prog=prog, description=DESCRIPTION)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_) in available.items():
         sub.add_parser(name, help=help_, add_help=False)
@@ -53,12 +88,11 @@ def dispatch(argv: list[str], commands: dict[str, tuple[str, str]], prog: str) -
         if not argv or argv[0] in ("-h", "--help"):
             top.print_help()
             return 0 if argv else 2
-        top.print_usage(sys.stderr)
         print(f"{prog}: error: unknown command {argv[0]!r} (choose from {', '.join(available)})", file=sys.stderr)
         return 2
     name = argv[0]
     module = importlib.import_module(available[name][0])
-    parser = argparse.ArgumentParser(prog=f"{prog} {name}", description=available[name][1])
+    parser = CommandParser(prog=f"{prog} {name}", description=available[name][1])
     module.add_arguments(parser, name)
     args = parser.parse_args(argv[1:])
     args.command = name

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from mav_bridge.cli import CommandParser
 from lab.cli import COMMANDS, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +33,7 @@ LAB = [("example", None), ("check", None), ("simulate", None), ("site", "show"),
 def _parser(command: str) -> argparse.ArgumentParser:
     """The parser ``mav_bridge.cli.dispatch`` builds for ``command`` (the same two calls)."""
     module = importlib.import_module(COMMANDS[command][0])
-    parser = argparse.ArgumentParser(prog=f"usv-intercept {command}", description=COMMANDS[command][1])
+    parser = CommandParser(prog=f"usv-intercept {command}", description=COMMANDS[command][1])
     module.add_arguments(parser, command)
     return parser
 
