@@ -1,4 +1,4 @@
-"""MAVLink 2 signing against a third party: the fault campaign's measurement (issue 9, "Hostile input").
+"""MAVLink 2 signing against a third party: the fault campaign's measurement (DESIGN sec. 5, hostile input).
 
 Two real daemons (:class:`mav_bridge.daemon.app.Daemon` with their real links) run against the
 real mock world (:class:`sitl_mock.world.World`: signed autopilots, the radio hub) in one event

@@ -80,7 +80,7 @@ async def fence_session(action: str, team, boat, fence, fence_action: str, conn:
     """Open ``conn``, wait for the autopilot's heartbeat and run :func:`fence_exchange`. Returns its
     report (``error`` set, with ``no_link``, when the autopilot did not answer)."""
     from .daemon.links import make_link
-    from .fence import fence_exchange, fence_report_skeleton
+    from .fence import fence_exchange
     from .mission import MissionClient
 
     client: MissionClient | None = None
@@ -94,20 +94,21 @@ async def fence_session(action: str, team, boat, fence, fence_action: str, conn:
     key = boat.signing_key()
     if key is not None:
         link.setup_signing(key)
+    head = {"boat": boat.id, "connection": conn}
     try:
         await link.open()
         client = MissionClient(link, boat.sysid, 1)
         hb = await _heartbeat(link, client, timeout_s)
         if hb is None:
-            report = fence_report_skeleton(action, team, boat, fence, conn)
-            report.update(error=f"no HEARTBEAT from system {boat.sysid} on {conn} within {timeout_s:g} s",
-                          no_link=True)
-            return report
-        return await fence_exchange(client, action, team, boat, fence, fence_action, conn, hb.autopilot)
+            return {**head, "action": action, "flavour": boat.flavour, "fence": fence.summary(), "differences": [],
+                    "error": f"no HEARTBEAT from system {boat.sysid} on {conn} within {timeout_s:g} s",
+                    "no_link": True}
+        report = await fence_exchange(client, action, fence, fence_action, boat.flavour, frame=team.site.frame,
+                                      autopilot_type=hb.autopilot)
+        return {**head, **report}
     except OSError as exc:
-        report = fence_report_skeleton(action, team, boat, fence, conn)
-        report.update(error=f"cannot open {conn}: {exc}", no_link=True)
-        return report
+        return {**head, "action": action, "flavour": boat.flavour, "fence": fence.summary(), "differences": [],
+                "error": f"cannot open {conn}: {exc}", "no_link": True}
     finally:
         link.close()
 

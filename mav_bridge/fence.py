@@ -155,8 +155,9 @@ def site_fence(site: Site, margin_m: float, max_vertices: int) -> Fence:
                              f"(it needs at least {need} for {1 + len(grown_holes)} polygons)")
 
 
-def compare_items(want: list[FenceItem], got: list[FenceItem], site: Site | None = None) -> list[str]:
-    """What differs between the fence we want and the one an autopilot holds ([] when they match)."""
+def compare_items(want: list[FenceItem], got: list[FenceItem], frame=None) -> list[str]:
+    """What differs between the fence we want and the one an autopilot holds ([] when they match);
+    with the site's ``frame`` (``LocalFrame``) a moved vertex says by how many metres."""
     if len(want) != len(got):
         return [f"the autopilot holds {len(got)} fence items, the site's fence has {len(want)}"]
     out = []
@@ -166,9 +167,9 @@ def compare_items(want: list[FenceItem], got: list[FenceItem], site: Site | None
                        f"{a.command} with {a.vertex_count}")
         elif (a.lat_e7, a.lon_e7) != (b.lat_e7, b.lon_e7):
             where = ""
-            if site is not None:
-                pa = np.asarray(site.frame.to_local(a.lon_e7 * _DEG_E7, a.lat_e7 * _DEG_E7), dtype=float)
-                pb = np.asarray(site.frame.to_local(b.lon_e7 * _DEG_E7, b.lat_e7 * _DEG_E7), dtype=float)
+            if frame is not None:
+                pa = np.asarray(frame.to_local(a.lon_e7 * _DEG_E7, a.lat_e7 * _DEG_E7), dtype=float)
+                pb = np.asarray(frame.to_local(b.lon_e7 * _DEG_E7, b.lat_e7 * _DEG_E7), dtype=float)
                 where = f" ({float(np.hypot(*(pa - pb))):.2f} m off)"
             out.append(f"item {i}: vertex at lat {b.lat_e7 * _DEG_E7:.7f}, lon {b.lon_e7 * _DEG_E7:.7f}, want "
                        f"lat {a.lat_e7 * _DEG_E7:.7f}, lon {a.lon_e7 * _DEG_E7:.7f}{where}")
@@ -248,30 +249,28 @@ def fence_parameters(flavour: str, action: str) -> list[tuple[str, float, bool]]
             ("FENCE_ENABLE", 1, False)]
 
 
-def fence_report_skeleton(action: str, team, boat, fence: Fence, conn: str) -> dict:
-    """The report :func:`fence_exchange` fills in (nothing compared yet)."""
-    return {"boat": boat.id, "connection": conn, "action": action, "flavour": boat.flavour,
-            "fence": fence.summary(), "differences": []}
-
-
-async def fence_exchange(client, action: str, team, boat, fence, fence_action: str, conn: str = "",
+async def fence_exchange(client, action: str, fence: Fence, fence_action: str, flavour: str, *, frame=None,
                          autopilot_type: int | None = None) -> dict:
-    """Upload (``action`` "upload") or only read back the fence and its parameters over a
-    :class:`mav_bridge.mission.MissionClient`, and compare them with the site's ``fence``. The
-    report's ``differences`` lists what does not match (empty: the autopilot holds this fence);
-    ``error`` says which transfer failed. The daemon uses it at start on its own link."""
+    """Upload (``action`` "upload") or only read back (any other action) the fence and its
+    parameters over a :class:`mav_bridge.mission.MissionClient`, and compare them with ``fence``.
+
+    The report: ``differences`` lists what does not match (empty: the autopilot holds this fence
+    and these parameters), ``error`` which transfer failed, ``autopilot_items`` and ``parameters``
+    what the autopilot holds. ``frame`` (the site's ``LocalFrame``) lets a difference say how many
+    metres a vertex moved. The fence commands and the daemon (at start, on its own link) use it.
+    """
     from pymavlink.dialects.v20 import common as mavlink2
 
     from .mission import MISSION_TYPES, MissionError, MissionItem
 
-    report = fence_report_skeleton(action, team, boat, fence, conn)
+    report = {"action": action, "flavour": flavour, "fence": fence.summary(), "differences": []}
     ap = {mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mavlink2.MAV_AUTOPILOT_PX4: "px4"}.get(autopilot_type)
-    if ap is not None and ap != boat.flavour:
-        report.update(error=f"the autopilot is {ap}, the team file says flavour {boat.flavour!r}")
+    if ap is not None and ap != flavour:
+        report.update(error=f"the autopilot is {ap}, the team file says flavour {flavour!r}")
         return report
     want = fence.items()
-    params = fence_parameters(boat.flavour, fence_action)
-    bytewise = boat.flavour == "px4"
+    params = fence_parameters(flavour, fence_action)
+    bytewise = flavour == "px4"
     try:
         if action == "upload":
             items = [MissionItem(command=i.command, frame=i.frame, param1=float(i.vertex_count), x=i.lat_e7,
@@ -283,7 +282,7 @@ async def fence_exchange(client, action: str, team, boat, fence, fence_action: s
         got = [FenceItem(int(m.command), int(round(m.param1)), int(m.x), int(m.y), int(m.frame)) for m in got_items]
         report["autopilot_items"] = [{"command": g.command, "vertex_count": g.vertex_count, "lat_e7": g.lat_e7,
                                       "lon_e7": g.lon_e7, "frame": g.frame} for g in got]
-        report["differences"] = compare_items(want, got, team.site)
+        report["differences"] = compare_items(want, got, frame)
         report["parameters"] = {}
         for name, value, int32 in params:
             have = await client.get_param(name, int32=int32, bytewise=bytewise)

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import struct
 from dataclasses import dataclass, field
 
 from . import dynamics
@@ -180,6 +181,18 @@ class AutopilotConfig:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)!r})")
         if not self.gps_lock_s >= 0:
             raise ValueError(f"gps_lock_s must be >= 0 (got {self.gps_lock_s!r})")
+
+
+#: the mock's PX4 parameters that PX4 declares INT32 (sent and read "bytewise" in the float field)
+PX4_INT32_PARAMS = frozenset({"MAV_SYS_ID", "MAV_TYPE", "GF_ACTION", "GF_PREDICT", "GF_SOURCE"})
+
+
+def _int_bits_as_float(v: int) -> float:
+    return struct.unpack("<f", struct.pack("<i", int(v)))[0]
+
+
+def _int_from_float_bits(f: float) -> int:
+    return struct.unpack("<i", struct.pack("<f", float(f)))[0]
 
 
 def _f(x, default=0.0) -> float:
@@ -684,9 +697,15 @@ class Autopilot:
             1 if self.fence_breached else 0, min(self.fence_breaches, 65535),
             ml.FENCE_BREACH_BOUNDARY if self.fence_breached else ml.FENCE_BREACH_NONE, 0))
 
-    def _param_msg(self, name: str):
-        return ml.MAVLink_param_value_message(name.encode(), float(self.params[name]), ml.MAV_PARAM_TYPE_REAL32,
-                                              len(self.params), list(self.params).index(name))
+    def _param_msg(self, name: str, index: int | None = None):
+        """PARAM_VALUE of ``name``: ArduPilot sends every value as a float (C-cast); PX4 carries an
+        INT32 parameter's bits in the float field ("bytewise", its param_type INT32)."""
+        index = list(self.params).index(name) if index is None else index
+        value = float(self.params[name])
+        if self.flavour == "px4" and name in PX4_INT32_PARAMS:
+            return ml.MAVLink_param_value_message(name.encode(), _int_bits_as_float(int(value)),
+                                                  ml.MAV_PARAM_TYPE_INT32, len(self.params), index)
+        return ml.MAVLink_param_value_message(name.encode(), value, ml.MAV_PARAM_TYPE_REAL32, len(self.params), index)
 
     def _send_gps_raw(self):
         if self.position_valid:
@@ -1005,9 +1024,13 @@ class Autopilot:
         if not self._for_me(m):
             return
         pid = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id
-        if pid not in self.params or not math.isfinite(m.param_value):
+        if pid not in self.params:
             return          # unknown parameter: no answer, as the real autopilots
         value = float(m.param_value)
+        if self.flavour == "px4" and pid in PX4_INT32_PARAMS and m.param_type == ml.MAV_PARAM_TYPE_INT32:
+            value = float(_int_from_float_bits(m.param_value))      # bytewise, as PX4 reads it
+        if not math.isfinite(value):
+            return
         if pid in ("GUID_TIMEOUT", "COM_OF_LOSS_T") and value <= 0:
             value = self.params[pid]
         self.params[pid] = value
@@ -1016,8 +1039,7 @@ class Autopilot:
         self._broadcast(self._param_msg(pid))              # every link hears a parameter change
 
     def _send_param(self, name: str, index: int):
-        self._send(ml.MAVLink_param_value_message(name.encode(), float(self.params[name]),
-                                                  ml.MAV_PARAM_TYPE_REAL32, len(self.params), index))
+        self._send(self._param_msg(name, index))
 
     def _on_mission(self, m):
         """The mission microservice (sitl_mock.mission), for us or for our mission component (190)."""

@@ -115,7 +115,10 @@ def test_auto_engage_ardupilot_streams_velocity_setpoints(team):
         st = [m.text for m in hub.messages if m.get_type() == "STATUSTEXT"]
         assert any("engaged" in t for t in st)
         nvf = {m.name for m in hub.messages if m.get_type() == "NAMED_VALUE_FLOAT"}
-        assert {"margin", "s_m", "rank", "target"} <= nvf
+        assert {"margin", "s_m", "rank"} <= nvf
+        # the MMSI goes out only as an integer: a float32 cannot hold 9 digits (503000001 -> 503000000.0)
+        assert "target" not in nvf
+        assert "target_id" in {m.name for m in hub.messages if m.get_type() == "NAMED_VALUE_INT"}
         rc = await _stop(d, ap, hub, task)
         assert rc == 0
         # shutdown: the boat is held (position target) and, engaged by itself, switched to HOLD

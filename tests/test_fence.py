@@ -115,7 +115,7 @@ def test_compare_items_names_what_differs():
     assert "holds 3 fence items" in compare_items(want, want[:3])[0]
     moved = list(want)
     moved[1] = FenceItem(want[1].command, want[1].vertex_count, want[1].lat_e7 + 90, want[1].lon_e7)
-    [diff] = compare_items(want, moved, site)
+    [diff] = compare_items(want, moved, site.frame)
     assert diff.startswith("item 1: vertex") and "m off" in diff
     wrong = list(want)
     wrong[0] = FenceItem(CMD_EXCLUSION, want[0].vertex_count, want[0].lat_e7, want[0].lon_e7)

@@ -341,6 +341,31 @@ def test_params_read_and_set_change_the_speed_cap():
     assert [m.count for m in out if m.get_type() == "MISSION_COUNT"] == [1]     # ArduPilot: item 0 is home
 
 
+def test_px4_int32_parameters_go_bytewise_ardupilot_values_as_floats():
+    """PX4 carries an INT32 parameter's bits in PARAM_VALUE's float (param_type INT32); ArduPilot sends
+    every value as a float. A client that sets GF_ACTION 3 bytewise reads 3 back, as on a real PX4."""
+    import struct
+
+    def bits(v):
+        return struct.unpack("<f", struct.pack("<i", v))[0]
+
+    def unbits(f):
+        return struct.unpack("<i", struct.pack("<f", f))[0]
+
+    r = Rig("px4")
+    out = r.send(ml.MAVLink_param_set_message(1, 1, b"GF_ACTION", bits(3), ml.MAV_PARAM_TYPE_INT32))
+    [echo] = [m for m in out if m.get_type() == "PARAM_VALUE"]
+    assert echo.param_type == ml.MAV_PARAM_TYPE_INT32 and unbits(echo.param_value) == 3
+    assert r.ap.params["GF_ACTION"] == 3
+    out = r.send(ml.MAVLink_param_request_read_message(1, 1, b"COM_OF_LOSS_T", -1))
+    [val] = [m for m in out if m.get_type() == "PARAM_VALUE"]
+    assert val.param_type == ml.MAV_PARAM_TYPE_REAL32 and val.param_value == pytest.approx(1.0)
+    a = Rig("ardupilot")
+    out = a.send(ml.MAVLink_param_set_message(1, 1, b"FENCE_ACTION", 2.0, ml.MAV_PARAM_TYPE_REAL32))
+    assert [(m.param_type, m.param_value) for m in out if m.get_type() == "PARAM_VALUE"] == \
+        [(ml.MAV_PARAM_TYPE_REAL32, 2.0)]
+
+
 def test_telemetry_fields_never_overflow():
     """GPS_RAW_INT vel/eph are uint16: reverse speed or huge noise must not crash pack."""
     r = Rig(gps_noise_m=1e6, boat=BoatParams(max_speed_m_s=5.0, max_reverse_speed_m_s=2.0))

@@ -30,10 +30,10 @@ Modules: ``schema`` (the table reader, value checks, connection strings),
 from .schema import ENGAGE_MODES, FENCE_ACTIONS, FLAVOURS, LAWS, validate_connection
 from .site import CONVEX_TOLERANCE_M, MAX_SCALE_ERROR, SNAP_TOLERANCE_M, Site, load_site
 from .team import (DEFAULT_TURN_RATE_DEG_S, REPO_CONFIGS, Boat, FenceConfig, Team, TeamConfig, Threat,
-                   effective_standoff_m, load_team, resolve_site)
+                   default_standoff_m, effective_standoff_m, load_team, resolve_site)
 
 __all__ = [
-    "TeamConfig", "Site", "Threat", "Team", "Boat", "FenceConfig", "effective_standoff_m", "DEFAULT_TURN_RATE_DEG_S",
+    "TeamConfig", "Site", "Threat", "Team", "Boat", "FenceConfig", "effective_standoff_m", "default_standoff_m", "DEFAULT_TURN_RATE_DEG_S",
     "load_site", "load_team", "resolve_site", "validate_connection",
     "SNAP_TOLERANCE_M", "CONVEX_TOLERANCE_M", "MAX_SCALE_ERROR", "LAWS", "FLAVOURS", "ENGAGE_MODES", "FENCE_ACTIONS",
     "REPO_CONFIGS",

@@ -15,7 +15,7 @@ from .schema import TABLES, TOP_LEVEL, did_you_mean, read_table, read_toml, vali
 from .site import Site, load_site_files
 
 __all__ = ["Threat", "Team", "Boat", "FenceConfig", "TeamConfig", "load_team", "resolve_site", "REPO_CONFIGS",
-           "effective_standoff_m", "DEFAULT_TURN_RATE_DEG_S"]
+           "effective_standoff_m", "default_standoff_m", "DEFAULT_TURN_RATE_DEG_S"]
 
 #: the repository's shipped sites: a bare site name is looked up here
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -298,14 +298,22 @@ def _check_fence(fence: FenceConfig, team: Team, site: Site, path: Path) -> None
             f"{which}", file=path, key="fence.margin_m", value=fence.margin_m)
 
 
-#: the turn rate (deg/s) the default standoff assumes: the mock's hull
+#: the turn rate (deg/s) the default standoff assumes: the mock's hull; a planing boat turns faster
 DEFAULT_TURN_RATE_DEG_S = 45.0
 
 
+def default_standoff_m(v_r_m_s: float, turn_rate_deg_s: float = DEFAULT_TURN_RATE_DEG_S) -> float:
+    """The default standoff: one turn radius r = v_r / omega of a hull at full speed.
+
+    A boat turning at omega from a heading across S onto S's tangent sweeps up to r
+    sideways; aiming at the line r into the water keeps that sweep inside R.
+
+    >>> round(default_standoff_m(10.0), 2)
+    12.73
+    """
+    return float(v_r_m_s) / math.radians(turn_rate_deg_s)
+
+
 def effective_standoff_m(team: Team) -> float:
-    """How far into the water from S the boats track: ``team.standoff_m``, or by default one turn
-    radius v_r / omega at ``DEFAULT_TURN_RATE_DEG_S`` (a hull that swings wide while turning onto S
-    stays in R)."""
-    if team.standoff_m is not None:
-        return float(team.standoff_m)
-    return float(team.v_r_m_s) / math.radians(DEFAULT_TURN_RATE_DEG_S)
+    """How far into the water from S the boats track: ``team.standoff_m``, or :func:`default_standoff_m`."""
+    return default_standoff_m(team.v_r_m_s) if team.standoff_m is None else float(team.standoff_m)

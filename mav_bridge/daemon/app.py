@@ -15,7 +15,7 @@ Tasks (DESIGN sec. 4, 7):
   pure decision step on the latest inputs, advances the engagement state
   machine, sends the arm / mode commands that machine asks for, and, while
   engaged, sends the setpoint whether or not it changed. STATUSTEXT on every
-  state change, NAMED_VALUE_FLOAT (margin, s_m, rank, target) at 1 Hz.
+  state change, NAMED_VALUE_FLOAT (margin, s_m, rank) and NAMED_VALUE_INT target_id (the MMSI answered, 0 for none) at 1 Hz.
 - ``publish``: own GLOBAL_POSITION_INT (own system id) on the team link at 5 Hz.
 - ``streams``: asks the autopilot for GLOBAL_POSITION_INT when none arrives.
 - SIGUSR1 logs the counters (``event=stats``: periods, late ticks, setpoint gaps
@@ -70,6 +70,8 @@ VELOCITY_MASK = 0x0DC7
 #: ignore velocity (8|16|32), acceleration, yaw, yaw rate: position only (Rover: set_desired_location)
 POSITION_MASK = 0x0DF8
 COMP_AUTOPILOT = 1
+#: with [fence] require and a fence that does not match: read it again this often (s)
+FENCE_RETRY_S = 10.0
 COMP_ONBOARD = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER      # 191
 MSG_GLOBAL_POSITION_INT = 33
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
@@ -160,6 +162,13 @@ class Daemon:
         self._rejected_logged: dict[str, float] = {}
         self._running = False
         self._log_fields = {"boat": settings.boat_id, "sysid": settings.sysid}
+        self._autopilot_type: int | None = None       # HEARTBEAT.autopilot (ArduPilot / PX4)
+        self._mission = None                          # a MissionClient while the fence is being read
+        self.fence_report: dict | None = None         # what the fence check at start found
+        #: why the daemon may not command ([fence] require: until the autopilot's fence matches)
+        self._fence_block: str | None = (
+            "waiting for the check of the autopilot's fence ([fence] require)"
+            if settings.fence is not None and settings.fence_require else None)
 
     # -- logging --------------------------------------------------------------------
     def event(self, tag: str, text: str, level: int = logging.INFO, /, exc_info=False, **fields) -> None:
@@ -178,6 +187,8 @@ class Daemon:
             return
         if src != self.s.sysid or comp != COMP_AUTOPILOT:
             return
+        if self._mission is not None:
+            self._mission.handle(msg)
         now = self.clock.now()
         if t == "GLOBAL_POSITION_INT":
             if not _valid_latlon_e7(msg.lat, msg.lon):
@@ -201,6 +212,7 @@ class Daemon:
                 return
             armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
             self.heartbeat = Heartbeat(armed, int(msg.custom_mode), now)
+            self._autopilot_type = int(msg.autopilot)
             self._hb_times.append(now)
             if self._running:
                 # react at once (an operator's mode switch stops the stream before the next tick)
@@ -385,6 +397,48 @@ class Daemon:
                                                     mavlink2.MAV_STATE_ACTIVE))
             await self.clock.sleep(1.0 / self.s.heartbeat_rate_hz)
 
+    async def _fence_task(self) -> None:
+        """At start: does the autopilot hold the site's fence? Read back with the mission protocol on
+        the autopilot link, logged (``event=fence``) and sent as STATUSTEXT. With ``[fence] require``
+        the daemon engages only once it matches, reading it again every ``FENCE_RETRY_S`` until then."""
+        from ..fence import fence_exchange
+        from ..mission import MissionClient
+
+        if self.s.fence is None:
+            self.event("fence", "the autopilot's fence is not checked (no [fence] table in the team file)")
+            return
+        while True:
+            while self.heartbeat is None:
+                await self.clock.sleep(0.2)
+            self._mission = MissionClient(self.ap, self.s.sysid, COMP_AUTOPILOT)
+            try:
+                report = await fence_exchange(self._mission, "check", self.s.fence, self.s.fence_action,
+                                              self.s.flavour, frame=self.dcfg.frame,
+                                              autopilot_type=self._autopilot_type)
+            finally:
+                self._mission = None
+            self.fence_report = report
+            diffs = report["differences"]
+            if report.get("error"):
+                why = f"fence not read: {report['error']}"
+            elif diffs:
+                why = f"fence differs from the site: {diffs[0]}" + (f" (+{len(diffs) - 1} more)" if len(diffs) > 1 else "")
+            else:
+                why = None
+            if why is None:
+                self.event("fence", f"the autopilot's fence matches the site ({self.s.fence.n_vertices} vertices)",
+                           match=True)
+                self._statustext("fence matches the site", 6)
+                self._fence_block = None
+                return
+            self.event("fence", why, logging.WARNING, match=False, differences=len(diffs),
+                       require=self.s.fence_require)
+            self._statustext("fence DIFFERS from the site" if diffs else "fence not read", 4)
+            if not self.s.fence_require:
+                return
+            self._fence_block = f"the autopilot's fence does not match the site ([fence] require); {why}"
+            await self.clock.sleep(FENCE_RETRY_S)
+
     async def _publish_task(self) -> None:
         period = 1.0 / self.s.publish_rate_hz
         while True:
@@ -534,7 +588,8 @@ class Daemon:
 
     def _engage(self, now: float) -> None:
         """Advance the engagement state machine; report its events, send its commands."""
-        actions, events = self.engagement.step(now, self.heartbeat, was_streaming=self.streaming_now)
+        actions, events = self.engagement.step(now, self.heartbeat, was_streaming=self.streaming_now,
+                                               blocked=self._fence_block)
         for e in events:
             self._report(e)
         if not self.dry_run:
@@ -550,8 +605,7 @@ class Daemon:
 
     def _telemetry(self, cmd: Command) -> None:
         ms = self._boot_ms()
-        values = ((b"margin", cmd.margin_m), (b"s_m", cmd.s_m), (b"rank", float(cmd.rank)),
-                  (b"target", float(cmd.target_mmsi) if cmd.target_mmsi is not None else -1.0))
+        values = ((b"margin", cmd.margin_m), (b"s_m", cmd.s_m), (b"rank", float(cmd.rank)))
         for link in (self.ap, self.team):
             for name, v in values:
                 link.send(link.mav.named_value_float_encode(ms, name, float(v)))
@@ -606,6 +660,7 @@ class Daemon:
                     tg.create_task(self._control_task(), name="control")
                     tg.create_task(self._publish_task(), name="publish")
                     tg.create_task(self._streams_task(), name="streams")
+                    tg.create_task(self._fence_task(), name="fence")
                     tg.create_task(self._stop_task(), name="stop")
             except* _Stop:
                 pass

@@ -18,7 +18,9 @@ failsafe, not an operator: in auto mode the daemon engages again.
 
 States: ``waiting`` (no autopilot heartbeat), ``standby`` (heartbeat, not
 engaged; manual waits for the operator), ``engaging`` (auto: commands sent),
-``engaged``, ``override`` (operator took over; latched).
+``engaged``, ``override`` (operator took over; latched), ``blocked`` (the daemon
+may not command: with ``[fence] require`` until the autopilot's fence is known
+to match the site; an armed and guided autopilot is then left alone).
 """
 
 from __future__ import annotations
@@ -124,8 +126,10 @@ class Engagement:
         act on setpoints outside OFFBOARD; if it did, zero velocity stops the boat."""
         return self.flavour == "px4" and self.state in ("standby", "engaging", "override")
 
-    def step(self, now_s: float, hb: Heartbeat | None, *, was_streaming: bool) -> tuple[list[Action], list[Event]]:
+    def step(self, now_s: float, hb: Heartbeat | None, *, was_streaming: bool,
+             blocked: str | None = None) -> tuple[list[Action], list[Event]]:
         """Advance to ``now_s``. ``was_streaming``: setpoints actually went out last period.
+        ``blocked``: why the daemon may not command now (None: it may).
 
         Returns the actions to send and the events (state changes) to report.
         """
@@ -147,6 +151,16 @@ class Engagement:
                 self.state = "standby"
         mode_changed = self._last_mode is not None and hb.custom_mode != self._last_mode
         self._last_mode = hb.custom_mode
+        if blocked is not None:
+            if self.state != "blocked":
+                if self.state == "engaged":
+                    events.append(Event("released", f"released ({name}): {blocked}", 3))
+                self.state = "blocked"
+                events.append(Event("blocked", f"not engaging: {blocked}", 3))
+            return actions, events
+        if self.state == "blocked":
+            self.state = "standby"
+            events.append(Event("unblocked", f"may engage ({name}, {'armed' if hb.armed else 'disarmed'})"))
         if hb.armed and guided:
             if self.state != "engaged":
                 self.state = "engaged"

@@ -17,26 +17,11 @@ import numpy as np
 import shapely
 import shapely.ops
 
+from ..config.team import DEFAULT_TURN_RATE_DEG_S, default_standoff_m
 from .model import DecisionConfig, Fix
 
 __all__ = ["DEFAULT_TURN_RATE_DEG_S", "TURN_SPEED_FLOOR_M_S", "LANDWARD_CONE_DEG", "default_standoff_m",
            "inward_normal", "aim_point", "make_setpoint", "own_heading_grid", "shape_turn"]
-
-
-#: turn rate the default standoff assumes (deg/s): the mock's hull; a planing boat turns faster
-DEFAULT_TURN_RATE_DEG_S = 45.0
-
-
-def default_standoff_m(v_r_m_s: float, turn_rate_deg_s: float = DEFAULT_TURN_RATE_DEG_S) -> float:
-    """The default standoff: one turn radius r = v_r / omega of a hull at full speed.
-
-    A boat turning at omega from a heading across S onto S's tangent sweeps up to r
-    sideways; aiming at the line r into the water keeps that sweep inside R.
-
-    >>> round(default_standoff_m(10.0), 2)
-    12.73
-    """
-    return float(v_r_m_s) / math.radians(turn_rate_deg_s)
 
 
 def inward_normal(cfg: DecisionConfig, s_m: float) -> np.ndarray:

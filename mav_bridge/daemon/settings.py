@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .decision import (DEFAULT_TURN_RATE_DEG_S, DecisionConfig, HullConfig, LawConfig, MarginsConfig,
-                       TimingConfig, default_standoff_m, law_functions)
+from ..config.team import DEFAULT_TURN_RATE_DEG_S, effective_standoff_m
+from .decision import DecisionConfig, HullConfig, LawConfig, MarginsConfig, TimingConfig, law_functions
 
 __all__ = ["DaemonSettings", "settings_from_team", "decision_config", "LAW_TAU_S"]
 
@@ -39,6 +39,12 @@ class DaemonSettings:
     #: with a key, also take AIS_VESSEL unsigned on the team link (an AIS gateway that cannot
     #: sign). Off by default: anyone on the radio could then inject an intruder.
     accept_unsigned_ais: bool = False
+    #: the site's fence (``mav_bridge.fence.Fence``) the autopilot should hold, checked at start;
+    #: None without a [fence] table in the team file
+    fence: object = None
+    fence_action: str = "hold"
+    #: do not engage unless the autopilot's fence matches ``fence`` ([fence] require)
+    fence_require: bool = False
 
 
 def decision_config(team, boat) -> DecisionConfig:
@@ -47,7 +53,7 @@ def decision_config(team, boat) -> DecisionConfig:
     v_r, v_i = float(t.v_r_m_s), float(th.v_i_m_s)
     fns = law_functions(t.law, site.region, v_r, v_i, delta_m=float(t.delta_m),
                         min_spacing_m=float(t.min_spacing_m), dt_s=LAW_TAU_S)
-    standoff = default_standoff_m(v_r) if t.standoff_m is None else t.standoff_m
+    standoff = effective_standoff_m(t)
     return DecisionConfig(
         region=site.region, frame=site.frame, own_sysid=int(boat.sysid), v_r_m_s=v_r, v_i_m_s=v_i,
         law=LawConfig(**fns._asdict(), name=t.law, tau_s=LAW_TAU_S,
@@ -62,12 +68,17 @@ def decision_config(team, boat) -> DecisionConfig:
 
 def settings_from_team(team, boat) -> DaemonSettings:
     """The loop's settings for ``boat`` of a loaded team file."""
+    from ..fence import site_fence
+
     t = team.team
     key = boat.signing_key()
+    fence = None if team.fence is None else site_fence(team.site, team.fence.margin_m, team.fence.max_vertices)
     return DaemonSettings(
         boat_id=str(boat.id), sysid=int(boat.sysid), flavour=str(boat.flavour),
         autopilot=str(boat.autopilot), team_link=str(boat.team_link),
         team_sysids=frozenset(int(b.sysid) for b in team.boats),
         engage_auto=(str(t.engage) == "auto"),
         setpoint_rate_hz=float(t.setpoint_rate_hz), publish_rate_hz=float(t.publish_rate_hz),
-        setpoint_gap_tolerance_s=float(t.setpoint_gap_tolerance_s), signing_key=key)
+        setpoint_gap_tolerance_s=float(t.setpoint_gap_tolerance_s), signing_key=key, fence=fence,
+        fence_action=team.fence.action if team.fence else "hold",
+        fence_require=bool(team.fence.require) if team.fence else False)
