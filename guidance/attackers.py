@@ -21,7 +21,9 @@ Policies (DESIGN sec. 3):
 
 straight
     At the first call aim at the worst point of S (argmax of g, eq. 10) and go
-    straight to it: the necessity attacker. It escapes whenever W(t0) > eps.
+    straight to it at full speed: the necessity attacker. It escapes whenever
+    W(t0) > eps, and with a known step it crosses S at the worst point itself
+    (see ``Straight``).
 greedy
     Re-aim at the current worst point at every call.
 slide
@@ -64,8 +66,9 @@ import math
 
 import numpy as np
 
-from ._kernels import margin_many, u01
+from ._kernels import u01
 from .errors import GuidanceError
+from .margin import escape_margin_batch
 
 __all__ = ["ATTACKERS", "Attacker", "make_attacker", "attacker_parameters", "inward_normals"]
 
@@ -191,12 +194,12 @@ class Attacker:
         if C.shape[1] == 0:
             s = bd.project(X)[0]
             return np.full(X.shape[0], np.inf), bd.point_at(s)
-        W, s = margin_many(self.region, C, X, self.k)
+        W, s = escape_margin_batch(self.region, C, X, self.v_r, self.v_i)
         return W, bd.point_at(s)
 
     def _standoff_point(self, s_m, standoff_m):
         bd = self.region.boundary
-        e = bd._edge_index(np.clip(s_m, 0.0, bd.length_m))
+        e = bd.edge_index(np.clip(s_m, 0.0, bd.length_m))
         return bd.point_at(s_m) + standoff_m * self._normals[e]
 
     def _reached(self, X, T):
@@ -204,30 +207,23 @@ class Attacker:
 
     def _route(self, X, T):
         """Next point to head for on the shortest path in R from X to T (T itself if visible)."""
-        region = self.region
-        if region.is_convex:
-            return T
-        direct = region.segments_inside(X, T)
-        if direct.all() or region._nodes.shape[0] == 0:
-            return T
-        out = T.copy()
-        rows = np.flatnonzero(~direct)
-        nodes = region._nodes
-        m = nodes.shape[0]
-        Xr, Tr = X[rows], T[rows]
-        vis_x = region.segments_inside(np.repeat(Xr, m, axis=0), np.tile(nodes, (rows.size, 1))).reshape(-1, m)
-        vis_t = region.segments_inside(np.repeat(Tr, m, axis=0), np.tile(nodes, (rows.size, 1))).reshape(-1, m)
-        d_x = np.hypot(nodes[None, :, 0] - Xr[:, None, 0], nodes[None, :, 1] - Xr[:, None, 1])
-        d_t = np.where(vis_t, np.hypot(nodes[None, :, 0] - Tr[:, None, 0], nodes[None, :, 1] - Tr[:, None, 1]), np.inf)
-        to_t = np.min(region._node_dist[None, :, :] + d_t[:, None, :], axis=2)       # (R, m)
-        cost = np.where(vis_x & (d_x > self._tol_m), d_x + to_t, np.inf)
-        j = np.argmin(cost, axis=1)
-        ok = np.isfinite(cost[np.arange(rows.size), j])
-        out[rows[ok]] = nodes[j[ok]]
-        return out
+        return self.region.first_turn(X, T, skip_within_m=self._tol_m)
 
 
 class Straight(Attacker):
+    """Straight at the worst point of t0, at full speed, crossing S at that point.
+
+    A caller counts an intruder that ends a step within ``_tol_m`` of S as on
+    S (``sim.crossing_fraction``). Coming in at a shallow angle, a full step
+    can end inside that band just short of the aim, and the crossing would be
+    taken there, a little early and beside the worst point. So a step that
+    would end in the band short of the aim ends instead at the same distance
+    but lifted clear of S (2 ``_tol_m``, along the inward normal); the next
+    step drives through the aim. The detour adds (lift)^2 / (2 d) to the path,
+    d the distance left to the aim; it is taken only where that is less than
+    d, the error of stopping in the band.
+    """
+
     name = "straight"
 
     def _start(self, t_s, X, C):
@@ -235,6 +231,30 @@ class Straight(Attacker):
 
     def _target(self, t_s, X, C, dt):
         return self.aim
+
+    def _toward(self, X, T, dt):
+        V = super()._toward(X, T, dt)
+        if dt is None:
+            return V
+        step = V * dt
+        P = X + step
+        bd = self.region.boundary
+        s_p, h_p = bd.project(P)
+        left = np.hypot(*(T - X).T)
+        run = np.hypot(*step.T)
+        rows = np.flatnonzero((h_p <= 2.0 * self._tol_m) & (left > run)
+                              & (bd.project(T)[1] <= self._tol_m))
+        if rows.size == 0:
+            return V
+        lift = 2.0 * self._tol_m - h_p[rows]
+        up = P[rows] + lift[:, None] * self._normals[bd.edge_index(s_p[rows])]
+        U, _ = _unit(up - X[rows])
+        Q = X[rows] + run[rows, None] * U                   # the same step length, clear of S
+        detour = run[rows] + np.hypot(*(T[rows] - Q).T) - left[rows]
+        ok = ((bd.project(Q)[1] > 1.5 * self._tol_m) & self.region.contains(Q)
+              & (detour < left[rows] - run[rows]))
+        V[rows[ok]] = (Q[ok] - X[rows[ok]]) / dt
+        return V
 
 
 class Greedy(Attacker):

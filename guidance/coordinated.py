@@ -220,7 +220,7 @@ class ConvergeSplit(TeamAttacker):
         cnt = np.maximum(live.sum(axis=1), 1)
         a_mid = np.sum(np.where(live, a, 0.0), axis=1) / cnt
         h = float(self.params["standoff_fraction"]) * np.sum(np.where(live, dist, 0.0), axis=1) / cnt
-        e = bd._edge_index(a_mid)
+        e = bd.edge_index(a_mid)
         P = bd.point_at(a_mid) + h[:, None] * inward_normals(self.region)[e]
         inside = self.region.contains(P)
         P = np.where(inside[:, None], P, np.sum(np.where(live[..., None], X, 0.0), axis=1) / cnt[:, None])

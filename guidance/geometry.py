@@ -6,6 +6,10 @@ c(P), P1 at s = 0). ``Region`` is the water polygon R with the distance
 alpha(x, P): the length of the shortest path from x to P inside R (eq. 11 for
 a convex R; for a non-convex R, the exact shortest path through R's reflex
 vertices, found on the visibility graph).
+
+Shortest paths in R have one implementation, ``Region.path_lengths`` (B
+points, each to its own K targets); ``path_length`` and ``alpha`` are its
+one-point forms and ``first_turn`` reads the first leg of the same paths.
 """
 
 from __future__ import annotations
@@ -97,20 +101,25 @@ class Boundary:
     def p2(self) -> np.ndarray:
         return self.vertices[-1]
 
-    def _edge_index(self, s_m: np.ndarray) -> np.ndarray:
+    def edge_index(self, s_m) -> np.ndarray:
+        """Index of the edge holding arc length ``s_m`` (at a vertex, the next edge); vectorised.
+
+        >>> Boundary([[0, 0], [1, 0], [1, 1]]).edge_index([0.0, 1.0, 2.0]).tolist()
+        [0, 1, 1]
+        """
         idx = np.searchsorted(self.vertex_s_m, s_m, side="right") - 1
         return np.clip(idx, 0, self.edge_lengths_m.size - 1)
 
     def point_at(self, s_m):
         """F(s): the point of S at arc length ``s_m`` (clamped to [0, L]); vectorised."""
         s = np.clip(np.asarray(s_m, dtype=float), 0.0, self.length_m)
-        i = self._edge_index(s)
+        i = self.edge_index(s)
         return self.vertices[i] + (s - self.vertex_s_m[i])[..., None] * self.edge_units[i]
 
     def tangent_at(self, s_m):
         """Unit tangent of S at ``s_m`` (pointing from P1 to P2); at a vertex, the next edge's."""
         s = np.clip(np.asarray(s_m, dtype=float), 0.0, self.length_m)
-        return self.edge_units[self._edge_index(s)]
+        return self.edge_units[self.edge_index(s)]
 
     def project(self, points):
         """(arc length, distance) of the nearest point of S to each point; vectorised.
@@ -278,37 +287,86 @@ class Region:
         # csgraph treats 0 as "no edge"; distinct nodes are never at distance 0
         self._node_dist = shortest_path(dense, method="D", directed=False)
 
-    def _from_point(self, x: np.ndarray) -> np.ndarray:
-        """Shortest distance from x to each visibility node (inf if unreachable)."""
-        m = self._nodes.shape[0]
-        if m == 0:
-            return np.zeros(0)
-        vis = self.segments_inside(np.broadcast_to(x, (m, 2)), self._nodes)
-        direct = np.where(vis, np.hypot(*(self._nodes - x).T), np.inf)
-        return np.min(direct[:, None] + self._node_dist, axis=0)
+    def _legs(self, P: np.ndarray) -> np.ndarray:
+        """Straight distance from each point P (Q, 2) to each visibility node, (Q, m); inf where
+        that segment leaves R."""
+        nodes = self._nodes
+        m = nodes.shape[0]
+        seen = self.segments_inside(np.repeat(P, m, axis=0), np.tile(nodes, (P.shape[0], 1)))
+        d = np.hypot(nodes[None, :, 0] - P[:, None, 0], nodes[None, :, 1] - P[:, None, 1])
+        return np.where(seen.reshape(-1, m), d, np.inf)
+
+    def _via_nodes(self, P: np.ndarray) -> np.ndarray:
+        """Shortest distance in R from each point P (Q, 2) to each visibility node, (Q, m)."""
+        return np.min(self._legs(P)[:, :, None] + self._node_dist[None, :, :], axis=1)
+
+    def path_lengths(self, X, targets):
+        """Shortest path lengths inside R from each point X[b] to each of its targets.
+
+        Parameters
+        ----------
+        X : array_like, shape (B, 2)
+        targets : array_like, shape (B, K, 2)
+
+        Returns
+        -------
+        ndarray, shape (B, K)
+            The straight-line distance where the segment lies in R (always when R
+            is convex, eq. 11); otherwise the shortest path bending at R's reflex
+            vertices; inf where no path exists.
+
+        >>> r = Region([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], [[0, 0], [2, 0]])
+        >>> r.path_lengths([[0.5, 1.5]], [[[0.5, 0.5], [1.5, 0.5]]]).round(6).tolist()
+        [[1.0, 1.414214]]
+        """
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        T = np.asarray(targets, dtype=float).reshape(X.shape[0], -1, 2)
+        straight = np.hypot(T[..., 0] - X[:, None, 0], T[..., 1] - X[:, None, 1])
+        if self.is_convex:
+            return straight
+        B, K = straight.shape
+        direct = self.segments_inside(np.repeat(X, K, axis=0), T.reshape(-1, 2)).reshape(B, K)
+        if direct.all():
+            return straight
+        out = straight.copy()
+        rows, cols = np.nonzero(~direct)
+        if self._nodes.shape[0] == 0:
+            out[rows, cols] = np.inf
+            return out
+        need, which = np.unique(rows, return_inverse=True)
+        via = self._via_nodes(X[need])                                  # x -> each node
+        out[rows, cols] = np.min(via[which] + self._legs(T[rows, cols]), axis=1)
+        return out
 
     def path_length(self, x, targets):
-        """Shortest path length inside R from point ``x`` (2,) to each target (N, 2)."""
-        x = np.asarray(x, dtype=float).reshape(2)
+        """Shortest path length inside R from one point ``x`` (2,) to each target (..., 2)."""
+        x = np.asarray(x, dtype=float).reshape(1, 2)
         t = np.asarray(targets, dtype=float)
-        flat = t.reshape(-1, 2)
-        straight = np.hypot(flat[:, 0] - x[0], flat[:, 1] - x[1])
+        return self.path_lengths(x, t.reshape(1, -1, 2))[0].reshape(t.shape[:-1])
+
+    def first_turn(self, X, T, *, skip_within_m: float = 0.0):
+        """Where to head next on the shortest path in R from each X[b] to T[b]; X, T (B, 2).
+
+        T[b] itself when the straight segment lies in R (always when R is
+        convex), else the first reflex vertex of the shortest path. A vertex
+        within ``skip_within_m`` of X[b] (the one it stands on) is not a first
+        turn. Rows with no path keep T[b].
+        """
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        T = np.asarray(T, dtype=float).reshape(-1, 2)
         if self.is_convex:
-            return straight.reshape(t.shape[:-1])
-        out = straight.copy()
-        direct = self.segments_inside(np.broadcast_to(x, flat.shape), flat)
-        need = np.flatnonzero(~direct)
-        if need.size and self._nodes.shape[0]:
-            via = self._from_point(x)                                   # (m,)
-            m = self._nodes.shape[0]
-            tt = np.repeat(flat[need], m, axis=0)
-            nn = np.tile(self._nodes, (need.size, 1))
-            seen = self.segments_inside(nn, tt).reshape(need.size, m)
-            leg = np.hypot(*(self._nodes[None] - flat[need][:, None]).transpose(2, 0, 1))
-            out[need] = np.min(np.where(seen, via[None] + leg, np.inf), axis=1)
-        elif need.size:
-            out[need] = np.inf
-        return out.reshape(t.shape[:-1])
+            return T
+        direct = self.segments_inside(X, T)
+        if direct.all() or self._nodes.shape[0] == 0:
+            return T
+        out = T.copy()
+        rows = np.flatnonzero(~direct)
+        leg = self._legs(X[rows])                                      # (R, m) x -> node
+        cost = np.where(leg > skip_within_m, leg + self._via_nodes(T[rows]), np.inf)
+        j = np.argmin(cost, axis=1)
+        ok = np.isfinite(cost[np.arange(rows.size), j])
+        out[rows[ok]] = self._nodes[j[ok]]
+        return out
 
     def alpha(self, x, s_m):
         """alpha(x, F(s)): shortest-path length in R from x to the point of S at ``s_m``.

@@ -1,5 +1,9 @@
 """The paper's side maxima (eq. 6) and escape margin (eq. 10), computed exactly.
 
+One module because it is one computation: the input checks, the kernel and
+the public functions share the kernel's layout of sides and candidates, and
+every public function is a thin front to that kernel.
+
 Notation (DESIGN sec. 2): S is the guarded polyline, arc length s in [0, L];
 boats sit at sorted arc lengths c_1 <= ... <= c_n; the intruder is at x;
 k = v_r / v_i. The danger of a point F(s) of S is
@@ -40,14 +44,16 @@ k > 1, non-convex R (geodesic alpha, no closed form here).
 
         (1 + k) * L / (2 * (dense_samples - 1))     (see ``margin_error_bound_m``).
 
-Cost: on a convex R one call is O(K + n) numpy work (K vertices of S, n
-boats), with no Python loop over boats or vertices. The single-scenario
-functions take the vertices of S plus the stationary points that fall
-strictly inside their edge; the ``*_batch`` variants (B intruders and B
-teams at once, in row chunks that fit the cache) take, per edge and side
-family, the stationary point clipped to its edge. Both candidate sets give
-the same maxima (a clipped stationary point is a vertex) and the tests check
-them against each other and against a brute force. Measured figures:
+One kernel
+----------
+Every caller (``side_maxima``, ``escape_margin``, their ``*_batch`` forms, the
+paper law through ``side_maxima_with_team``, and the attackers' aim through
+``escape_margin_batch``) runs the same kernel on B rows (B = 1 for a single
+scenario): side ends for every k, and for k > 1 the vertices of S plus the
+stationary points strictly inside their edge (convex R) or the dense samples
+(non-convex R). On a convex R a call is O(K + n) numpy work per row (K
+vertices of S, n boats), with no Python loop over boats, vertices or rows;
+large batches run in row chunks that fit the cache. Timings:
 ``benchmarks/bench_core.py``.
 
 Validation: ``c`` must be finite, sorted, of length >= 1 and inside [0, L]
@@ -67,6 +73,7 @@ from .geometry import Region
 
 __all__ = [
     "side_maxima",
+    "side_maxima_with_team",
     "escape_margin",
     "side_maxima_batch",
     "escape_margin_batch",
@@ -168,26 +175,7 @@ def _dense_samples(n) -> int:
     return int(n)
 
 
-# -- the core -----------------------------------------------------------------
-def _rmq(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Row-wise range maximum: max(q[b, lo[b, j]:hi[b, j]]), -inf where empty.
-
-    q (B, N); lo, hi (B, m) integer arrays in [0, N]. One ``maximum.reduceat``
-    over the flattened rows, each padded with one -inf.
-    """
-    rows, size = q.shape
-    flat = np.empty((rows, size + 1))
-    flat[:, :size] = q
-    flat[:, size] = -np.inf
-    off = (size + 1) * np.arange(rows)[:, None]
-    idx = np.empty((rows, lo.shape[1], 2), dtype=np.intp)
-    idx[..., 0] = lo + off
-    idx[..., 1] = hi + off
-    out = np.maximum.reduceat(flat.ravel(), idx.ravel())[0::2].reshape(lo.shape)
-    out[lo >= hi] = -np.inf
-    return out
-
-
+# -- the kernel -----------------------------------------------------------------
 _EDGE_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
@@ -209,7 +197,6 @@ def _edges(boundary):
 
 _SIGN = np.array([-1.0, 1.0])[:, None]      # family 0: minus sides, family 1: plus sides
 
-
 _SGN_CACHE: dict[int, np.ndarray] = {}
 
 
@@ -221,268 +208,242 @@ def _side_signs(n: int) -> np.ndarray:
     return sg
 
 
-def _one_convex(boundary, c: np.ndarray, x0: float, x1: float, k: float, want_worst: bool):
-    """``_sides`` for one scenario on a convex R, with as few numpy calls as possible.
-
-    The same candidates as the batch path, organised differently for speed on
-    1-D arrays: the vertices of S (shared by both side families, so alpha is
-    computed once per vertex) plus the stationary points that fall strictly
-    inside their edge (usually few). A stationary point clipped to its edge is
-    a vertex, so the candidate set is the same; the tests compare both paths
-    and both against a brute force. Side j = [bp[j], bp[j + 1]].
-    """
-    vx, vy, ux, uy, lengths, vs0, vs, vxa, vya = _edges(boundary)
-    n_edges = vs0.size
-    n = c.size
-    bp = np.empty(2 * n + 1)
-    bp[0] = 0.0
-    bp[-1] = boundary.length_m
-    bp[1::2] = c
-    bp[2:-1:2] = 0.5 * (c[:-1] + c[1:])
-    e_right = vs.searchsorted(bp, side="right")
-    e = e_right - 1
-    np.minimum(e, n_edges - 1, out=e)
-    tb = bp - vs0[e]
-    px = tb * ux[e]
-    px += vx[e]
-    px -= x0
-    py = tb * uy[e]
-    py += vy[e]
-    py -= x1
-    px *= px
-    py *= py
-    px += py
-    k_a = np.sqrt(px, out=px)
-    k_a *= k
-    sgn = _side_signs(n)
-    cj = np.repeat(c, 2)
-    g_start = bp[:-1] - cj
-    g_start *= sgn
-    g_start -= k_a[:-1]
-    g_end = bp[1:] - cj
-    g_end *= sgn
-    g_end -= k_a[1:]
-    best = np.maximum(g_start, g_end)
-    q = None
-    if k > 1.0 and k * k - 1.0 > 0.0:
-        n_v = n_edges + 1
-        dx = x0 - vxa
-        dy = x1 - vya
-        ka_v = np.empty(n_v + 1)                      # k alpha at each vertex, then a 0 pad
-        ka_v[n_v] = 0.0
-        kv = ka_v[:n_v]
-        np.multiply(dx, dx, out=kv)
-        kv += dy * dy
-        np.sqrt(kv, out=kv)
-        kv *= k
-        # vertex candidates, both families, each row padded: [minus (K), -inf, plus (K), -inf]
-        q = np.subtract(_signed_vertex_s(boundary, vs), ka_v).ravel()
-        lo = vs.searchsorted(bp[:-1], side="left")
-        hi = e_right[1:]
-        fam_off = _fam_offsets(n, n_v + 1)
-        idx = np.empty(4 * n, dtype=np.intp)
-        idx[0::2] = lo + fam_off
-        idx[1::2] = hi + fam_off
-        seg = np.maximum.reduceat(q, idx)[0::2]
-        seg[lo >= hi] = -np.inf
-        seg -= sgn * cj
-        np.maximum(best, seg, out=best)
-        # stationary points s0 -+ h / sqrt(k^2 - 1) strictly inside their edge; there
-        # alpha = sqrt(d^2 + h^2) = k d exactly, with d = |h| / sqrt(k^2 - 1)
-        dxe = dx[:-1]
-        dye = dy[:-1]
-        along = dxe * ux
-        along += dye * uy
-        h = dxe * uy
-        h -= dye * ux
-        d = np.abs(h, out=h)
-        d *= 1.0 / math.sqrt(k * k - 1.0)
-        t2 = _SIGN * d
-        t2 += along                                   # (2, E): minus and plus families
-        pos = np.flatnonzero((t2 > 0.0) & (t2 < lengths))
-        s_c = side = g_c = None
-        if pos.size:
-            e_c = pos % n_edges
-            s_c = t2.ravel()[pos]
-            s_c += vs0[e_c]
-            side = bp.searchsorted(s_c, side="right")
-            side -= 1
-            np.minimum(side, 2 * n - 1, out=side)
-            g_c = s_c - cj[side]
-            g_c *= sgn[side]
-            g_c -= (k * k) * d[e_c]
-            np.maximum.at(best, side, g_c)   # any point of S, valued in its own side
-        q = (q, lo, hi, fam_off, s_c, side, g_c)
-    j = int(best.argmax())
-    w = float(best[j])
-    if not want_worst:
-        return best[0::2], best[1::2], w, None
-    s_worst = float(bp[j]) if g_start[j] == w else math.inf
-    if q is not None:
-        qq, lo, hi, fam_off, s_c, side, g_c = q
-        a, b = int(lo[j]), int(hi[j])
-        if b > a:
-            off = int(fam_off[j])
-            hit = np.flatnonzero(qq[off + a : off + b] - sgn[j] * cj[j] == w)
-            if hit.size:
-                s_worst = min(s_worst, float(vs[a + hit[0]]))
-        if s_c is not None:
-            hit = (side == j) & (g_c == w)
-            if hit.any():
-                s_worst = min(s_worst, float(s_c[hit].min()))
-    if s_worst == math.inf:
-        s_worst = float(bp[j + 1])
-    return best[0::2], best[1::2], w, s_worst
+_SIGNED_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
-_SVS_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
-def _signed_vertex_s(boundary, vs: np.ndarray) -> np.ndarray:
+def _signed_vertex_s(boundary) -> np.ndarray:
     """(2, K + 1): [-s_0 .. -s_K, -inf], [s_0 .. s_K, -inf] for a Boundary (cached)."""
-    svs = _SVS_CACHE.get(boundary)
+    svs = _SIGNED_CACHE.get(boundary)
     if svs is None:
-        svs = np.empty((2, vs.size + 1))
-        svs[:, : vs.size] = _SIGN * vs
-        svs[:, vs.size] = -np.inf
-        _SVS_CACHE[boundary] = svs
+        svs = _SIGNED_CACHE[boundary] = _signed(boundary.vertex_s_m)
     return svs
 
 
-_FAM_CACHE: dict[tuple[int, int], np.ndarray] = {}
+def _signed(s_t: np.ndarray) -> np.ndarray:
+    """(2, N + 1): the candidates' sign * s for both side families, each row padded with -inf."""
+    out = np.empty((2, s_t.size + 1))
+    out[:, : s_t.size] = _SIGN * s_t
+    out[:, s_t.size] = -np.inf
+    return out
 
 
-def _fam_offsets(n: int, stride: int) -> np.ndarray:
-    """0, stride, 0, stride, ... (2n): where side j's family row starts in a flattened (2, stride)."""
-    key = (n, stride)
-    off = _FAM_CACHE.get(key)
-    if off is None:
-        if len(_FAM_CACHE) > 256:
-            _FAM_CACHE.clear()
-        off = _FAM_CACHE[key] = np.tile(np.array([0, stride], dtype=np.intp), n)
-    return off
+_RANGE_CACHE: dict[tuple, tuple] = {}
+
+
+def _range_layout(lead: tuple, n: int, stride: int):
+    """How the 2n side ranges are laid out for one ``maximum.reduceat``, family by family.
+
+    Returns (pick, off, back): ``take(concat(lo, hi), pick) + off`` lists, for
+    each row, family and boat, [start, end) in the flattened (*lead, 2, stride)
+    candidate table (minus sides first, then plus sides, so that the ranges
+    reduced in between stay short); ``take(result, back)`` puts the maxima
+    back in side order.
+    """
+    key = (lead, n, stride)
+    got = _RANGE_CACHE.get(key)
+    if got is None:
+        if len(_RANGE_CACHE) > 256:
+            _RANGE_CACHE.clear()
+        fam, boat = np.divmod(np.arange(2 * n), n)               # family-major order
+        side = 2 * boat + fam
+        pick = np.column_stack([side, 2 * n + side]).ravel()       # lo of the side, then its hi
+        rows = lead[0] if lead else 1
+        off = (2 * stride * np.arange(rows)[:, None] + stride * np.repeat(fam, 2)[None, :]).astype(np.intp)
+        back = np.argsort(side)
+        got = _RANGE_CACHE[key] = (pick, off.reshape(lead + (4 * n,)), back)
+    return got
+
+
+def _path(region: Region, x: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """alpha from x (2,) or each row of x (B, 2) to points (K, 2) or (B, K, 2): (K,) or (B, K)."""
+    if x.ndim == 1:
+        return region.path_length(x, points)
+    return region.path_lengths(x, np.broadcast_to(points, x.shape[:1] + points.shape[-2:]))
 
 
 def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int, want_worst: bool):
-    """Side maxima for rows of teams c (B, n) and intruders x (B, 2).
+    """Side maxima of one scenario, c (n,) and x (2,), or of a batch, c (B, n) and x (B, 2).
 
-    Returns (m_minus (B, n), m_plus (B, n), w (B,), s_worst (B,) or None).
-    Side j (0 <= j < 2n) is [bp[j], bp[j + 1]] with bp = 0, c1, m1, c2, ...,
-    m_{n-1}, cn, L; even j are minus sides, odd j plus sides, of boat j // 2.
+    The one kernel. Returns (m_minus (..., n), m_plus (..., n), w (...),
+    s_worst (...) or None). Side j (0 <= j < 2n) is [bp[j], bp[j + 1]] with
+    bp = 0, c1, m1, c2, ..., m_{n-1}, cn, L; even j are minus sides, odd j plus
+    sides, of boat j // 2.
+
+    Every side is valued at its two ends. For k > 1 also at candidate points
+    shared by all sides: on a convex R the vertices of S plus the stationary
+    points s0 -+ h / sqrt(k^2 - 1) that fall strictly inside their edge (a
+    stationary point clipped to its edge is a vertex, so this is the exact
+    candidate set of the module notes); on a non-convex R the dense samples.
+    A side's maximum over the shared candidates is one range maximum
+    (``maximum.reduceat``) over the candidates inside it. One scenario runs on
+    1-D arrays, a batch on rows; the arithmetic is the same, element by element.
     """
     boundary = region.boundary
-    vx, vy, ux, uy, lengths, vs0, vs, _, _ = _edges(boundary)
+    vx, vy, ux, uy, lengths, vs0, vs, vxa, vya = _edges(boundary)
+    convex = region.is_convex
     n_edges = vs0.size
-    rows, n = c.shape
-    bp = np.empty((rows, 2 * n + 1))
-    bp[:, 0] = 0.0
-    bp[:, -1] = boundary.length_m
-    bp[:, 1::2] = c
-    bp[:, 2:-1:2] = 0.5 * (c[:, :-1] + c[:, 1:])
-    # edge holding each side end: bp in [vs[e], vs[e + 1]]
-    e_bp = np.searchsorted(vs, bp, side="right") - 1
-    np.minimum(e_bp, n_edges - 1, out=e_bp)
-    if region.is_convex:
-        tb = bp - vs0[e_bp]
-        dx = vx[e_bp] + tb * ux[e_bp] - x[:, 0:1]
-        dy = vy[e_bp] + tb * uy[e_bp] - x[:, 1:2]
-        k_a = k * np.sqrt(dx * dx + dy * dy)
+    lead = c.shape[:-1]                               # () for one scenario, (B,) for a batch
+    n = c.shape[-1]
+    x0, x1 = (x[:, 0:1], x[:, 1:2]) if lead else (x[0], x[1])
+    bp = np.empty(lead + (2 * n + 1,))
+    bp[..., 0] = 0.0
+    bp[..., -1] = boundary.length_m
+    bp[..., 1::2] = c
+    bp[..., 2:-1:2] = 0.5 * (c[..., :-1] + c[..., 1:])
+    e_right = vs.searchsorted(bp, side="right")
+    if convex:
+        e = e_right - 1                               # edge holding each side end
+        np.minimum(e, n_edges - 1, out=e)
+        tb = bp - vs0[e]
+        px = tb * ux[e]
+        px += vx[e]
+        px -= x0
+        py = tb * uy[e]
+        py += vy[e]
+        py -= x1
+        px *= px
+        py *= py
+        px += py
+        k_a = np.sqrt(px, out=px)
     else:
-        k_a = k * np.stack([region.alpha(xi, bi) for xi, bi in zip(x, bp)])  # row by row
-    # danger at each side's ends; as (B, n, 2): [..., 0] minus side, [..., 1] plus side
-    starts = bp[:, :-1].reshape(rows, n, 2)
-    ends = bp[:, 1:].reshape(rows, n, 2)
-    c3 = c[:, :, None]
-    sgn = _SIGN[:, 0]
-    g_start = sgn * (starts - c3) - k_a[:, :-1].reshape(rows, n, 2)
-    g_end = sgn * (ends - c3) - k_a[:, 1:].reshape(rows, n, 2)
+        k_a = _path(region, x, boundary.point_at(bp))
+    k_a *= k
+    sgn = _side_signs(n)
+    cj = c.repeat(2, axis=-1)
+    g_start = bp[..., :-1] - cj
+    g_start *= sgn
+    g_start -= k_a[..., :-1]
+    g_end = bp[..., 1:] - cj
+    g_end *= sgn
+    g_end -= k_a[..., 1:]
     best = np.maximum(g_start, g_end)
-    fam = None
+    table = inner = None
     if k > 1.0 and k * k - 1.0 > 0.0:
-        lo_e = e_bp[:, :-1].reshape(rows, n, 2).transpose(0, 2, 1)      # (B, 2, n)
-        hi_e = e_bp[:, 1:].reshape(rows, n, 2).transpose(0, 2, 1)
-        lo_v = starts.transpose(0, 2, 1)
-        hi_v = ends.transpose(0, 2, 1)
-        if region.is_convex:
-            # per edge and family: the stationary point s0 -+ h / sqrt(k^2 - 1) (relative
-            # to the edge start: along -+ d), clipped to the edge; sorted along each row
-            dx = x[:, 0:1] - vx
-            dy = x[:, 1:2] - vy
-            along = dx * ux
-            along += dy * uy                           # foot of x on the edge's line
-            h = dx * uy
-            h -= dy * ux                               # signed height of x over it
-            h2 = h * h
-            d = np.abs(h)
-            d *= 1.0 / math.sqrt(k * k - 1.0)
-            t = _SIGN * d[:, None, :]
-            t += along[:, None, :]                     # (B, 2, E)
-            np.maximum(t, 0.0, out=t)
-            np.minimum(t, lengths, out=t)
-            r = t - along[:, None, :]
-            r *= r
-            r += h2[:, None, :]
-            np.sqrt(r, out=r)
-            r *= k
-            s_t = t
-            s_t += vs0                                 # candidate arc lengths
-            q = _SIGN * s_t
-            q -= r                                     # sign * s - k alpha
-            # rank of a side end among its edge-ordered candidates: every candidate
-            # of the earlier edges, plus its own edge's one if not beyond it
-            flat = s_t.reshape(-1)
-            off = (n_edges * np.arange(2 * rows)).reshape(rows, 2, 1)
-            lo = lo_e + (flat[lo_e + off] < lo_v)
-            hi = hi_e + (flat[hi_e + off] <= hi_v)
+        # shared candidates s_t, k alpha there (then a 0 pad), q = sign * s - k alpha
+        if convex:
+            s_t = vs
+            n_t = s_t.size
+            dx = x0 - vxa
+            dy = x1 - vya
+            ka_t = np.empty(lead + (n_t + 1,))
+            kv = ka_t[..., :n_t]
+            np.multiply(dx, dx, out=kv)
+            kv += dy * dy
+            np.sqrt(kv, out=kv)
+            signed = _signed_vertex_s(boundary)
+            hi = e_right[..., 1:]
         else:
-            # no closed form for a geodesic alpha: dense samples shared by all rows
             s_t = np.union1d(np.linspace(0.0, boundary.length_m, samples), vs)
-            a_t = np.stack([region.alpha(xi, s_t) for xi in x])             # row by row
-            q = _SIGN * s_t - k * a_t[:, None, :]
-            lo = np.searchsorted(s_t, lo_v, side="left")
-            hi = np.searchsorted(s_t, hi_v, side="right")
-        m = _rmq(q.reshape(2 * rows, -1), lo.reshape(2 * rows, n), hi.reshape(2 * rows, n))
-        m = m.reshape(rows, 2, n).transpose(0, 2, 1)                        # (B, n, 2)
-        m -= sgn * c3
-        np.maximum(best, m, out=best)
-        fam = (s_t, q, lo, hi)
-    w = best.reshape(rows, -1).max(axis=1)
-    s_worst = _worst_point(best, w, g_start, g_end, starts, ends, c, fam) if want_worst else None
-    return best[:, :, 0], best[:, :, 1], w, s_worst
+            n_t = s_t.size
+            ka_t = np.empty(lead + (n_t + 1,))
+            kv = ka_t[..., :n_t]
+            kv[...] = _path(region, x, boundary.point_at(s_t))
+            signed = _signed(s_t)
+            hi = s_t.searchsorted(bp[..., 1:], side="right")
+        kv *= k
+        ka_t[..., n_t] = 0.0
+        q = np.subtract(signed, ka_t[..., None, :])   # (..., 2, n_t + 1)
+        lo = s_t.searchsorted(bp[..., :-1], side="left")
+        pick, off, back = _range_layout(lead, n, n_t + 1)
+        idx = np.concatenate((lo, hi), axis=-1).take(pick, axis=-1)
+        idx += off
+        seg = np.maximum.reduceat(q.ravel(), idx.ravel())[0::2]
+        seg = seg.reshape(lead + (2 * n,)).take(back, axis=-1)
+        seg[lo >= hi] = -np.inf
+        seg -= sgn * cj
+        np.maximum(best, seg, out=best)
+        table = (s_t, q, lo, hi)
+        if convex:
+            inner = _inner_stationary(bp, cj, sgn, dx[..., :-1], dy[..., :-1], ux, uy, lengths, vs0, k, best)
+    j = best.argmax(axis=-1)                          # first side (in s order) reaching w
+    if lead:
+        w = best[np.arange(j.size), j]
+        s_worst = _worst_point(j, w, bp, g_start, cj, sgn, table, inner) if want_worst else None
+        return best[:, 0::2], best[:, 1::2], w, s_worst
+    w = best[j]
+    s_worst = _worst_point_one(int(j), w, bp, g_start, cj, sgn, table, inner) if want_worst else None
+    return best[0::2], best[1::2], w, s_worst
 
 
-def _worst_point(best, w, g_start, g_end, starts, ends, c, fam) -> np.ndarray:
-    """Smallest arc length where the danger equals w, in the first side reaching w.
+def _inner_stationary(bp, cj, sgn, dxe, dye, ux, uy, lengths, vs0, k, best):
+    """Raise ``best`` to the danger at the stationary points strictly inside their edge.
+
+    On an edge with the intruder at height h over the foot s0 (offset ``along``
+    from the edge start) they are s0 -+ d, d = |h| / sqrt(k^2 - 1), and there
+    alpha = sqrt(d^2 + h^2) = k d exactly. Each point is valued in the side it
+    falls in. Returns (row or None for one scenario, side, s, g) of those points, or
+    None if there are none.
+    """
+    n_sides = cj.shape[-1]
+    n_edges = vs0.size
+    along = dxe * ux
+    along += dye * uy
+    h = dxe * uy
+    h -= dye * ux
+    d = np.abs(h, out=h)
+    d *= 1.0 / math.sqrt(k * k - 1.0)
+    t2 = _SIGN * d[..., None, :]
+    t2 += along[..., None, :]                         # (..., 2, E): minus and plus families
+    pos = np.flatnonzero((t2 > 0.0) & (t2 < lengths))
+    if not pos.size:
+        return None
+    e_c = pos % n_edges
+    s_c = t2.ravel()[pos]
+    s_c += vs0[e_c]
+    if bp.ndim == 1:
+        r_c = None
+        side = bp.searchsorted(s_c, side="right")
+    else:
+        r_c = pos // (2 * n_edges)
+        side = np.count_nonzero(bp[r_c] <= s_c[:, None], axis=1)
+        e_c += r_c * n_edges                          # into d flattened
+    side -= 1
+    np.minimum(side, n_sides - 1, out=side)
+    at = side if r_c is None else side + r_c * n_sides
+    g_c = s_c - cj.ravel()[at]
+    g_c *= sgn[side]
+    g_c -= (k * k) * d.ravel()[e_c]
+    np.maximum.at(best.reshape(-1), at, g_c)     # any point of S, valued in its own side
+    return r_c, side, s_c, g_c
+
+
+def _worst_point_one(j, w, bp, g_start, cj, sgn, table, inner) -> float:
+    """Smallest arc length where the danger equals w, in side j, the first reaching w (one scenario).
 
     Every value compared is recomputed with the very same floating-point
-    operations that produced ``best``, so the equality test is exact.
+    operations that produced ``best``, so the equality tests are exact.
     """
-    rows, n, _ = best.shape
-    ar = np.arange(rows)
-    j = np.argmax(best.reshape(rows, -1), axis=1)     # first side (in s order) reaching w
-    i, f = j // 2, j % 2                               # boat, family (0 minus, 1 plus)
-    s = np.where(g_start[ar, i, f] == w, starts[ar, i, f], np.inf)
-    if fam is not None:
-        s_t, q, lo, hi = fam
-        if rows == 1:                                  # one row: slice the best side's range
-            f0, i0 = int(f[0]), int(i[0])
-            a, b = int(lo[0, f0, i0]), int(hi[0, f0, i0])
-            g = q[0, f0, a:b] - (2.0 * f0 - 1.0) * c[0, i0]
-            hit = np.flatnonzero(g == w[0])
+    s = float(bp[j]) if g_start[j] == w else math.inf
+    if table is not None:
+        s_t, q, lo, hi = table
+        a, b = int(lo[j]), int(hi[j])
+        if b > a:
+            hit = np.flatnonzero(q[j % 2, a:b] - sgn[j] * cj[j] == w)
             if hit.size:
-                st = s_t[0, f0] if s_t.ndim == 3 else s_t
-                s = np.minimum(s, st[a + hit[0]])
-            s_end = np.where(g_end[ar, i, f] == w, ends[ar, i, f], np.inf)
-            return np.minimum(s, s_end)
-        sign = 2.0 * f - 1.0
-        qf = q[ar, f]                                  # (B, N) the family of the best side
-        g = qf - (sign * c[ar, i])[:, None]
-        idx = np.arange(qf.shape[1])
-        hit = (idx >= lo[ar, f, i][:, None]) & (idx < hi[ar, f, i][:, None]) & (g == w[:, None])
-        st = s_t[ar, f] if s_t.ndim == 3 else s_t
-        s = np.minimum(s, np.min(np.where(hit, st, np.inf), axis=1))
-    s_end = np.where(g_end[ar, i, f] == w, ends[ar, i, f], np.inf)
-    return np.minimum(s, s_end)
+                s = min(s, float(s_t[a + hit[0]]))
+    if inner is not None:
+        _, side, s_c, g_c = inner
+        hit = (side == j) & (g_c == w)
+        if hit.any():
+            s = min(s, float(s_c[hit].min()))
+    return float(bp[j + 1]) if s == math.inf else s
+
+
+def _worst_point(j, w, bp, g_start, cj, sgn, table, inner) -> np.ndarray:
+    """``_worst_point_one`` for every row of a batch (j: each row's first side reaching w)."""
+    ar = np.arange(j.size)
+    s = np.where(g_start[ar, j] == w, bp[ar, j], np.inf)
+    if table is not None:
+        s_t, q, lo, hi = table
+        g = q[ar, j % 2, :-1] - (sgn[j] * cj[ar, j])[:, None]
+        at = np.arange(s_t.size)
+        hit = (at >= lo[ar, j][:, None]) & (at < hi[ar, j][:, None]) & (g == w[:, None])
+        s = np.minimum(s, np.min(np.where(hit, s_t, np.inf), axis=1))
+    if inner is not None:
+        r_c, side, s_c, g_c = inner
+        hit = (side == j[r_c]) & (g_c == w[r_c])
+        np.minimum.at(s, r_c[hit], s_c[hit])
+    return np.where(s == np.inf, bp[ar, j + 1], s)
 
 
 _CHUNK_ELEMENTS = 1 << 17      # batch rows are processed in chunks of about this many candidates
@@ -505,18 +466,13 @@ def _sides_chunked(region: Region, c: np.ndarray, x: np.ndarray, k: float, sampl
     return mm, mp, w, s_worst
 
 
-def _side_maxima_one(region, c, x, v_r, v_i, dense_samples):
-    """Validated (c as a 1-D array clamped to [0, L], m_minus, m_plus) for one scenario."""
+def _validated(region, c, x, v_r, v_i, dense_samples, *, batch: bool):
+    """(c (B, n) clamped to [0, L], x (B, 2), k, samples) after the module's validation."""
     _check_region(region)
     k = _speed_ratio(v_r, v_i)
-    cc = _team(region, c, batch=False)
-    xx = _intruder(x, batch=False)
-    samples = _dense_samples(dense_samples)
-    if region.is_convex:
-        mm, mp, _, _ = _one_convex(region.boundary, cc[0], xx[0, 0], xx[0, 1], k, False)
-        return cc[0], mm, mp
-    mm, mp, _, _ = _sides(region, cc, xx, k, samples, False)
-    return cc[0], mm[0], mp[0]
+    cc = _team(region, c, batch=batch)
+    xx = _intruder(x, batch=batch, rows=cc.shape[0] if batch else None)
+    return cc, xx, k, _dense_samples(dense_samples)
 
 
 # -- public API -----------------------------------------------------------------
@@ -561,8 +517,25 @@ def side_maxima(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SA
     >>> m_minus.tolist(), m_plus.round(4).tolist()
     ([-2.0], [4.6148])
     """
-    _, m_minus, m_plus = _side_maxima_one(region, c, x, v_r, v_i, dense_samples)
+    _, m_minus, m_plus = side_maxima_with_team(region, c, x, v_r, v_i, dense_samples=dense_samples)
     return m_minus, m_plus
+
+
+def side_maxima_with_team(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
+    """``side_maxima`` that also returns the validated team: (c, m_minus, m_plus).
+
+    ``c`` is the input as a float array of shape (n,), clamped to [0, L]
+    (positions within 1e-9 L outside S count as its ends): the positions the
+    maxima were computed for, which a law applied to them must use too.
+
+    >>> from guidance import Region
+    >>> r = Region([[0, 0], [10, 0], [10, 10], [0, 10]], [[0, 0], [10, 0]])
+    >>> side_maxima_with_team(r, [-1e-12], [0.0, 4.0], 2.0, 4.0)[0].tolist()
+    [0.0]
+    """
+    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=False)
+    mm, mp, _, _ = _sides(region, cc[0], xx[0], k, samples, False)
+    return cc[0], mm, mp
 
 
 def escape_margin(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
@@ -594,43 +567,30 @@ def escape_margin(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_
     >>> round(w, 2), s
     (-0.51, 0.0)
     """
-    _check_region(region)
-    k = _speed_ratio(v_r, v_i)
-    cc = _team(region, c, batch=False)
-    xx = _intruder(x, batch=False)
-    samples = _dense_samples(dense_samples)
-    if region.is_convex:
-        _, _, w, s = _one_convex(region.boundary, cc[0], xx[0, 0], xx[0, 1], k, True)
-        return w, s
-    _, _, w, s = _sides(region, cc, xx, k, samples, True)
-    return float(w[0]), float(s[0])
+    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=False)
+    _, _, w, s = _sides(region, cc[0], xx[0], k, samples, True)
+    return float(w), s
 
 
 def side_maxima_batch(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
     """``side_maxima`` for B scenarios at once: c (B, n), x (B, 2) -> two (B, n) arrays.
 
-    Same exact semantics, row by row. Vectorised for a convex R; a non-convex R
-    works too but evaluates alpha row by row (slow).
+    Same kernel and semantics, row by row. Vectorised over the rows; on a
+    non-convex R the shortest paths through R dominate the cost.
     """
-    _check_region(region)
-    k = _speed_ratio(v_r, v_i)
-    cc = _team(region, c, batch=True)
-    xx = _intruder(x, batch=True, rows=cc.shape[0])
-    mm, mp, _, _ = _sides_chunked(region, cc, xx, k, _dense_samples(dense_samples), False)
+    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=True)
+    mm, mp, _, _ = _sides_chunked(region, cc, xx, k, samples, False)
     return mm, mp
 
 
 def escape_margin_batch(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
     """``escape_margin`` for B scenarios at once: c (B, n), x (B, 2) -> (w (B,), s_worst (B,)).
 
-    Same exact semantics, row by row. Vectorised for a convex R; a non-convex R
-    works too but evaluates alpha row by row (slow).
+    Same kernel and semantics (ties: the smallest s), row by row. Vectorised
+    over the rows; on a non-convex R the shortest paths through R dominate the cost.
     """
-    _check_region(region)
-    k = _speed_ratio(v_r, v_i)
-    cc = _team(region, c, batch=True)
-    xx = _intruder(x, batch=True, rows=cc.shape[0])
-    _, _, w, s = _sides_chunked(region, cc, xx, k, _dense_samples(dense_samples), True)
+    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=True)
+    _, _, w, s = _sides_chunked(region, cc, xx, k, samples, True)
     return w, s
 
 

@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from .errors import GuidanceError
-from .margin import DEFAULT_DENSE_SAMPLES, _side_maxima_one, side_maxima_batch
+from .margin import DEFAULT_DENSE_SAMPLES, side_maxima_batch, side_maxima_with_team
 
 __all__ = ["paper_law", "paper_law_batch", "static_barrier", "TIE_TOL_M"]
 
@@ -115,7 +115,7 @@ def paper_law(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: fl
     """
     delta = _nonneg(delta_m, "delta_m")
     spacing = _nonneg(min_spacing_m, "min_spacing_m")
-    cc, m_minus, m_plus = _side_maxima_one(region, c, x, v_r, v_i, dense_samples)
+    cc, m_minus, m_plus = side_maxima_with_team(region, c, x, v_r, v_i, dense_samples=dense_samples)
     return _law(cc, m_minus, m_plus, float(v_r), delta, spacing, region.boundary.length_m)
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from guidance import GuidanceError, Region
+from guidance import GuidanceError, Region, escape_margin
 from guidance.attackers import ATTACKERS, attacker_parameters, make_attacker
 from guidance.sim import simulate
 
@@ -144,3 +144,25 @@ def test_straight_and_greedy_aim_at_the_worst_point():
         v = np.array(make_attacker(name, BOX, 4.2, 0.0, 1, v_r=3.0).velocity(0.0, x, c))
         aim = BOX.boundary.point_at(s)
         assert np.allclose(v / np.hypot(*v), (aim - x) / np.hypot(*(aim - x)), atol=1e-9)
+
+
+def test_straight_crosses_at_the_worst_point_on_a_grazing_approach():
+    """Start 0.044 m above S, 26 m from the worst point (the end s = 0): a full step ends just
+    short of it within the simulator's crossing tolerance of S. The attacker steps clear of S
+    instead and crosses at s = 0 exactly, at every dt, so the paper law's miss equals W(t0)."""
+    length = 166.146484375
+    region = Region([[0, 0], [length, 0], [length, 0.5 * length], [0, 0.5 * length]], [[0, 0], [length, 0]])
+    x0 = [26.000067200766612, 0.043714860582959106]
+    c0 = [0.5 * length]
+    w0, s0 = escape_margin(region, c0, x0, 0.5, 1.0)
+    assert s0 == 0.0
+    for dt in (0.01, 0.05, 0.2):
+        res = simulate(region, v_r=0.5, v_i=1.0, intruder_start=x0, attacker="straight", law="paper", n=1,
+                       boats_start=c0, dt_s=dt, t_max_s=200)
+        o = res.outcomes[0]
+        assert o.s_cross_m == pytest.approx(0.0, abs=1e-12)
+        assert o.t_cross_s == pytest.approx(np.hypot(*x0) / 1.0, rel=1e-9)   # the step clear of S costs ~1e-10 s
+        assert o.miss_m == pytest.approx(w0, rel=1e-9)
+        xy = res.intruders_xy_m[:, 0, :]
+        assert np.hypot(*np.diff(xy, axis=0).T).max() <= 1.0 * dt + 1e-12     # never faster than V_I
+        assert region.contains(xy).all()

@@ -177,6 +177,48 @@ def test_geodesic_alpha_is_1_lipschitz_along_s(which):
         assert np.all(np.abs(np.diff(a)) <= np.diff(s) + 1e-9)
 
 
+ISLAND = shapely.Polygon(SQUARE, [[(4, 4), (6, 4), (6, 6), (4, 6)]])
+
+
+@pytest.mark.parametrize("which", ["square", "lshape", "island"])
+def test_path_lengths_of_a_batch_equal_one_point_at_a_time(which):
+    """The one shortest-path API: rows of (point, its own targets) equal path_length row by row,
+    and alpha is path_length at F(s)."""
+    r = {"square": Region(SQUARE, [(0, 0), (10, 0)]), "lshape": Region(L_SHAPE, L_SHAPE_S),
+         "island": Region(ISLAND, [(0, 0), (10, 0), (10, 10)])}[which]
+    X = np.array([[9.0, 2.0], [2.0, 9.0], [5.0, 8.0], [0.5, 0.5]])
+    X = X[r.contains(X)]
+    rng = np.random.default_rng(3)
+    T = rng.uniform(0, 10, (X.shape[0], 7, 2))
+    T[~r.contains(T)] = [1.0, 1.0]
+    batch = r.path_lengths(X, T)
+    assert batch.shape == (X.shape[0], 7)
+    for b in range(X.shape[0]):
+        assert batch[b].tolist() == r.path_length(X[b], T[b]).tolist()
+        s = rng.uniform(0, r.boundary.length_m, 5)
+        assert r.alpha(X[b], s).tolist() == r.path_length(X[b], r.boundary.point_at(s)).tolist()
+    assert np.all(batch >= np.hypot(*(T - X[:, None, :]).transpose(2, 0, 1)) - 1e-12)
+    assert r.path_length(X[0], T[0].reshape(7, 1, 2)).shape == (7, 1)
+
+
+def test_first_turn_is_the_first_leg_of_the_shortest_path():
+    r = Region(L_SHAPE, L_SHAPE_S)
+    X = np.array([[9.0, 2.0], [9.0, 2.0], [2.0, 9.0], [4.0, 4.0]])
+    T = np.array([[0.0, 10.0], [5.0, 0.0], [9.5, 1.0], [0.0, 10.0]])
+    turn = r.first_turn(X, T, skip_within_m=1e-9)
+    assert turn.tolist() == [[4.0, 4.0], [5.0, 0.0], [4.0, 4.0], [0.0, 10.0]]   # the corner, or T in sight
+    for x, p, t in zip(X, turn, T):
+        via = math.hypot(*(p - x)) + float(r.path_length(p, t[None])[0])
+        assert via == pytest.approx(float(r.path_length(x, t[None])[0]), rel=1e-12)
+    convex = Region(SQUARE, [(0, 0), (10, 0)])
+    assert convex.first_turn(X[:1], T[:1]).tolist() == T[:1].tolist()
+
+
+def test_edge_index_is_the_next_edge_at_a_vertex_and_clamps():
+    assert TENT.edge_index(np.array([0.0, 49.0, 50.0, 60.0, 100.0])).tolist() == [0, 0, 1, 1, 1]
+    assert TENT.edge_index(np.array([[-1.0], [200.0]])).tolist() == [[0], [1]]
+
+
 def test_projection_of_many_points_on_a_long_polyline_is_chunked_and_exact():
     """20,001 points on a 1,000-vertex S (would be 320 MB of temporaries at once)."""
     th = np.linspace(0.0, 3.0, 1000)

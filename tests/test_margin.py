@@ -98,7 +98,7 @@ def eq16_margin(c, x, k, length):
 
 
 def test_k_above_1_worst_point_inside_a_side():
-    """S = [0, 10], boats 6.03 and 9.45, intruder (4.38, 1.12), k = 1.52 (issue 2)."""
+    """S = [0, 10], boats 6.03 and 9.45, intruder (4.38, 1.12), k = 1.52: the worst point is inside a side."""
     c, x, k = [6.03, 9.45], np.array([4.38, 1.12]), 1.52
     w, s = escape_margin(SEG10, c, x, k, 1.0)
     # closed form: minus side of boat 1, s* = s0 - h / sqrt(k^2 - 1)
@@ -277,3 +277,34 @@ def test_large_batch_is_processed_in_chunks_with_the_same_results():
             assert danger(region, cs[i], xs[i], k, s_b[i]) == pytest.approx(w, abs=1e-9)
             np.testing.assert_allclose(mm_b[i], mm, atol=1e-11)
             np.testing.assert_allclose(mp_b[i], mp, atol=1e-11)
+
+
+@pytest.mark.parametrize("k", [0.6, 1.0, 1.7])
+@pytest.mark.parametrize("which", ["arc", "lshape"])
+def test_one_kernel_batch_rows_equal_single_calls_to_the_last_bit(which, k):
+    """Scalar, batch and the paper law's side maxima are one kernel: row b of a batch is the
+    single call on row b, bit for bit, worst point included (convex and non-convex R)."""
+    from guidance.margin import side_maxima_with_team
+    if which == "arc":
+        th = np.linspace(np.pi * 1.1, np.pi * 1.9, 40)
+        s_pts = np.column_stack([50 * np.cos(th), 50 * np.sin(th)])
+        region = Region(np.vstack([s_pts, [[s_pts[-1, 0], 10.0], [s_pts[0, 0], 10.0]]]), s_pts)
+        xs = np.column_stack(np.linspace([-30, -40], [30, 5], 9).T)
+    else:
+        region = L_SHAPE
+        xs = np.array([[9.0, 2.0], [2.0, 9.0], [3.0, 3.0], [1.0, 1.0], [3.9, 8.0], [9.5, 3.5], [0.5, 5.0],
+                       [2.0, 2.0], [7.0, 1.0]])
+    rng = np.random.default_rng(11)
+    cs = np.sort(rng.uniform(0, region.boundary.length_m, (xs.shape[0], 4)), axis=1)
+    cs[0, 1] = cs[0, 0]
+    cs[1, 0] = 0.0
+    kw = {"dense_samples": 501}
+    w_b, s_b = escape_margin_batch(region, cs, xs, k, 1.0, **kw)
+    mm_b, mp_b = side_maxima_batch(region, cs, xs, k, 1.0, **kw)
+    for i in range(xs.shape[0]):
+        assert (w_b[i], s_b[i]) == escape_margin(region, cs[i], xs[i], k, 1.0, **kw)
+        mm, mp = side_maxima(region, cs[i], xs[i], k, 1.0, **kw)
+        assert mm.tolist() == mm_b[i].tolist() and mp.tolist() == mp_b[i].tolist()
+        c, mm2, mp2 = side_maxima_with_team(region, cs[i], xs[i], k, 1.0, **kw)
+        assert c.tolist() == cs[i].tolist() and mm2.tolist() == mm.tolist() and mp2.tolist() == mp.tolist()
+        assert w_b[i] == max(mm.max(), mp.max())

@@ -67,13 +67,14 @@ def test_static_barrier_and_timeout():
 def test_necessity_straight_escapes_whenever_margin_exceeds_eps(length, depth, n, v_r, v_i, eps, seed, spread):
     """DESIGN sec. 3 (Theorem 1, necessity): if W(t0) > eps + tol, the straight attacker escapes any law.
 
-    In discrete time too: the intruder's crossing time is interpolated and the
-    boats have moved at most V_R t_cross by then, so the miss is >= W(t0), up to
-    a slack of 1e-6 of the length of S. Seen by hypothesis (the @example): the
-    paper law, one boat, the intruder crossed at s = 1.0e-4 m next to the end
-    s = 0 of a 166 m S and missed by 5.2e-5 m less than the reported W(t0). The
-    straight attacker's aim (margin_many's argmax) and the reported W(t0) differ
-    at that level; not explained yet (a known gap, 3e-7 of the length).
+    In discrete time too, with equalities to 1e-9: the straight attacker crosses S
+    at the worst point of t0 (the reported one) at t = alpha / V_I (the crossing
+    is interpolated inside the step), and the boats have moved at most V_R t by
+    then, so the miss is >= W(t0). Where the paper law comes within 1e-6 L of
+    W(t0) it has answered at full speed all the way: the miss is W(t0). The
+    @example is a grazing approach to the end s = 0 (start 0.044 m above S, 26 m
+    away), where a full step ends within the crossing tolerance of S just short
+    of the worst point.
     """
     region = Region([[0, 0], [length, 0], [length, depth * length], [0, depth * length]],
                     [[0, 0], [length, 0]])
@@ -81,13 +82,22 @@ def test_necessity_straight_escapes_whenever_margin_exceeds_eps(length, depth, n
     c0 = np.sort(rng.uniform(0.5 - spread / 2, 0.5 + spread / 2, n)) * length
     seeds = np.arange(seed, seed + 16)
     tol = 1e-6
+    rel = 1e-9
     for law in LAWS:
         b = simulate_batch(region, seeds=seeds, v_r=v_r, v_i=v_i, attacker="straight", law=law, n=n,
                            boats_start=c0, eps_m=eps, dt_s=0.05, t_max_s=4 * length / v_i)
         over = b.margin_t0_m > eps + tol
         assert np.all(b.outcome[over] == "escaped"), law
-        slack = tol + 1e-6 * length
-        assert np.all(b.miss_m[over] >= b.margin_t0_m[over] - slack), law
+        s_worst = np.array([escape_margin(region, c0, x, v_r, v_i)[1] for x in b.start_xy_m[over]])
+        aim = region.boundary.point_at(s_worst)
+        np.testing.assert_allclose(b.s_cross_m[over], s_worst, rtol=0, atol=rel * length, err_msg=law)
+        np.testing.assert_allclose(b.t_cross_s[over], np.hypot(*(aim - b.start_xy_m[over]).T) / v_i,
+                                   rtol=rel, atol=rel * length / v_i, err_msg=law)
+        w0 = b.margin_t0_m[over]
+        assert np.all(b.miss_m[over] >= w0 - rel * np.maximum(length, np.abs(w0))), law
+        if law == "paper":
+            near = b.miss_m[over] < w0 + 1e-6 * length
+            np.testing.assert_allclose(b.miss_m[over][near], w0[near], rtol=rel, atol=rel * length)
 
 
 def test_necessity_cases_do_occur():
