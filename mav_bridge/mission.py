@@ -8,7 +8,7 @@ Written to the MAVLink mission microservice (https://mavlink.io/en/services/miss
   MISSION_COUNT nobody answers is sent again; once the autopilot has asked for an item it drives
   the transfer and re-asks for what it missed, so we answer every request, repeats included;
 - download: MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT per item (re-sent on a
-  timeout) -> MISSION_ITEM_INT -> our MISSION_ACK;
+  timeout) -> MISSION_ITEM_INT -> our MISSION_ACK (also after an empty list: PX4 waits for it);
 - clear: MISSION_CLEAR_ALL -> MISSION_ACK.
 
 Every wait is ``timeout_s`` (the protocol's default 1.5 s) and every request is tried
@@ -167,9 +167,10 @@ class MissionClient:
                 getattr(m, "mission_type", mission_type) == mission_type,
                 f"{_type_name(mission_type)} item {seq} of {count.count}")
             items.append(MissionItem.from_message(m))
-        if items:
-            self.link.send(mav.mission_ack_encode(self.target_system, self.target_component,
-                                                  mavlink2.MAV_MISSION_ACCEPTED, mission_type))
+        # the ACK ends the transfer, an empty one too: PX4 stays busy until it (or its 5 s timeout)
+        # and refuses the next MISSION_COUNT meanwhile ("WPM: IGN MISSION_COUNT: Busy", measured)
+        self.link.send(mav.mission_ack_encode(self.target_system, self.target_component,
+                                              mavlink2.MAV_MISSION_ACCEPTED, mission_type))
         return items
 
     async def clear(self, mission_type: int) -> None:

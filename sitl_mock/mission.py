@@ -31,8 +31,10 @@ ArduPilot
     param1 finite (polygon vertex count 0..255, else INVALID_PARAM1); rally items:
     MAV_CMD_NAV_RALLY_POINT in GLOBAL_RELATIVE_ALT(_INT).
 PX4
-    One transfer at a time for all types. Requests are MISSION_REQUEST until the link has sent a
-    MISSION_ITEM_INT or MISSION_REQUEST_INT, then MISSION_REQUEST_INT (so a fence upload is asked
+    One transfer at a time for all types, downloads included: a download lasts until the client's
+    MISSION_ACK (or 5 s without a message), and an upload asked for meanwhile is refused with ACK
+    ERROR and "WPM: IGN MISSION_COUNT: Busy" (measured on PX4 SITL after an empty download).
+    Requests are MISSION_REQUEST until the link has sent a MISSION_ITEM_INT or MISSION_REQUEST_INT, then MISSION_REQUEST_INT (so a fence upload is asked
     item 0 with MISSION_REQUEST and the rest with MISSION_REQUEST_INT, as measured); re-sent every
     0.25 s; a client's MISSION_ACK UNSUPPORTED switches the request type and asks again (MAVSDK
     answers MISSION_REQUEST so); no message for 5 s: "Operation timeout", transfer dropped without an ACK. An item out of
@@ -202,6 +204,9 @@ class MissionServer:
         self._uploads: dict[int, _Upload] = {}
         self._int_mode: dict[object, bool] = {}   # PX4: per link, off until the client shows it speaks INT
         self._done: _Done | None = None
+        #: PX4: a download in progress (its partner, type, last message time) until the partner's ACK or
+        #: the protocol timeout; meanwhile PX4 refuses uploads ("WPM: IGN MISSION_COUNT: Busy", measured)
+        self._sending: dict | None = None
         self.counters = {"uploads_complete": 0, "uploads_failed": 0, "uploads_timed_out": 0, "requests_resent": 0,
                          "downloads": 0}
 
@@ -219,7 +224,7 @@ class MissionServer:
 
     @property
     def busy(self) -> bool:
-        return bool(self._uploads)
+        return bool(self._uploads) or self._sending is not None
 
     # ------------------------------------------------------------------ messages
     def handle(self, m, link, now_s: float) -> bool:
@@ -239,7 +244,11 @@ class MissionServer:
         return True
 
     def update(self, now_s: float) -> None:
-        """Re-request a missing item; abandon an upload after the protocol's timeout."""
+        """Re-request a missing item; abandon an upload (PX4: also a download) after the protocol's timeout."""
+        if self._sending is not None and now_s - self._sending["t_recv_s"] > self.timeout_s:
+            link = self._sending["link"]
+            self._sending = None
+            self._text(link, "Operation timeout", ml.MAV_SEVERITY_CRITICAL)
         for mtype, up in list(self._uploads.items()):
             if now_s - up.t_recv_s > self.timeout_s:
                 del self._uploads[mtype]
@@ -292,6 +301,10 @@ class MissionServer:
                 return
             self._uploads.pop(mtype, None)           # the same client may restart its upload
         else:
+            if self._sending is not None:
+                self._text(link, "WPM: IGN MISSION_COUNT: Busy", ml.MAV_SEVERITY_CRITICAL)
+                self._ack(link, m, ml.MAV_MISSION_ERROR, mtype)
+                return
             up = self._px4_transfer()
             if up is not None:
                 if not self._same_client(up, m) or up.mission_type != mtype:
@@ -438,9 +451,15 @@ class MissionServer:
         mtype = int(getattr(m, "mission_type", 0))
         if not self._known_type(link, m, mtype) or self._upload_blocks(link, m, mtype):
             return
-        if self.flavour == "px4" and self._uploads:
-            self._text(link, "Mission download request ignored, already active", ml.MAV_SEVERITY_INFO)
-            return
+        if self.flavour == "px4":
+            s = self._sending
+            same = s is not None and (s["sysid"], s["compid"], s["mtype"]) == (m.get_srcSystem(), m.get_srcComponent(),
+                                                                                mtype)
+            if self._uploads or (s is not None and not same):
+                self._text(link, "Mission download request ignored, already active", ml.MAV_SEVERITY_INFO)
+                return
+            self._sending = {"link": link, "sysid": m.get_srcSystem(), "compid": m.get_srcComponent(), "mtype": mtype,
+                             "t_recv_s": now_s}
         self.counters["downloads"] += 1
         self._send(link, ml.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(),
                                                           len(self.items(mtype)), mtype))
@@ -462,6 +481,9 @@ class MissionServer:
                 self._ack(link, m, ml.MAV_MISSION_ERROR, mtype)
             return
         as_int = m.get_type() == "MISSION_REQUEST_INT"
+        if self._sending is not None and (self._sending["sysid"], self._sending["compid"]) == (
+                m.get_srcSystem(), m.get_srcComponent()):
+            self._sending["t_recv_s"] = now_s
         self._send(link, items[m.seq].to_msg(m.get_srcSystem(), m.get_srcComponent(), as_int=as_int))
 
     def _on_clear_all(self, m, link, now_s: float) -> None:
@@ -474,7 +496,7 @@ class MissionServer:
         if self.flavour == "ardupilot" and mtype in self._uploads:
             self._ack(link, m, ml.MAV_MISSION_ERROR, mtype)
             return
-        if self.flavour == "px4" and self._uploads:
+        if self.flavour == "px4" and (self._uploads or self._sending is not None):
             self._text(link, "WPM: IGN CLEAR CMD: Busy", ml.MAV_SEVERITY_CRITICAL)
             return
         for t in types:
@@ -486,6 +508,10 @@ class MissionServer:
     def _on_ack(self, m, link, now_s: float) -> None:
         """A client's ACK: the end of a download, or a client cancelling its own upload."""
         mtype = int(getattr(m, "mission_type", 0))
+        s = self._sending
+        if s is not None and (s["sysid"], s["compid"], s["mtype"]) == (m.get_srcSystem(), m.get_srcComponent(), mtype):
+            self._sending = None                     # PX4: the partner's ACK ends the download, whatever it says
+            return
         up = self._uploads.get(mtype)
         if up is None or not self._same_client(up, m):
             return

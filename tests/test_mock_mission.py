@@ -210,6 +210,26 @@ def test_a_partial_upload_times_out_cleanly(flavour):
     assert _acks(_upload(gcs, _fence_items(), FENCE)) == [ml.MAV_MISSION_ACCEPTED]  # a new upload works
 
 
+def test_px4_an_unacknowledged_download_keeps_it_busy_until_the_ack_or_the_timeout():
+    """Measured on PX4 SITL: after an empty fence download without the client's MISSION_ACK, the next
+    MISSION_COUNT got ACK ERROR ("WPM: IGN MISSION_COUNT: Busy"). ArduPilot's downloads hold nothing."""
+    clock, ap, gcs = _rig("px4")
+    got = gcs.send(ml.MAVLink_mission_request_list_message(1, 1, FENCE))
+    assert [m.count for m in got if m.get_type() == "MISSION_COUNT"] == [0]
+    assert ap.mission.busy
+    out = gcs.send(ml.MAVLink_mission_count_message(1, 1, 4, FENCE))
+    assert _acks(out) == [ml.MAV_MISSION_ERROR] and "WPM: IGN MISSION_COUNT: Busy" in ap.statustexts
+    gcs.send(ml.MAVLink_mission_ack_message(1, 1, ml.MAV_MISSION_ACCEPTED, FENCE))
+    assert not ap.mission.busy
+    assert _acks(_upload(gcs, _fence_items(), FENCE)) == [ml.MAV_MISSION_ACCEPTED]
+    gcs.send(ml.MAVLink_mission_request_list_message(1, 1, FENCE))       # again, never acknowledged
+    _run(clock, ap, gcs, 5.5)
+    assert not ap.mission.busy and ap.statustexts.count("Operation timeout") == 1
+    _c, ap2, gcs2 = _rig("ardupilot")
+    gcs2.send(ml.MAVLink_mission_request_list_message(1, 1, FENCE))
+    assert _acks(_upload(gcs2, _fence_items(), FENCE)) == [ml.MAV_MISSION_ACCEPTED]
+
+
 def test_px4_lost_final_ack_is_acknowledged_again():
     clock, ap, gcs = _rig("px4")
     items = _fence_items()
