@@ -125,9 +125,9 @@ class MissionClient:
             if msg is None:
                 tries += 1
                 if tries > self.retries:
-                    step = "the next item request" if requested else "an answer to MISSION_COUNT"
-                    raise MissionError(f"upload of {len(items)} {_type_name(mission_type)} items: no "
-                                       f"{step} after {tries} waits of {self.timeout_s:g} s")
+                    step = "no request for the next item" if requested else "no answer to MISSION_COUNT"
+                    raise MissionError(f"upload of {len(items)} {_type_name(mission_type)} items: {step} "
+                                       f"after {tries} waits of {self.timeout_s:g} s")
                 if not requested:
                     self.resent += 1
                     self.link.send(count_msg)
@@ -225,7 +225,7 @@ class MissionClient:
                     continue
                 if match(msg):
                     return msg
-        raise MissionError(f"no {what} after {self.retries + 1} requests {self.timeout_s:g} s apart")
+        raise MissionError(f"waiting for {what}: no answer after {self.retries + 1} requests {self.timeout_s:g} s apart")
 
 
 def _type_name(mission_type: int) -> str:
