@@ -10,7 +10,8 @@ from .margin import (
     side_maxima,
     side_maxima_batch,
 )
-from .paper_law import TIE_TOL_M, paper_law, paper_law_batch, static_barrier
+from .paper_law import paper_law, paper_law_batch
+from .team import TIE_TOL_M, static_barrier
 
 __all__ = [
     "GuidanceError",
@@ -23,7 +24,7 @@ __all__ = [
     "escape_margin_batch",
     "margin_error_bound_m",
     "DEFAULT_DENSE_SAMPLES",
-    # paper law (eq. 7 / 17)
+    # paper law (eq. 7 / 17); the static barrier and the tie tolerance (guidance.team)
     "paper_law",
     "paper_law_batch",
     "static_barrier",

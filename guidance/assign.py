@@ -1,5 +1,10 @@
 """Several intruders at once: which intruder each boat answers (paper eq. 21-22, and ours).
 
+One module, though long, because both rules share its input checks, the
+``Assignment`` they return and ``team_velocity`` that turns either into
+commands; our rule's planner (a small dynamic programme over contiguous
+splits, ``_ours_core`` and its named steps) serves nothing else.
+
 Two rules, both decentralised: every boat computes the WHOLE assignment from
 the same shared inputs (all boats' arc lengths, every intruder track, the
 previous assignment) with deterministic tie-breaks, so all boats agree
@@ -79,12 +84,11 @@ velocity (``team_velocity``).
       the targets move faster than V_R and the boats lag.
     * "best": the smaller bound of the two, and of the previous plan's splits.
 
-    Measured (``usv-intercept study multi``, 100 seeds, straight S, the
-    paper's speeds, m in {2, 3}, n in {5, 8}, 7 attackers): "proportional"
-    captured at least as many intruders as "best" in all 28 configurations,
-    e.g. 0.72 against 0.54 for "spread" with m = 2, n = 8: the static bound
-    B_j is conservative (its g_j term assumes no other group covers the
-    stretch) and does not see the lag. Ties: smaller max, then smaller sum
+    "proportional" is the default although "best" has the smaller bound:
+    the static bound B_j is conservative (its g_j term assumes no other group
+    covers the stretch) and does not see the lag of moving splits, and in the
+    multi-intruder study (``usv-intercept study multi``) "proportional"
+    captures at least as many intruders. Ties: smaller max, then smaller sum
     of B_j, then the smaller left group.
 
     Hysteresis: the previous plan (same set of answered intruders) is kept
@@ -111,12 +115,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
-from .certified import curvature_term, threat_point
-from .errors import GuidanceError
+from .certified import curvature_term, formation_targets, threat_point
+from .errors import GuidanceError, check_positive, check_speeds, speed_ratio
 from .geometry import Region
+from .team import TIE_TOL_M, order_constraint, sign_rule, static_barrier
 
 __all__ = [
     "Assignment",
@@ -136,7 +142,7 @@ RULES = ("paper22", "ours")
 #: split-point families of ``assign_ours`` (see the module notes)
 SPLITS = ("proportional", "voronoi", "best")
 
-_TIE_M = 1e-9         # metres: equal distances / certificates within this are ties
+_TIE_M = TIE_TOL_M    # metres: equal distances / certificates within this are ties
 
 
 @dataclass(frozen=True)
@@ -206,15 +212,8 @@ class Assignment:
 
 # -- input checks -----------------------------------------------------------------
 def _k(v_r, v_i) -> float:
-    try:
-        vr, vi = float(v_r), float(v_i)
-    except (TypeError, ValueError):
-        raise GuidanceError(f"speeds: v_r={v_r!r}, v_i={v_i!r} must be numbers") from None
-    if not (math.isfinite(vr) and vr > 0):
-        raise GuidanceError(f"speeds: v_r must be finite and > 0, got {v_r!r}")
-    if not (math.isfinite(vi) and vi > 0):
-        raise GuidanceError(f"speeds: v_i must be finite and > 0, got {v_i!r}")
-    return min(vr / vi, 1.0)
+    """k = min(V_R / V_I, 1) after checking both speeds."""
+    return min(speed_ratio(v_r, v_i), 1.0)
 
 
 def _inputs(region, c, xy, live, ids, *, batch: bool):
@@ -465,16 +464,89 @@ def _pair_index(n, s, e):
     return s * (n + 1) - s * (s + 1) // 2 + (e - s - 1)
 
 
+class _Slots(NamedTuple):
+    """The q answered intruders of R rows, in slot (threat-point) order."""
+
+    order: np.ndarray            # (R, q) intruder index of each slot
+    a_m: np.ndarray              # (R, q) their threat points, sorted
+    reach_m: np.ndarray | None   # (R, q) k h_j, the look-ahead reduction of E_j; None: off
+
+
+class _SplitFamily(NamedTuple):
+    """One family of split points: the stretch [lo, hi] of slot j when it takes boat range p."""
+
+    kind: str                    # "held" (the previous plan's splits), "voronoi" or "proportional"
+    lo_m: np.ndarray             # broadcastable to (R, q, P)
+    hi_m: np.ndarray
+
+
+class _Priced(NamedTuple):
+    """A split family with the certificate of every (slot, boat range) it allows."""
+
+    cost: np.ndarray             # (R, q, P), inf where impossible
+    targets: np.ndarray          # (R, V, n) targets on the combinations of ``_valid``
+    lo_m: np.ndarray             # (R, q, P)
+    hi_m: np.ndarray             # (R, q, P)
+
+
+class _Plan(NamedTuple):
+    """A chosen contiguous split: the boat range of every slot and the family it came from."""
+
+    value: np.ndarray            # (R,) max_j B_j (planning costs)
+    total: np.ndarray            # (R,) sum_j B_j (the tie-break)
+    ends: np.ndarray             # (R, q) e_j: slot j holds boats [e_{j-1}, e_j)
+    priced: _Priced
+
+
+class _HeldPlan(NamedTuple):
+    """The previous plan, where it was made for the same answered intruders."""
+
+    ok: np.ndarray               # (R,) the previous plan applies to this row
+    split_m: np.ndarray          # (R, q + 1) its split points (NaN where not ok)
+    size: np.ndarray             # (R, m_prev) its boats per slot
+
+
+def _empty_ours(B: int, n: int, m: int, live, ids) -> Assignment:
+    """An "ours" Assignment of B rows with no boat assigned yet; ``_write_plan`` fills its arrays."""
+    return Assignment("ours", np.full((B, n), -1), np.full((B, n), np.nan), np.full((B, n), np.nan),
+                      np.full((B, n), np.nan), np.zeros((B, m), dtype=int), np.full((B, m), np.nan),
+                      live, ids, np.full((B, m), -1), np.zeros((B, m), dtype=int),
+                      np.full((B, m + 1), np.nan))
+
+
 def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead=True,
                splits="proportional"):
+    """Assign B rows: rows with the same number q of answered intruders are planned together."""
     B, n = C.shape
     m = X.shape[1]
     L = region.boundary.length_m
-    A_all = np.where(LV, threat_point(region, X), np.nan)             # (B, m)
-    # more live intruders than boats: answer the n nearest S (then smallest id)
+    a_all = np.where(LV, threat_point(region, X), np.nan)             # (B, m)
+    answered = _answered(region, X, LV, ids, n)
+    q_row = answered.sum(axis=1)
+    out = _empty_ours(B, n, m, LV, ids)
+    # no live intruder: the certified patrol formation about L / 2
+    out.target_s_m[q_row == 0] = formation_targets(L, n, k, 0.5 * L)
+    rank_id = np.empty(m, dtype=int)
+    rank_id[np.argsort(ids, kind="stable")] = np.arange(m)
+    prev = _previous_slots(previous, B)
+    for q in range(1, min(m, n) + 1):
+        rows = np.flatnonzero(q_row == q)
+        if rows.size == 0:
+            continue
+        slots = _slots(region, X[rows], a_all[rows], answered[rows], rank_id, q, k, lookahead)
+        held = _held_plan(prev, rows, slots.order, ids, q)
+        families = _split_families(slots.a_m, held, n, L)
+        plan, held_priced = _best_plan(C[rows], slots, families, k, curv, n, splits)
+        if held is not None and held.ok.any():
+            plan = _keep_held(plan, held, held_priced, n, q, hysteresis_m)
+        _write_plan(out, rows, C[rows], slots, plan, k, curv, n, q)
+    return out
+
+
+def _answered(region, X, LV, ids, n):
+    """(B, m) live intruders that get boats: all, or with more than n the n nearest S (then smallest id)."""
     answered = LV.copy()
-    cnt = LV.sum(axis=1)
-    over = cnt > n
+    over = LV.sum(axis=1) > n
     if over.any():
         dist = region.boundary.project(X)[1]
         by_id = np.argsort(ids, kind="stable")
@@ -483,138 +555,159 @@ def _ours_core(region, C, X, LV, ids, k, curv, previous, hysteresis_m, lookahead
             live_j.sort(key=lambda j: (_quantise(dist[b, j]), int(np.flatnonzero(by_id == j)[0])))
             answered[b] = False
             answered[b, live_j[:n]] = True
-    q_row = answered.sum(axis=1)
-    intr = np.full((B, n), -1)
-    target = np.full((B, n), np.nan)
-    lo_b = np.full((B, n), np.nan)
-    hi_b = np.full((B, n), np.nan)
-    bound = np.full((B, m), np.nan)
-    sizes = np.zeros((B, m), dtype=int)
-    slot_intr = np.full((B, m), -1)
-    slot_size = np.zeros((B, m), dtype=int)
-    slot_split = np.full((B, m + 1), np.nan)
-    # no live intruder: certified patrol formation about L / 2
-    none = q_row == 0
-    if none.any():
-        bpts = (2.0 * np.arange(1, n + 1) - 1.0) * L / (2.0 * n)
-        target[none] = k * 0.5 * L + (1.0 - k) * bpts
-    rank_id = np.empty(m, dtype=int)
-    rank_id[np.argsort(ids, kind="stable")] = np.arange(m)
-    for q in range(1, min(m, n) + 1):
-        rows = np.flatnonzero(q_row == q)
-        if rows.size == 0:
+    return answered
+
+
+def _slots(region, X, a_all, answered, rank_id, q, k, lookahead) -> _Slots:
+    """Slot order of R rows with q answered intruders each: threat point, then id."""
+    key_a = np.where(answered, _quantise(a_all), np.inf)
+    order = np.lexsort((np.broadcast_to(rank_id, key_a.shape), key_a), axis=1)[:, :q]   # (R, q)
+    a_sorted = np.take_along_axis(a_all, order, axis=1)
+    reach = None
+    if lookahead:
+        hgt = region.boundary.project(np.take_along_axis(X, order[..., None], axis=1))[1]
+        reach = k * hgt
+    return _Slots(order, a_sorted, reach)
+
+
+def _previous_slots(previous, B):
+    """The previous plan's (ids, split points, slot intruders, slot sizes) per row; None if none."""
+    if previous is None or previous.rule != "ours" or previous.slot_split_m is None:
+        return None
+    # matched by intruder ids, so a track list that changed order or length between steps is fine
+    pids = np.asarray(previous.ids, dtype=float).reshape(-1)
+    mp = pids.size
+    ps = np.asarray(previous.slot_split_m, dtype=float).reshape(-1, mp + 1)
+    pi = np.asarray(previous.slot_intruder).reshape(-1, mp)
+    pz = np.asarray(previous.slot_size).reshape(-1, mp)
+    if ps.shape[0] == 1 and B > 1:
+        ps, pi, pz = (np.repeat(v, B, axis=0) for v in (ps, pi, pz))
+    if ps.shape[0] != B:
+        return None
+    return pids, ps, pi, pz
+
+
+def _held_plan(prev, rows, order, ids, q) -> _HeldPlan | None:
+    """The previous plan for these rows, valid where it answered the same set of intruders."""
+    if prev is None:
+        return None
+    pids, ps, pi, pz = prev
+    if pids.size < q:
+        return None
+    ps, pi, pz = ps[rows], pi[rows], pz[rows]
+    pid = np.sort(np.where(pi >= 0, pids[np.clip(pi, 0, None)], np.inf), axis=1)[:, :q]
+    cid = np.sort(np.asarray(ids, dtype=float)[order], axis=1)
+    ok = (np.sum(pi >= 0, axis=1) == q) & np.all(pid == cid, axis=1)
+    return _HeldPlan(ok, np.where(ok[:, None], ps[:, : q + 1], np.nan), pz)
+
+
+def _split_families(a_sorted, held, n, L) -> list:
+    """The split families a plan may use, in tie-break priority: held, voronoi, proportional."""
+    R, q = a_sorted.shape
+    s_idx, e_idx, _, _, _ = _pairs(n)
+    families = []
+    if held is not None:
+        families.append(_SplitFamily("held", held.split_m[:, :q, None], held.split_m[:, 1:, None]))
+    mid = 0.5 * (a_sorted[:, :-1] + a_sorted[:, 1:])
+    vsplit = np.concatenate([np.zeros((R, 1)), mid, np.full((R, 1), L)], axis=1)
+    families.append(_SplitFamily("voronoi", vsplit[:, :q, None], vsplit[:, 1:, None]))
+    families.append(_SplitFamily("proportional", (L * s_idx / n)[None, None, :],
+                                 (L * e_idx / n)[None, None, :]))
+    return families
+
+
+def _best_plan(C, slots, families, k, curv, n, splits):
+    """The plan of least max_j B_j over the allowed families; also the held family priced (or None).
+
+    A family later in ``families`` replaces an earlier one only where it is
+    strictly better (smaller max, then smaller sum). The held family enters
+    the contest only with ``splits="best"``; otherwise it is priced for the
+    hysteresis alone.
+    """
+    R, q = slots.a_m.shape
+    P = _pairs(n)[0].size
+    best = None
+    held_priced = None
+    for fam in families:
+        if fam.kind != "held" and splits != "best" and fam.kind != splits:
             continue
-        R = rows.size
-        # slot order: threat point, then id
-        key_a = np.where(answered[rows], _quantise(A_all[rows]), np.inf)
-        order = np.lexsort((np.broadcast_to(rank_id, key_a.shape), key_a), axis=1)[:, :q]   # (R, q)
-        A = np.take_along_axis(A_all[rows], order, axis=1)
-        reach = None
-        if lookahead:
-            hgt = region.boundary.project(np.take_along_axis(X[rows], order[..., None], axis=1))[1]
-            reach = k * hgt
-        Cr = C[rows]
-        s_idx, e_idx, size, _, _ = _pairs(n)
-        P = s_idx.size
-        families = []
-        # held: previous splits, valid where the answered set is unchanged
-        prev_ok = np.zeros(R, dtype=bool)
-        if previous is not None and previous.rule == "ours" and previous.slot_split_m is not None:
-            # previous plan: matched by intruder ids, so a track list that changed order or
-            # length between steps is fine; valid where the answered set is the same
-            pids = np.asarray(previous.ids, dtype=float).reshape(-1)
-            mp = pids.size
-            ps = np.asarray(previous.slot_split_m, dtype=float).reshape(-1, mp + 1)
-            pi = np.asarray(previous.slot_intruder).reshape(-1, mp)
-            pz = np.asarray(previous.slot_size).reshape(-1, mp)
-            if ps.shape[0] == 1 and B > 1:
-                ps, pi, pz = (np.repeat(v, B, axis=0) for v in (ps, pi, pz))
-            if ps.shape[0] == B and mp >= q:
-                ps, pi, pz = ps[rows], pi[rows], pz[rows]
-                pid = np.sort(np.where(pi >= 0, pids[np.clip(pi, 0, None)], np.inf), axis=1)[:, :q]
-                cid = np.sort(np.asarray(ids, dtype=float)[order], axis=1)
-                prev_ok = (np.sum(pi >= 0, axis=1) == q) & np.all(pid == cid, axis=1)
-                held_split = np.where(prev_ok[:, None], ps[:, : q + 1], np.nan)
-                families.append((held_split[:, :q, None], held_split[:, 1:, None]))
-        mid = 0.5 * (A[:, :-1] + A[:, 1:])
-        vsplit = np.concatenate([np.zeros((R, 1)), mid, np.full((R, 1), L)], axis=1)
-        families.append((vsplit[:, :q, None], vsplit[:, 1:, None]))
-        families.append(((L * s_idx / n)[None, None, :], (L * e_idx / n)[None, None, :]))
-        best = None
-        held_cost = None
-        nf = len(families)
-        for fam, (lo, hi) in enumerate(families):
-            is_held = fam == 0 and nf == 3
-            kind = "held" if is_held else ("voronoi" if fam == nf - 2 else "proportional")
-            if not is_held and splits != "best" and kind != splits:
+        cost, T = _costs(C, slots.a_m, fam.lo_m, fam.hi_m, k, curv, slots.reach_m)
+        priced = _Priced(np.where(np.isnan(cost), np.inf, cost), T,
+                         np.broadcast_to(fam.lo_m, (R, q, P)), np.broadcast_to(fam.hi_m, (R, q, P)))
+        if fam.kind == "held":
+            held_priced = priced
+            if splits != "best":
                 continue
-            cost, T = _costs(Cr, A, lo, hi, k, curv, reach)
-            cost = np.where(np.isnan(cost), np.inf, cost)
-            lo = np.broadcast_to(lo, (R, q, P))
-            hi = np.broadcast_to(hi, (R, q, P))
-            if is_held:
-                held_cost = (cost, T, lo, hi)
-                if splits != "best":
-                    continue            # only the hysteresis below looks at the held plan
-            val, tot, ends = _dp(cost, n)
-            cand = (val, tot, ends, cost, T, lo, hi)
-            if best is None:
-                best = cand
-                continue
-            better = (_quantise(val) < _quantise(best[0])) | (
-                (_quantise(val) == _quantise(best[0])) & (tot < best[1] - 1e-6))
-            best = tuple(np.where(better.reshape((-1,) + (1,) * (bv.ndim - 1)), cv, bv)
-                         for cv, bv in zip(cand, best))
-        val, tot, ends, cost, T, lo, hi = best
-        if prev_ok.any():
-            # hysteresis: keep the previous sizes on held splits unless the best is clearly better
-            hcost, hT, hlo, hhi = held_cost
-            pz_q = pz[:, :q]
-            pends = np.cumsum(pz_q, axis=1)
-            pstarts = pends - pz_q
-            ok_sizes = prev_ok & (pends[:, -1] == n) & np.all(pz_q >= 1, axis=1)
-            pends_c = np.where(ok_sizes[:, None], pends, np.arange(1, q + 1)[None, :])
-            pstarts_c = np.where(ok_sizes[:, None], pstarts, np.arange(q)[None, :])
-            pidx = _pair_index(n, pstarts_c, pends_c)                        # (R, q)
-            pval = np.max(np.take_along_axis(hcost, pidx[:, :, None], axis=2)[:, :, 0], axis=1)
-            keep = ok_sizes & ~(val < pval - hysteresis_m)
-            if keep.any():
-                ends = np.where(keep[:, None], pends_c, ends)
-                cost = np.where(keep[:, None, None], hcost, cost)
-                T = np.where(keep[:, None, None], hT, T)
-                lo = np.where(keep[:, None, None], hlo, lo)
-                hi = np.where(keep[:, None, None], hhi, hi)
-        starts = np.concatenate([np.zeros((R, 1), dtype=int), ends[:, :-1]], axis=1)
-        pidx = _pair_index(n, starts, ends)                                 # (R, q)
-        rr = np.arange(R)[:, None]
-        jj = np.arange(q)[None, :]
-        slot_lo = lo[rr, jj, pidx]
-        slot_hi = hi[rr, jj, pidx]
-        slot_T = T[rr, _valid(n, q)[2][jj, pidx]]                           # (R, q, n)
-        boat = np.arange(n)[None, None, :]
-        member = (boat >= starts[:, :, None]) & (boat < ends[:, :, None])   # (R, q, n)
-        # the certificate of the chosen plan, without the planning look-ahead
-        err = np.where(member, np.abs(Cr[:, None, :] - slot_T), 0.0).max(axis=-1)
-        pen = k * np.maximum(_g(slot_lo, A, A), _g(slot_hi, A, A))
-        slot_cost = (1.0 - k) * (slot_hi - slot_lo) / (2.0 * (ends - starts)) + pen + err + curv
-        slot_of_boat = np.argmax(member, axis=1)                            # (R, n)
-        ri = np.arange(R)[:, None]
-        intr[rows] = order[ri, slot_of_boat]
-        target[rows] = slot_T[ri, slot_of_boat, np.arange(n)[None, :]]
-        lo_b[rows] = slot_lo[ri, slot_of_boat]
-        hi_b[rows] = slot_hi[ri, slot_of_boat]
-        bsub = np.full((R, m), np.nan)
-        zsub = np.zeros((R, m), dtype=int)
-        np.put_along_axis(bsub, order, slot_cost, axis=1)
-        np.put_along_axis(zsub, order, ends - starts, axis=1)
-        bound[rows] = bsub
-        sizes[rows] = zsub
-        slot_intr[rows, :q] = order
-        slot_size[rows, :q] = ends - starts
-        split = np.concatenate([slot_lo, slot_hi[:, -1:]], axis=1)           # (R, q + 1)
-        slot_split[rows, : q + 1] = split
-    return Assignment("ours", intr, target, lo_b, hi_b, sizes, bound, LV, ids,
-                      slot_intr, slot_size, slot_split)
+        val, tot, ends = _dp(priced.cost, n)
+        cand = _Plan(val, tot, ends, priced)
+        best = cand if best is None else _better_of(best, cand)
+    return best, held_priced
+
+
+def _better_of(best: _Plan, cand: _Plan) -> _Plan:
+    """Row by row, ``cand`` where it is strictly better than ``best`` (max, then sum), else ``best``."""
+    better = (_quantise(cand.value) < _quantise(best.value)) | (
+        (_quantise(cand.value) == _quantise(best.value)) & (cand.total < best.total - 1e-6))
+
+    def pick(cv, bv):
+        return np.where(better.reshape((-1,) + (1,) * (bv.ndim - 1)), cv, bv)
+
+    return _Plan(pick(cand.value, best.value), pick(cand.total, best.total), pick(cand.ends, best.ends),
+                 _Priced(*(pick(cv, bv) for cv, bv in zip(cand.priced, best.priced))))
+
+
+def _keep_held(plan: _Plan, held: _HeldPlan, held_priced: _Priced, n, q, hysteresis_m) -> _Plan:
+    """Hysteresis: keep the previous sizes on the held splits unless the best plan is clearly better."""
+    pz_q = held.size[:, :q]
+    pends = np.cumsum(pz_q, axis=1)
+    pstarts = pends - pz_q
+    ok_sizes = held.ok & (pends[:, -1] == n) & np.all(pz_q >= 1, axis=1)
+    pends_c = np.where(ok_sizes[:, None], pends, np.arange(1, q + 1)[None, :])
+    pstarts_c = np.where(ok_sizes[:, None], pstarts, np.arange(q)[None, :])
+    pidx = _pair_index(n, pstarts_c, pends_c)                        # (R, q)
+    pval = np.max(np.take_along_axis(held_priced.cost, pidx[:, :, None], axis=2)[:, :, 0], axis=1)
+    keep = ok_sizes & ~(plan.value < pval - hysteresis_m)
+    if not keep.any():
+        return plan
+    k2, k3 = keep[:, None], keep[:, None, None]
+    hp, bp = held_priced, plan.priced
+    return _Plan(plan.value, plan.total, np.where(k2, pends_c, plan.ends),
+                 _Priced(np.where(k3, hp.cost, bp.cost), np.where(k3, hp.targets, bp.targets),
+                         np.where(k3, hp.lo_m, bp.lo_m), np.where(k3, hp.hi_m, bp.hi_m)))
+
+
+def _write_plan(out: Assignment, rows, C, slots: _Slots, plan: _Plan, k, curv, n, q) -> None:
+    """Each boat's intruder, target and stretch, and each slot's certificate (without the look-ahead)."""
+    R = rows.size
+    m = out.bound_m.shape[1]
+    ends = plan.ends
+    starts = np.concatenate([np.zeros((R, 1), dtype=int), ends[:, :-1]], axis=1)
+    pidx = _pair_index(n, starts, ends)                                 # (R, q)
+    rr = np.arange(R)[:, None]
+    jj = np.arange(q)[None, :]
+    slot_lo = plan.priced.lo_m[rr, jj, pidx]
+    slot_hi = plan.priced.hi_m[rr, jj, pidx]
+    slot_T = plan.priced.targets[rr, _valid(n, q)[2][jj, pidx]]         # (R, q, n)
+    boat = np.arange(n)[None, None, :]
+    member = (boat >= starts[:, :, None]) & (boat < ends[:, :, None])   # (R, q, n)
+    a_sorted = slots.a_m
+    err = np.where(member, np.abs(C[:, None, :] - slot_T), 0.0).max(axis=-1)
+    pen = k * np.maximum(_g(slot_lo, a_sorted, a_sorted), _g(slot_hi, a_sorted, a_sorted))
+    slot_cost = (1.0 - k) * (slot_hi - slot_lo) / (2.0 * (ends - starts)) + pen + err + curv
+    slot_of_boat = np.argmax(member, axis=1)                            # (R, n)
+    out.intruder[rows] = slots.order[rr, slot_of_boat]
+    out.target_s_m[rows] = slot_T[rr, slot_of_boat, np.arange(n)[None, :]]
+    out.stretch_lo_m[rows] = slot_lo[rr, slot_of_boat]
+    out.stretch_hi_m[rows] = slot_hi[rr, slot_of_boat]
+    bsub = np.full((R, m), np.nan)
+    zsub = np.zeros((R, m), dtype=int)
+    np.put_along_axis(bsub, slots.order, slot_cost, axis=1)
+    np.put_along_axis(zsub, slots.order, ends - starts, axis=1)
+    out.bound_m[rows] = bsub
+    out.group_size[rows] = zsub
+    out.slot_intruder[rows, :q] = slots.order
+    out.slot_size[rows, :q] = ends - starts
+    out.slot_split_m[rows, : q + 1] = np.concatenate([slot_lo, slot_hi[:, -1:]], axis=1)
 
 
 def _hysteresis(region, n, k, hysteresis_m):
@@ -666,15 +759,14 @@ def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
     hysteresis_m : float, optional
         Keep the previous plan unless the best one's certificate is lower by
         more than this (metres). Default 25 % of (1 - k) L / (2 n): jitter of a
-        track then does not flip between two near-equal plans (measured: it
-        costs no captures).
+        track then does not flip between two near-equal plans.
     lookahead : bool
         Plan with each group's formation error E_j reduced by k h_j (h_j:
         intruder j's distance to S), what the group closes while intruder j
         rushes straight at S; ``bound_m`` never uses it. Default True.
     splits : {"proportional", "voronoi", "best"}
         Split-point family the plan may use (module notes). Default
-        "proportional": measured best (it keeps the stretches still).
+        "proportional": it keeps the stretches still (module notes).
 
     Returns
     -------
@@ -746,41 +838,14 @@ def _paper_group_velocity(region, C, X, intr, v_r, v_i, delta_m):
                 mm, mp = side_maxima(region, C[b, mem], X[b, j], v_r, v_i)
                 h_minus[b, mem] = mm
                 h_plus[b, mem] = mp
-    diff = h_plus - h_minus
-    if delta_m > 0:
-        with np.errstate(over="ignore"):
-            u = v_r * np.clip(diff / delta_m, -1.0, 1.0)
-    else:
-        u = v_r * np.sign(diff)
-    return np.where(np.abs(diff) <= _TIE_M, 0.0, u)     # ties as paper_law (1e-9 m)
-
-
-def _order_constraint(C, u, min_spacing_m, L):
-    """Eq. 2 for the whole team, as ``paper_law`` applies it to one team.
-
-    A boat whose neighbour (in any group) is at most ``min_spacing_m`` (+ 1e-9 m)
-    away does not move toward it; a boat at P1 or P2 does not move off S. Like
-    ``paper_law``, this only zeroes commands: the integrator clamps positions.
-    """
-    tol = _TIE_M
-    B, n = C.shape
-    stuck = np.empty((B, n + 1), dtype=bool)
-    stuck[:, 0] = C[:, 0] <= tol
-    stuck[:, 1:-1] = np.diff(C, axis=1) <= min_spacing_m + tol
-    stuck[:, -1] = C[:, -1] >= L - tol
-    u = u.copy()
-    u[np.where(u > 0.0, stuck[:, 1:], stuck[:, :-1])] = 0.0
-    return u
+    return sign_rule(h_minus, h_plus, v_r, delta_m)
 
 
 def team_velocity_batch(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
                         delta_m=0.0, min_spacing_m=0.0):
     """``team_velocity`` for B scenarios at once: c (B, n), intruder_xy (B, m, 2) -> (B, n)."""
-    vr = float(v_r)
-    _k(v_r, v_i)                      # validates both speeds
-    dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise GuidanceError(f"dt: the control step must be > 0 s, got {dt!r}")
+    vr, _ = check_speeds(v_r, v_i)
+    dt = check_positive(dt, "dt", "team_velocity")
     C = np.asarray(c, dtype=float)
     X = np.nan_to_num(np.asarray(intruder_xy, dtype=float))
     L = region.boundary.length_m
@@ -790,15 +855,14 @@ def team_velocity_batch(region, c, intruder_xy, v_r, v_i, assignment, *, dt,
         T = np.asarray(assignment.target_s_m).reshape(C.shape)
         u = np.clip((T - C) / dt, -vr, vr)
         # targets are ordered and the step is monotone: no crossing; spacing only if asked
-        return _order_constraint(C, u, float(min_spacing_m), L) if min_spacing_m > 0 else u
+        return order_constraint(C, u, float(min_spacing_m), L) if min_spacing_m > 0 else u
     elif assignment.rule == "paper22":
         u = _paper_group_velocity(region, C, X, intr, vr, float(v_i), float(delta_m))
         # no intruder: back to the static barrier (the paper law's patrol posture)
-        bpts = (2.0 * np.arange(1, n + 1) - 1.0) * L / (2.0 * n)
-        u = np.where(intr >= 0, u, np.clip((bpts - C) / dt, -vr, vr))
+        u = np.where(intr >= 0, u, np.clip((static_barrier(L, n) - C) / dt, -vr, vr))
     else:
         raise GuidanceError(f"assignment.rule: unknown rule {assignment.rule!r} (choose from {', '.join(RULES)})")
-    return _order_constraint(C, u, float(min_spacing_m), L)
+    return order_constraint(C, u, float(min_spacing_m), L)
 
 
 def team_velocity(region, c, intruder_xy, v_r, v_i, assignment, *, dt,

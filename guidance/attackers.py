@@ -67,7 +67,7 @@ import math
 import numpy as np
 
 from ._kernels import u01
-from .errors import GuidanceError
+from .errors import GuidanceError, check_speeds
 from .margin import escape_margin_batch
 
 __all__ = ["ATTACKERS", "Attacker", "make_attacker", "attacker_parameters", "inward_normals"]
@@ -107,12 +107,7 @@ class Attacker:
     PARAMS: dict[str, object] = {}
 
     def __init__(self, region, v_i, eps_m, rng_seed, *, v_r, dt_s=None, **params):
-        v_i = float(v_i)
-        v_r = float(v_r)
-        if not (v_i > 0 and math.isfinite(v_i)):
-            raise GuidanceError(f"attacker {self.name!r}: v_i must be > 0 m/s (got {v_i!r})")
-        if not (v_r > 0 and math.isfinite(v_r)):
-            raise GuidanceError(f"attacker {self.name!r}: v_r must be > 0 m/s (got {v_r!r})")
+        v_r, v_i = check_speeds(v_r, v_i, f"attacker {self.name!r}")
         if dt_s is not None and not float(dt_s) > 0:
             raise GuidanceError(f"attacker {self.name!r}: dt_s must be > 0 s (got {dt_s!r})")
         unknown = sorted(set(params) - set(self.PARAMS))

@@ -30,11 +30,15 @@ middle is off by (lo - hi) / 2, and the certificate grows by k times the
 largest such half-gap over R. For any R, min over x of alpha(x, P1) +
 alpha(x, P2) is the length D12 of the shortest path from P1 to P2 inside R
 (attained on that path), so the curvature term is exactly
-k * max(L - D12, 0) / 2. ``curvature_term`` also offers the grid evaluation
-the issue asked for, with its stated error bound, as a check.
+k * max(L - D12, 0) / 2. ``curvature_term`` also evaluates it on a grid of
+R, with a stated error bound, as an independent check of that closed form.
 
 With k >= 1, k is taken as 1: every boat shadows a(x) and eps* = 0 in the
 kinematic model.
+
+The b_i are the static barrier, ``guidance.team.static_barrier`` (also
+``barrier_points`` here); speeds and team sizes are checked by
+``guidance.errors.speed_ratio`` and ``guidance.team.team_size``.
 """
 
 from __future__ import annotations
@@ -44,7 +48,8 @@ import math
 import numpy as np
 
 from ._kernels import alpha_ends
-from .errors import GuidanceError
+from .errors import GuidanceError, check_positive, speed_ratio
+from .team import static_barrier, team_size
 
 __all__ = [
     "threat_point",
@@ -63,29 +68,17 @@ __all__ = [
 
 
 def _k(v_r, v_i) -> float:
-    v_r = float(v_r)
-    v_i = float(v_i)
-    if not (v_r > 0 and math.isfinite(v_r)):
-        raise GuidanceError(f"v_r: must be a positive finite speed in m/s (got {v_r!r})")
-    if not (v_i > 0 and math.isfinite(v_i)):
-        raise GuidanceError(f"v_i: must be a positive finite speed in m/s (got {v_i!r})")
-    return min(v_r / v_i, 1.0)
+    """k = min(V_R / V_I, 1) after checking both speeds."""
+    return min(speed_ratio(v_r, v_i), 1.0)
 
 
 def _n(n) -> int:
-    if isinstance(n, bool) or int(n) != n or int(n) < 1:
-        raise GuidanceError(f"n: the team size must be a positive integer (got {n!r})")
-    return int(n)
+    return team_size(n, "team")
 
 
-def barrier_points(length_m: float, n: int) -> np.ndarray:
-    """b_i = (2 i - 1) L / (2 n), i = 1..n: the static barrier (paper sec. 4.3).
-
-    >>> barrier_points(100.0, 4).tolist()
-    [12.5, 37.5, 62.5, 87.5]
-    """
-    n = _n(n)
-    return (2.0 * np.arange(1, n + 1) - 1.0) * float(length_m) / (2.0 * n)
+#: b_i = (2 i - 1) L / (2 n), i = 1..n: the static barrier (paper sec. 4.3), under its
+#: name in DESIGN sec. 3
+barrier_points = static_barrier
 
 
 def threat_interval(region, x):
@@ -191,10 +184,9 @@ def certified_law(region, c, x, v_r, v_i, *, dt):
     [0.0]
     """
     c = np.asarray(c, dtype=float).reshape(-1)
-    if not (float(dt) > 0):
-        raise GuidanceError(f"dt: the control step must be > 0 s (got {dt!r})")
+    dt = check_positive(dt, "dt", "certified_law")
     target = certified_targets(region, c.size, x, v_r, v_i)
-    return np.clip((target - c) / float(dt), -float(v_r), float(v_r))
+    return np.clip((target - c) / dt, -float(v_r), float(v_r))
 
 
 def curvature_term(region, k, *, grid_m=None):
@@ -285,7 +277,7 @@ def team_size_paper_claim(length_m, eps_m, d_m, v_r, v_i):
     the paper's CLAIM, derived from its (false) sufficiency theorem: it is not
     a guarantee (DESIGN sec. 3). None if eps + d k <= 0.
     """
-    k = float(v_r) / float(v_i)
+    k = speed_ratio(v_r, v_i)
     rhs = float(eps_m) + float(d_m) * k
     if rhs <= 0:
         return None

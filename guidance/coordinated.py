@@ -46,13 +46,12 @@ R they raise GuidanceError.
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 
 from ._kernels import alpha_many
 from .attackers import ATTACKERS, make_attacker
-from .errors import GuidanceError
+from .errors import GuidanceError, check_positive, check_speeds
 
 __all__ = ["TEAM_ATTACKERS", "COORDINATED", "make_team_attacker", "TeamAttacker"]
 
@@ -71,10 +70,8 @@ class TeamAttacker:
     PARAMS: dict[str, object] = {}
 
     def __init__(self, region, v_i, eps_m, seeds, m, *, v_r, dt_s, **params):
-        v_i, v_r, dt_s = float(v_i), float(v_r), float(dt_s)
-        for what, v in (("v_i", v_i), ("v_r", v_r), ("dt_s", dt_s)):
-            if not (math.isfinite(v) and v > 0):
-                raise GuidanceError(f"attacker {self.name!r}: {what} must be > 0 (got {v!r})")
+        v_r, v_i = check_speeds(v_r, v_i, f"attacker {self.name!r}")
+        dt_s = check_positive(dt_s, "dt_s", f"attacker {self.name!r}")
         unknown = sorted(set(params) - set(self.PARAMS))
         if unknown:
             acc = ", ".join(sorted(self.PARAMS)) or "none"

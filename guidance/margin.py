@@ -68,7 +68,7 @@ import weakref
 
 import numpy as np
 
-from .errors import GuidanceError
+from .errors import GuidanceError, speed_ratio
 from .geometry import Region
 
 __all__ = [
@@ -86,19 +86,6 @@ DEFAULT_DENSE_SAMPLES = 20001
 
 
 # -- validation ---------------------------------------------------------------
-def _speed_ratio(v_r, v_i) -> float:
-    try:
-        vr = float(v_r)
-        vi = float(v_i)
-    except (TypeError, ValueError):
-        raise GuidanceError(f"speeds: v_r={v_r!r}, v_i={v_i!r} must be numbers") from None
-    if not (math.isfinite(vr) and vr > 0):
-        raise GuidanceError(f"speeds: v_r must be finite and > 0, got {v_r!r}")
-    if not (math.isfinite(vi) and vi > 0):
-        raise GuidanceError(f"speeds: v_i must be finite and > 0, got {v_i!r}")
-    return vr / vi
-
-
 def _check_region(region) -> None:
     if not isinstance(region, Region):
         raise GuidanceError(f"region: expected a guidance.Region, got {type(region).__name__}")
@@ -469,7 +456,7 @@ def _sides_chunked(region: Region, c: np.ndarray, x: np.ndarray, k: float, sampl
 def _validated(region, c, x, v_r, v_i, dense_samples, *, batch: bool):
     """(c (B, n) clamped to [0, L], x (B, 2), k, samples) after the module's validation."""
     _check_region(region)
-    k = _speed_ratio(v_r, v_i)
+    k = speed_ratio(v_r, v_i)
     cc = _team(region, c, batch=batch)
     xx = _intruder(x, batch=batch, rows=cc.shape[0] if batch else None)
     return cc, xx, k, _dense_samples(dense_samples)
@@ -608,7 +595,7 @@ def margin_error_bound_m(region, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE
     0.0
     """
     _check_region(region)
-    k = _speed_ratio(v_r, v_i)
+    k = speed_ratio(v_r, v_i)
     samples = _dense_samples(dense_samples)
     if k <= 1.0 or region.is_convex:
         return 0.0

@@ -1,11 +1,10 @@
 """Several intruders against one team, batched over seeds: the simulator of the multi-intruder study.
 
-Same kinematic model as ``guidance.sim`` (DESIGN sec. 2-3, one fixed step
-dt; boats on S at <= V_R, intruders in R at <= V_I, both act on the state at
-the start of the step; an intruder stops when its straight path within the
-step reaches S, with the crossing fraction found exactly by
-``guidance.sim.crossing_fraction`` and the boats interpolated to that
-instant). What is new here: m intruders per scenario, an assignment rule
+Same kinematic model and the same step as ``guidance.sim``
+(``guidance.kinematics.step``, DESIGN sec. 2-3: one fixed step dt; boats on S
+at <= V_R, intruders in R at <= V_I, both act on the state at the start of
+the step; an intruder stops when its straight path within the step reaches S,
+and the boats are interpolated to that instant). What is new here: m intruders per scenario, an assignment rule
 (``"paper22"`` or ``"ours"``, guidance.assign) re-evaluated at every step on
 the intruders still live, and team attackers (guidance.coordinated) that may
 coordinate. Everything is vectorised over the B scenarios (no Python loop
@@ -25,16 +24,16 @@ in any batch and for either rule (both rules meet the same intruder starts).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .assign import RULES, assign_ours_batch, assign_paper22_batch, team_velocity_batch
-from .certified import barrier_points, formation_targets
+from .certified import formation_targets
 from .coordinated import make_team_attacker
 from .errors import GuidanceError
-from .sim import crossing_fraction, random_start
+from .kinematics import check_run, crossings_at_start, random_start, step, step_count
+from .team import static_barrier
 
 __all__ = ["MultiResult", "simulate_multi_batch", "simulate_multi", "multi_starts"]
 
@@ -100,7 +99,7 @@ def _boats_start(region, n, boats_start, v_r, v_i, rule, B):
         if boats_start == "own":
             boats_start = "static" if rule == "paper22" else "patrol"
         if boats_start == "static":
-            c = barrier_points(L, n)
+            c = static_barrier(L, n)
         elif boats_start == "patrol":
             c = formation_targets(L, n, k, 0.5 * L)
         else:
@@ -160,11 +159,7 @@ def simulate_multi_batch(region, *, seeds, v_r, v_i, n, m, rule, attacker, attac
     """
     if rule not in RULES:
         raise GuidanceError(f"rule: unknown {rule!r} (choose from {', '.join(RULES)})")
-    for what, v in (("v_r", v_r), ("v_i", v_i), ("dt", dt_s), ("t_max", t_max_s)):
-        if not (isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v) and v > 0):
-            raise GuidanceError(f"{what}: must be a positive number (got {v!r})")
-    if not (math.isfinite(float(eps_m)) and float(eps_m) >= 0):
-        raise GuidanceError(f"eps: must be >= 0 m (got {eps_m!r})")
+    v_r, v_i, dt_s, t_max_s, eps_m = check_run(v_r, v_i, dt_s, t_max_s, eps_m)
     n, m = int(n), int(m)
     if n < 1 or m < 1:
         raise GuidanceError(f"team: need n >= 1 boats and m >= 1 intruders (got n={n}, m={m})")
@@ -183,29 +178,31 @@ def simulate_multi_batch(region, *, seeds, v_r, v_i, n, m, rule, attacker, attac
             i = int(np.flatnonzero(~inside)[0])
             raise GuidanceError(f"intruder.start: {X.reshape(-1, 2)[i].tolist()} is outside R")
         X = X.copy()
-    C = _boats_start(region, n, boats_start, float(v_r), float(v_i), rule, B)
-    L = region.boundary.length_m
+    C = _boats_start(region, n, boats_start, v_r, v_i, rule, B)
     pol = make_team_attacker(attacker, region, v_i, eps_m, seeds, m, v_r=v_r, dt_s=dt_s,
                              **(attacker_params or {}))
     start = X.copy()
     c0 = C.copy()
     live = np.ones((B, m), dtype=bool)
-    f0 = crossing_fraction(region, X.reshape(-1, 2), X.reshape(-1, 2)).reshape(B, m)
     miss = np.full((B, m), np.nan)
     t_cross = np.full((B, m), np.nan)
     s_cross = np.full((B, m), np.nan)
-    on = np.isfinite(f0)
-    if on.any():
-        _record(region, on, X, C, np.zeros((B, m)), miss, t_cross, s_cross)
-        live &= ~on
-    steps = int(math.ceil(float(t_max_s) / float(dt_s) - 1e-9))
+
+    def score(cross):
+        miss[cross.row, cross.col] = cross.miss_m
+        t_cross[cross.row, cross.col] = cross.t_s
+        s_cross[cross.row, cross.col] = cross.s_m
+        live[cross.row, cross.col] = False
+
+    score(crossings_at_start(region, C, X, live))                # intruders placed on S
+    steps = step_count(t_max_s, dt_s)
     prev = None
     rec_t, rec_c, rec_x, rec_a = [], [], [], []
-    step = 0
-    for step in range(steps):
+    k_step = 0
+    for k_step in range(steps):
         if not live.any():
             break
-        t = step * float(dt_s)
+        t = k_step * dt_s
         if rule == "ours":
             asg = assign_ours_batch(region, C, X, v_r, v_i, live=live, previous=prev,
                                     hysteresis_m=hysteresis_m, splits=ours_splits)
@@ -217,50 +214,23 @@ def simulate_multi_batch(region, *, seeds, v_r, v_i, n, m, rule, attacker, attac
         V = pol.velocity_batch(t, X, live, C)
         if record:
             rec_t.append(t); rec_c.append(C.copy()); rec_x.append(X.copy()); rec_a.append(asg.intruder.copy())
-        Xn = X + np.where(live[..., None], V, 0.0) * dt_s
-        # order constraint (eq. 2): the laws never cross boats; this only removes rounding
-        Cn = np.maximum.accumulate(np.clip(C + U * dt_s, 0.0, L), axis=1)
-        f = np.full((B, m), np.nan)
-        lv = np.argwhere(live)
-        if lv.size:
-            f[live] = crossing_fraction(region, X[live], Xn[live])
-        hit = np.isfinite(f)
-        if hit.any():
-            fr = f[..., None]
-            Xc = np.where(hit[..., None], X + fr * (Xn - X), Xn)
-            Xn = Xc
-            # boats at each crossing instant: C + f (Cn - C), per intruder
-            _record(region, hit, Xn, None, t + np.nan_to_num(f) * dt_s, miss, t_cross, s_cross,
-                    C0=C, C1=Cn, frac=np.nan_to_num(f))
-            live &= ~hit
-        X, C = Xn, Cn
-        if progress is not None and step % 50 == 0:
-            progress(step / steps)
+        C, X, cross = step(region, C, U, X, V, live, t, dt_s)
+        score(cross)
+        if progress is not None and k_step % 50 == 0:
+            progress(k_step / steps)
     if record:
-        rec_t.append((step + 1) * float(dt_s) if live.any() else step * float(dt_s) + float(dt_s))
+        rec_t.append((k_step + 1) * dt_s if live.any() else k_step * dt_s + dt_s)
         rec_c.append(C.copy()); rec_x.append(X.copy()); rec_a.append(np.full((B, n), -1))
     if progress is not None:
         progress(1.0)
-    outcome = np.where(np.isnan(miss), "timeout", np.where(miss <= float(eps_m), "intercepted", "escaped"))
+    outcome = np.where(np.isnan(miss), "timeout", np.where(miss <= eps_m, "intercepted", "escaped"))
     kw = {}
     if record:
         kw = dict(t_s=np.array(rec_t), boats_s_m=np.array(rec_c), intruders_xy_m=np.array(rec_x),
                   answer=np.array(rec_a))
     return MultiResult(rule=rule, attacker=attacker, seeds=seeds, outcome=outcome.astype(str),
                        miss_m=miss, t_cross_s=t_cross, s_cross_m=s_cross, start_xy_m=start,
-                       boats_start_s_m=c0, eps_m=float(eps_m), dt_s=float(dt_s), steps=step + 1, **kw)
-
-
-def _record(region, mask, X, C, tt, miss, t_cross, s_cross, *, C0=None, C1=None, frac=None):
-    b, j = np.nonzero(mask)
-    s = region.boundary.arclength_of(X[b, j])
-    if C is not None:
-        boats = C[b]
-    else:
-        boats = C0[b] + frac[b, j][:, None] * (C1[b] - C0[b])
-    miss[b, j] = np.min(np.abs(boats - s[:, None]), axis=1)
-    t_cross[b, j] = tt[b, j]
-    s_cross[b, j] = s
+                       boats_start_s_m=c0, eps_m=eps_m, dt_s=dt_s, steps=k_step + 1, **kw)
 
 
 def simulate_multi(region, *, seed=1, **kw) -> MultiResult:

@@ -1,15 +1,13 @@
 """A fast kinematic simulator for laws against intruder policies (DESIGN sec. 2-3).
 
-Model. Fixed step dt. Boats move only along S: c_i <- clip(c_i + u_i dt, 0, L)
-with |u_i| <= V_R from the law, evaluated at the start of the step (the laws
-keep the boats' order, eq. 2; a running maximum repairs rounding-level
-inversions of coincident boats). Each
-intruder moves x <- x + v dt with |v| <= V_I from its policy, also at the
-start of the step (both sides see the same state, act simultaneously). An
-intruder stops when its straight path within the step reaches S: the
-crossing fraction f in [0, 1] of the step is found exactly (segment against
-the polyline S), and the crossing time t + f dt, point, arc length s_cross
-and the boats' positions at that instant (c + f u dt) are interpolated.
+One module, a little over 500 lines, because its two entry points share the
+result types, the input checks, the law dispatch, the starting postures and
+the bounds; the step they both take is ``guidance.kinematics.step``.
+
+Model (``guidance.kinematics``, shared with ``guidance.multisim``): fixed step
+dt; boats along S at most V_R, intruders in R at most V_I, both acting on the
+state at the start of the step; an intruder stops where its straight path
+within the step reaches S, and the boats are interpolated to that instant.
 
 Outcome per intruder: ``intercepted`` if some boat is within eps of the
 crossing point along S at that instant (Definition 1: |c(x) - c_i| <= eps),
@@ -42,11 +40,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._kernels import u01
 from .assign import team_velocity
 from .attackers import ATTACKERS, make_attacker
-from .certified import barrier_points, certificate, formation_targets, threat_point
+from .certified import certificate, formation_targets, threat_point
 from .errors import GuidanceError
+from .kinematics import (check_run, crossing_fraction, crossings_at_start, random_start, step,
+                         step_count)
+from .team import static_barrier
 
 __all__ = [
     "LAWS",
@@ -62,8 +62,6 @@ __all__ = [
 
 #: laws the simulator knows
 LAWS = ("paper", "certified", "static")
-
-_STREAM_START = 21
 
 
 # ----------------------------------------------------------------------------
@@ -164,77 +162,13 @@ class BatchResult:
 
 
 # ----------------------------------------------------------------------------
-# geometry helpers
-# ----------------------------------------------------------------------------
-def crossing_fraction(region, X0, X1):
-    """First fraction f in [0, 1] of each step X0 -> X1 at which the path meets S; NaN if none.
-
-    X0, X1 (B, 2). Exact segment/polyline intersection; an end point within
-    1e-9 of R's size of S counts as on S.
-    """
-    X0 = np.asarray(X0, dtype=float).reshape(-1, 2)
-    X1 = np.asarray(X1, dtype=float).reshape(-1, 2)
-    bd = region.boundary
-    A = bd.vertices[:-1]
-    E = bd.edge_vectors
-    r = X1 - X0                                                     # (B, 2)
-    qp = A[None] - X0[:, None, :]                                   # (B, E, 2)
-    denom = r[:, None, 0] * E[None, :, 1] - r[:, None, 1] * E[None, :, 0]
-    num_t = qp[..., 0] * E[None, :, 1] - qp[..., 1] * E[None, :, 0]
-    num_u = qp[..., 0] * r[:, None, 1] - qp[..., 1] * r[:, None, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = num_t / denom
-        u = num_u / denom
-    tiny = 1e-12
-    hit = (np.abs(denom) > 0) & (t >= -tiny) & (t <= 1 + tiny) & (u >= -tiny) & (u <= 1 + tiny)
-    f = np.min(np.where(hit, np.clip(t, 0.0, 1.0), np.inf), axis=1)
-    tol = 1e-9 * max(1.0, region.size_m)
-    d0 = bd.project(X0)[1]
-    d1 = bd.project(X1)[1]
-    f = np.where(d1 <= tol, np.minimum(f, 1.0), f)
-    f = np.where(d0 <= tol, 0.0, f)
-    return np.where(np.isfinite(f), f, np.nan)
-
-
-def random_start(region, seeds, *, min_distance_m=0.0, attempts=256):
-    """Intruder starts drawn uniformly in R from each seed, shape (B, 2).
-
-    Rejection sampling in R's bounding box with counter-based random numbers
-    (a pure function of the seed). Points closer than ``min_distance_m`` to S
-    (and points on S) are rejected.
-    """
-    seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
-    minx, miny, maxx, maxy = region.polygon.bounds
-    out = np.full((seeds.size, 2), np.nan)
-    todo = np.ones(seeds.size, dtype=bool)
-    tol = 1e-9 * max(1.0, region.size_m)
-    for j in range(attempts):
-        if not todo.any():
-            break
-        ux = u01(seeds[todo], _STREAM_START, np.full(todo.sum(), 2 * j))
-        uy = u01(seeds[todo], _STREAM_START, np.full(todo.sum(), 2 * j + 1))
-        P = np.column_stack([minx + ux * (maxx - minx), miny + uy * (maxy - miny)])
-        ok = region.contains(P) & (region.boundary.project(P)[1] > max(min_distance_m, tol))
-        idx = np.flatnonzero(todo)[ok]
-        out[idx] = P[ok]
-        todo[idx] = False
-    if todo.any():
-        raise GuidanceError(f"random_start: no start found in R for seed {int(seeds[todo][0])} "
-                            f"after {attempts} draws")
-    return out
-
-
-# ----------------------------------------------------------------------------
 # laws: single-scenario and batch versions
 # ----------------------------------------------------------------------------
 def _check_common(law, v_r, v_i, dt_s, t_max_s, eps_m):
+    """The law's name, then (v_r, v_i, dt_s, t_max_s, eps_m) as checked floats."""
     if law not in LAWS:
         raise GuidanceError(f"law: unknown {law!r} (choose from {', '.join(LAWS)})")
-    for name, v in (("v_r", v_r), ("v_i", v_i), ("dt", dt_s), ("t_max", t_max_s)):
-        if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
-            raise GuidanceError(f"{name}: must be a positive number (got {v!r})")
-    if not (math.isfinite(eps_m) and eps_m >= 0):
-        raise GuidanceError(f"eps: must be >= 0 m (got {eps_m!r})")
+    return check_run(v_r, v_i, dt_s, t_max_s, eps_m)
 
 
 def initial_boats(region, n, boats_start, v_r, v_i, x0):
@@ -251,7 +185,7 @@ def _boats_start(region, n, boats_start, v_r, v_i, X0):
         if n is None:
             raise GuidanceError("team: n is needed when boats start at a named posture")
         if boats_start == "static":
-            return np.broadcast_to(barrier_points(L, n), (B, n)).copy()
+            return np.broadcast_to(static_barrier(L, n), (B, n)).copy()
         if boats_start == "patrol":
             return np.broadcast_to(formation_targets(L, n, k, 0.5 * L), (B, n)).copy()
         if boats_start == "formation":
@@ -293,7 +227,7 @@ class _Law:
 
     def single(self, c, x):
         if self.law == "static":
-            return self._toward(barrier_points(self.L, c.size), c)
+            return self._toward(static_barrier(self.L, c.size), c)
         if self.law == "certified":
             from .certified import certified_law
             return certified_law(self.region, c, x, self.v_r, self.v_i, dt=self.dt)
@@ -304,7 +238,7 @@ class _Law:
     def batch(self, C, X):
         n = C.shape[1]
         if self.law == "static":
-            return self._toward(barrier_points(self.L, n)[None], C)
+            return self._toward(static_barrier(self.L, n)[None], C)
         if self.law == "certified":
             target = formation_targets(self.L, n, self.k, _threat_batch(self.region, X))
             return self._toward(target, C)
@@ -332,7 +266,7 @@ def _bounds(law, region, C0, X0, v_r, v_i, cert):
         err = np.max(np.abs(C0 - formation_targets(L, n, k, _threat_batch(region, X0))), axis=1)
         return cert + err
     if law == "static":
-        err = np.max(np.abs(C0 - barrier_points(L, n)[None]), axis=1)
+        err = np.max(np.abs(C0 - static_barrier(L, n)[None]), axis=1)
         return L / (2.0 * n) + err
     return np.full(C0.shape[0], np.nan)
 
@@ -353,10 +287,6 @@ def _attacker_list(attacker, attacker_params, m):
     if len(params) != m:
         raise GuidanceError(f"intruder: {len(params)} parameter sets for {m} intruders")
     return names, params
-
-
-def _steps(t_max_s, dt_s):
-    return int(math.ceil(t_max_s / dt_s - 1e-9))
 
 
 # ----------------------------------------------------------------------------
@@ -409,7 +339,7 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
     -------
     SimResult
     """
-    _check_common(law, v_r, v_i, dt_s, t_max_s, float(eps_m))
+    v_r, v_i, dt_s, t_max_s, eps_m = _check_common(law, v_r, v_i, dt_s, t_max_s, eps_m)
     X = _starts(region, intruder_start, [seed])
     if X.ndim == 2:
         X = X[None]
@@ -421,7 +351,6 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
                             "(which intruder each boat answers; see guidance/assign.py)")
     C = _boats_start(region, n, boats_start, v_r, v_i, X[:1])[0].copy()
     n = C.size
-    L = region.boundary.length_m
     lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m)
     pols = [make_attacker(names[j], region, v_i, eps_m, seed + 7919 * j, v_r=v_r, dt_s=dt_s, **params[j])
             for j in range(m)]
@@ -430,64 +359,32 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
     bound0 = [_bounds(law, region, C[None], X[j:j + 1], v_r, v_i, cert)[0] for j in range(m)]
     active = np.ones(m, dtype=bool)
     result = [None] * m
-    steps = _steps(t_max_s, dt_s)
+    team = _TeamCommand(region, lawf, assign, v_r, v_i, dt_s, delta_m, min_spacing_m)
+
+    def score(cross):
+        for i, j in enumerate(cross.col):
+            result[j] = _outcome(cross, i, eps_m, w0[j], cert, bound0[j])
+            active[j] = False
+
+    steps = step_count(t_max_s, dt_s)
     ts, cs, us, xs = [], [], [], []
-    t = 0.0
-    plan, act_prev = None, None
-    takes_previous = assign is not None and _accepts_previous(assign)
-    for step in range(steps + 1):
-        t = step * dt_s
-        # crossings at the start (an intruder placed on S)
-        if step == 0:
-            f0 = crossing_fraction(region, X, X)
-            for j in np.flatnonzero(np.isfinite(f0)):
-                result[j] = _outcome(region, X[j], C, 0.0, eps_m, w0[j], cert, bound0[j])
-                active[j] = False
-        if not active.any() or step == steps:
+    score(crossings_at_start(region, C[None], X[None], active[None]))     # an intruder placed on S
+    for k_step in range(steps + 1):
+        t = k_step * dt_s
+        if not active.any() or k_step == steps:
             ts.append(t); cs.append(C.copy()); us.append(np.zeros(n)); xs.append(X.copy())
             break
         act = np.flatnonzero(active)
         V = np.zeros((m, 2))
         for j in act:
             V[j] = pols[j].velocity(t, X[j], C)
-        U = np.zeros(n)
-        if act.size == 1:
-            U = lawf.single(C, X[act[0]])
-        else:
-            if act_prev is None or not np.array_equal(act_prev, act):
-                plan = None                       # the active set changed: no plan to hold
-            got = (assign(region, C.copy(), X[act].copy(), previous=plan) if takes_previous
-                   else assign(region, C.copy(), X[act].copy()))
-            if hasattr(got, "intruder") and hasattr(got, "rule"):
-                # a guidance.assign.Assignment: its own per-boat law (ours: targets on stretches)
-                plan = got
-                U = team_velocity(region, C, X[act], v_r, v_i, got, dt=dt_s,
-                                  delta_m=delta_m, min_spacing_m=min_spacing_m)
-            else:
-                who = np.asarray(got, dtype=int).reshape(-1)
-                if who.shape != (n,) or who.min() < 0 or who.max() >= act.size:
-                    raise GuidanceError(f"assign: must return {n} indices in [0, {act.size}) (got {who.tolist()})")
-                plan = who
-                for jj, j in enumerate(act):
-                    boats = np.flatnonzero(who == jj)
-                    if boats.size:
-                        U[boats] = lawf.single(C[boats], X[j])
-            act_prev = act
+        U = team(C, X, act)
         ts.append(t); cs.append(C.copy()); us.append(U.copy()); xs.append(X.copy())
-        Xn = X + V * dt_s
-        Cn = np.maximum.accumulate(np.clip(C + U * dt_s, 0.0, L), axis=-1)   # eq. 2 against rounding
-        f = crossing_fraction(region, X[act], Xn[act])
-        for jj, j in enumerate(act):
-            if np.isfinite(f[jj]):
-                fr = float(f[jj])
-                xc = X[j] + fr * (Xn[j] - X[j])
-                cc = C + fr * (Cn - C)
-                result[j] = _outcome(region, xc, cc, t + fr * dt_s, eps_m, w0[j], cert, bound0[j])
-                Xn[j] = xc
-                active[j] = False
-        X, C = Xn, Cn
-        if progress is not None and step % 200 == 0:
-            progress(step / steps)
+        Cn, Xn, cross = step(region, C[None], U[None], X[None], V[None], active[None], t, dt_s)
+        C, X = Cn[0], Xn[0]
+        score(cross)
+        if progress is not None and k_step % 200 == 0:
+            progress(k_step / steps)
     for j in range(m):
         if result[j] is None:
             result[j] = IntruderOutcome("timeout", None, None, None, None, None,
@@ -499,19 +396,61 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
                      boats_u_m_s=np.array(us), intruders_xy_m=np.array(xs), policies=tuple(pols))
 
 
+class _TeamCommand:
+    """The boats' commands (n,) in one scenario: the law against one intruder, or per assignment.
+
+    With several active intruders ``assign`` says who answers whom (see
+    ``simulate``); the plan it returned is handed back as ``previous`` while
+    the set of active intruders stays the same.
+    """
+
+    def __init__(self, region, lawf, assign, v_r, v_i, dt_s, delta_m, min_spacing_m):
+        self.region, self.lawf, self.assign = region, lawf, assign
+        self.v_r, self.v_i, self.dt_s = v_r, v_i, dt_s
+        self.delta_m, self.min_spacing_m = delta_m, min_spacing_m
+        self.takes_previous = assign is not None and _accepts_previous(assign)
+        self.plan = None
+        self.act_prev = None
+
+    def __call__(self, C, X, act):
+        if act.size == 1:
+            return self.lawf.single(C, X[act[0]])
+        if self.act_prev is None or not np.array_equal(self.act_prev, act):
+            self.plan = None                       # the active set changed: no plan to hold
+        self.act_prev = act
+        Xa = X[act]
+        got = (self.assign(self.region, C.copy(), Xa.copy(), previous=self.plan) if self.takes_previous
+               else self.assign(self.region, C.copy(), Xa.copy()))
+        self.plan = got
+        if hasattr(got, "intruder") and hasattr(got, "rule"):
+            # a guidance.assign.Assignment: its own per-boat law (ours: targets on stretches)
+            return team_velocity(self.region, C, Xa, self.v_r, self.v_i, got, dt=self.dt_s,
+                                 delta_m=self.delta_m, min_spacing_m=self.min_spacing_m)
+        n = C.size
+        who = np.asarray(got, dtype=int).reshape(-1)
+        if who.shape != (n,) or who.min() < 0 or who.max() >= act.size:
+            raise GuidanceError(f"assign: must return {n} indices in [0, {act.size}) (got {who.tolist()})")
+        self.plan = who
+        U = np.zeros(n)
+        for jj, j in enumerate(act):
+            boats = np.flatnonzero(who == jj)
+            if boats.size:
+                U[boats] = self.lawf.single(C[boats], X[j])
+        return U
+
+
 def _num(v):
     v = float(v)
     return None if math.isnan(v) else v
 
 
-def _outcome(region, xc, cc, t, eps_m, w0, cert, bound):
-    s = float(region.boundary.arclength_of(np.asarray(xc)[None])[0])
-    d = np.abs(np.asarray(cc) - s)
-    j = int(np.argmin(d))
-    miss = float(d[j])
+def _outcome(cross, i, eps_m, w0, cert, bound):
+    """The IntruderOutcome of crossing i of a ``guidance.kinematics.Crossings``."""
+    miss = float(cross.miss_m[i])
     out = "intercepted" if miss <= eps_m else "escaped"
-    return IntruderOutcome(out, miss, float(t), s, (float(xc[0]), float(xc[1])), j,
-                           float(w0), float(cert), _num(bound))
+    xy = cross.xy_m[i]
+    return IntruderOutcome(out, miss, float(cross.t_s[i]), float(cross.s_m[i]), (float(xy[0]), float(xy[1])),
+                           int(cross.nearest[i]), float(w0), float(cert), _num(bound))
 
 
 def _starts(region, intruder_start, seeds):
@@ -548,7 +487,7 @@ def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="gr
     -------
     BatchResult
     """
-    _check_common(law, v_r, v_i, dt_s, t_max_s, float(eps_m))
+    v_r, v_i, dt_s, t_max_s, eps_m = _check_common(law, v_r, v_i, dt_s, t_max_s, eps_m)
     seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
     B = seeds.size
     if intruder_start is None:
@@ -565,7 +504,6 @@ def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="gr
     names, params = _attacker_list(attacker, attacker_params, 1)
     C = _boats_start(region, n, boats_start, v_r, v_i, X)
     n = C.shape[1]
-    L = region.boundary.length_m
     lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m)
     pol = make_attacker(names[0], region, v_i, eps_m, seeds, v_r=v_r, dt_s=dt_s, **params[0])
     cert = certificate(region, n, v_r, v_i)
@@ -576,53 +514,34 @@ def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="gr
     t_cross = np.full(B, np.nan)
     s_cross = np.full(B, np.nan)
     done = np.zeros(B, dtype=bool)
-    steps = _steps(t_max_s, dt_s)
-    f0 = crossing_fraction(region, X, X)
-    _record_batch(region, np.isfinite(f0), X, C, 0.0, miss, t_cross, s_cross, done)
-    step = 0
-    for step in range(steps):
+
+    def score(cross):
+        miss[cross.row] = cross.miss_m
+        t_cross[cross.row] = cross.t_s
+        s_cross[cross.row] = cross.s_m
+        done[cross.row] = True
+
+    steps = step_count(t_max_s, dt_s)
+    score(crossings_at_start(region, C, X[:, None], ~done[:, None]))    # an intruder placed on S
+    k_step = 0
+    for k_step in range(steps):
         if done.all():
             break
-        t = step * dt_s
+        t = k_step * dt_s
         V = pol.velocity_batch(t, X, C)
         U = lawf.batch(C, X)
-        V[done] = 0.0
         U[done] = 0.0
-        Xn = X + V * dt_s
-        Cn = np.maximum.accumulate(np.clip(C + U * dt_s, 0.0, L), axis=-1)   # eq. 2 against rounding
-        live = np.flatnonzero(~done)
-        f = np.full(B, np.nan)
-        f[live] = crossing_fraction(region, X[live], Xn[live])
-        hit = np.isfinite(f)
-        if hit.any():
-            fr = f[hit][:, None]
-            Xn[hit] = X[hit] + fr * (Xn[hit] - X[hit])
-            Cc = C[hit] + fr * (Cn[hit] - C[hit])
-            tt = t + f[hit] * dt_s
-            _record_rows(region, np.flatnonzero(hit), Xn[hit], Cc, tt, miss, t_cross, s_cross, done)
-        X, C = Xn, Cn
-        if progress is not None and step % 200 == 0:
-            progress(step / steps)
+        C, Xn, cross = step(region, C, U, X[:, None], V[:, None], ~done[:, None], t, dt_s)
+        X = Xn[:, 0]
+        score(cross)
+        if progress is not None and k_step % 200 == 0:
+            progress(k_step / steps)
     if progress is not None:
         progress(1.0)
     outcome = np.where(~done, "timeout", np.where(miss <= eps_m, "intercepted", "escaped"))
     return BatchResult(law=law, attacker=names[0], seeds=seeds, outcome=outcome.astype(str),
                        miss_m=miss, t_cross_s=t_cross, s_cross_m=s_cross, margin_t0_m=w0,
-                       bound_m=bound, certificate_m=float(cert), start_xy_m=start, steps=step + 1)
-
-
-def _record_batch(region, mask, X, C, t, miss, t_cross, s_cross, done):
-    rows = np.flatnonzero(mask)
-    if rows.size:
-        _record_rows(region, rows, X[rows], C[rows], np.full(rows.size, t), miss, t_cross, s_cross, done)
-
-
-def _record_rows(region, rows, Xc, Cc, tt, miss, t_cross, s_cross, done):
-    s = region.boundary.arclength_of(Xc)
-    miss[rows] = np.min(np.abs(Cc - s[:, None]), axis=1)
-    t_cross[rows] = tt
-    s_cross[rows] = s
-    done[rows] = True
+                       bound_m=bound, certificate_m=float(cert), start_xy_m=start, steps=k_step + 1)
 
 
 def _accepts_previous(fn) -> bool:

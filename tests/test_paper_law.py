@@ -26,7 +26,7 @@ from guidance import (
     side_maxima,
     static_barrier,
 )
-from guidance.paper_law import _law as guidance_law
+from guidance.team import order_constraint, sign_rule
 from margin_oracle import brute, convex_scenario
 
 SLOW = dict(deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
@@ -93,7 +93,7 @@ def test_a_boat_at_an_end_of_s_is_never_sent_off_it():
     c = np.array([[0.0, 50.0, 100.0]])
     m_minus = np.array([[1.0, 0.0, -1.0]])     # boat 1 would go -, boat 3 +: both off S
     m_plus = np.array([[-1.0, 0.0, 1.0]])
-    u = guidance_law(c, m_minus, m_plus, 3.0, 0.0, 0.0, 100.0)
+    u = order_constraint(c, sign_rule(m_minus, m_plus, 3.0, 0.0), 0.0, 100.0)
     assert u.tolist() == [[0.0, 0.0, 0.0]]
 
 
