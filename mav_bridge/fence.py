@@ -140,7 +140,7 @@ def site_fence(site: Site, margin_m: float, max_vertices: int) -> Fence:
         if not any(h.buffer(1e-6).covers(ko.intersection(outline)) for h in holes):
             grown_holes.append(ko.buffer(margin_m, quad_segs=16))
     for tol in _TOLERANCES_M:
-        shapes = [_inward(inner, tol)] + [_outward(h, tol) for h in grown_holes]
+        shapes = [_simplified(inner, tol, grow=False)] + [_simplified(h, tol, grow=True) for h in grown_holes]
         if any(s is None for s in shapes):
             continue
         total = sum(len(s.exterior.coords) - 1 for s in shapes)
@@ -186,26 +186,16 @@ def _largest(geom) -> Polygon | None:
     return Polygon(max(parts, key=lambda g: g.area).exterior)
 
 
-def _inward(target: Polygon, tol: float) -> Polygon | None:
-    """A simplification of ``target`` that lies inside it (Douglas-Peucker moves an edge at most
-    ``tol``, so simplifying the polygon shrunk by ``tol`` stays inside ``target``)."""
-    shrunk = _largest(target.buffer(-(tol + _ROUNDING_ALLOWANCE_M), quad_segs=16))
-    if shrunk is None:
-        return None
-    s = shrunk.simplify(tol, preserve_topology=True) if tol > 0 else shrunk.simplify(0)
-    s = _largest(s)
-    if s is None or not s.is_valid or len(s.exterior.coords) < 4:
-        return None
-    return s
+def _simplified(target: Polygon, tol: float, *, grow: bool) -> Polygon | None:
+    """A simplification of ``target`` that lies inside it (``grow`` False) or covers it (True).
 
-
-def _outward(target: Polygon, tol: float) -> Polygon | None:
-    """A simplification of ``target`` that covers it (the same argument, grown by ``tol``)."""
-    grown = _largest(target.buffer(tol + _ROUNDING_ALLOWANCE_M, quad_segs=16))
-    if grown is None:
+    Douglas-Peucker moves an edge at most ``tol``, so simplifying the polygon shrunk (grown) by
+    ``tol`` stays inside (outside) ``target``; the degE7 rounding allowance is added on top."""
+    offset = tol + _ROUNDING_ALLOWANCE_M
+    moved = _largest(target.buffer(offset if grow else -offset, quad_segs=16))
+    if moved is None:
         return None
-    s = grown.simplify(tol, preserve_topology=True) if tol > 0 else grown.simplify(0)
-    s = _largest(s)
+    s = _largest(moved.simplify(tol, preserve_topology=True) if tol > 0 else moved.simplify(0))
     if s is None or not s.is_valid or len(s.exterior.coords) < 4:
         return None
     return s
