@@ -256,7 +256,8 @@ class Autopilot:
         self.params = self._default_params()
         self.mission = MissionServer(self.flavour, send=lambda link, msg: self._out.append((link, msg)),
                                      text=self._link_text, home_item=self._home_item,
-                                     on_stored=self._on_mission_stored, max_items=config.mission_max_items)
+                                     on_stored=self._on_mission_stored, max_items=config.mission_max_items,
+                                     mission_running=lambda: self.armed and self.mode == "AUTO")
         #: the fence as the autopilot enforces it (local north/east metres of the boat's frame)
         self.fence: Fence = _NO_FENCE
         self.fence_breached = False                      # the last breach check found the boat outside

@@ -20,8 +20,8 @@ ArduPilot
     is re-sent after 1 s; no item for 8 s: MISSION_ACK OPERATION_CANCELLED and "<Mission|Fence|
     Rally> upload timeout". An item out of sequence: ACK INVALID_SEQUENCE (the transfer goes on);
     an item, count, download or request from another system/component while an upload of that type
-    runs: ACK DENIED; MISSION_CLEAR_ALL during it: ACK ERROR. Too many items: ACK NO_SPACE and "Only
-    N items are supported". An unknown mission type: ACK UNSUPPORTED. Missions and rally points are
+    runs: ACK DENIED; MISSION_CLEAR_ALL during it, or of the mission while armed in AUTO: ACK
+    ERROR. Too many items: ACK NO_SPACE and "Only N items are supported". An unknown mission type: ACK UNSUPPORTED. Missions and rally points are
     written item by item as they arrive (the store is truncated to the new count at MISSION_COUNT,
     so an abandoned upload leaves the first items in place, as on the real autopilot); a fence is
     buffered and replaces the old one only when complete and valid (else ACK ERROR). Item 0 of the
@@ -190,14 +190,20 @@ class MissionServer:
     on_stored : callable(mission_type) or None
         Called after a store changed (upload complete, clear).
     max_items : dict mission_type -> int, optional
+    mission_running : callable() -> bool, optional
+        ArduPilot: armed and in AUTO; clearing the mission is then refused (ACK ERROR), as
+        ``AP_Mission::clear`` does.
     """
 
-    def __init__(self, flavour: str, *, send, text, home_item=None, on_stored=None, max_items=None):
+    def __init__(self, flavour: str, *, send, text, home_item=None, on_stored=None, max_items=None,
+                 mission_running=None):
         self.flavour = flavour
         self._send = send
         self._text = text
         self._home_item = home_item or (lambda: None)
         self._on_stored = on_stored or (lambda mission_type: None)
+        #: ArduPilot: armed and running the mission (AUTO): its mission may not be cleared
+        self._mission_running = mission_running or (lambda: False)
         self.max_items = dict(DEFAULT_MAX_ITEMS[flavour], **(max_items or {}))
         self.resend_s, self.timeout_s = TIMING_S[flavour]
         self._stores: dict[int, list[Item]] = {MISSION: [], FENCE: [], RALLY: []}
@@ -493,8 +499,8 @@ class MissionServer:
             types = [MISSION, FENCE, RALLY]
         elif not self._known_type(link, m, mtype):
             return
-        if self.flavour == "ardupilot" and mtype in self._uploads:
-            self._ack(link, m, ml.MAV_MISSION_ERROR, mtype)
+        if self.flavour == "ardupilot" and (mtype in self._uploads or (mtype == MISSION and self._mission_running())):
+            self._ack(link, m, ml.MAV_MISSION_ERROR, mtype)        # AP_Mission::clear refuses while armed in AUTO
             return
         if self.flavour == "px4" and (self._uploads or self._sending is not None):
             self._text(link, "WPM: IGN CLEAR CMD: Busy", ml.MAV_SEVERITY_CRITICAL)

@@ -230,6 +230,16 @@ def test_px4_an_unacknowledged_download_keeps_it_busy_until_the_ack_or_the_timeo
     assert _acks(_upload(gcs2, _fence_items(), FENCE)) == [ml.MAV_MISSION_ACCEPTED]
 
 
+def test_ardupilot_refuses_to_clear_the_mission_it_is_running_armed_in_auto():
+    """AP_Mission::clear: not while armed with the mission running; disarmed it clears."""
+    clock, ap, gcs = _rig("ardupilot")
+    ap.armed, ap.mode = True, "AUTO"
+    assert _acks(gcs.send(ml.MAVLink_mission_clear_all_message(1, 1, MISSION))) == [ml.MAV_MISSION_ERROR]
+    assert _acks(gcs.send(ml.MAVLink_mission_clear_all_message(1, 1, FENCE))) == [ml.MAV_MISSION_ACCEPTED]
+    ap.armed = False
+    assert _acks(gcs.send(ml.MAVLink_mission_clear_all_message(1, 1, MISSION))) == [ml.MAV_MISSION_ACCEPTED]
+
+
 def test_px4_lost_final_ack_is_acknowledged_again():
     clock, ap, gcs = _rig("px4")
     items = _fence_items()
