@@ -236,7 +236,7 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path) -> dict:
     team = write_site(tmp / f"n{n}", n, list(zip(ports[0::2], ports[1::2])))
     mock_log = tmp / f"mock{n}.log"
     with open(mock_log, "w") as err:
-        mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", str(team), "--speedup", "1", "--gps-lock", "1",
+        mock = subprocess.Popen([sys.executable, "-m", "lab", "mock", str(team), "--speedup", "1", "--gps-lock", "1",
                                  "--results", str(tmp / f"res{n}.json")], stdout=subprocess.DEVNULL, stderr=err,
                                 cwd=ROOT, preexec_fn=_preexec)
     time.sleep(1.5)

@@ -83,7 +83,7 @@ def add_arguments(parser, command):
                         help="run only --law, without the comparison law")
     parser.add_argument("--speedup", type=_speedup, default=None, metavar="X",
                         help="simulated seconds per wall second for the mock and the daemons, 0.1 to 100 "
-                             "(default: the site's [mock] speedup, else 4; at 8x five boats saturate 2 cores)")
+                             "(default: the site's [mock] speedup, else 4; the README says how fast a host keeps up)")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="report folder (default ./demo-report/<UTC timestamp>/)")
     parser.add_argument("--t-max", type=_seconds, default=None, dest="t_max_s", metavar="S",

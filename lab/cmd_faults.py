@@ -82,11 +82,11 @@ def add_arguments(parser, command):
     parser.add_argument("--json", action="store_true", help="print faults.json on stdout")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="report folder (default ./faults-report/<UTC timestamp>/)")
-    # 4x: at 8x the mock and five daemons use ~1.9 of this machine's 2 cores, and the starved mock
-    # thinned the boats' own fixes by half in some runs (see the README's reliability section)
+    # 4x by default: a host too slow for the speed-up starves the mock first (the README's
+    # reliability section has the figures); the harness check then re-runs the cell slower
     parser.add_argument("--speedup", type=float, default=4.0, metavar="X",
-                        help="mock and daemon clock scale, 0.1 to 100 (default 4; at 8x five boats "
-                             "saturate 2 cores)")
+                        help="mock and daemon clock scale, 0.1 to 100 (default 4; too fast for the host "
+                             "and the harness check re-runs a cell slower)")
     parser.add_argument("--seed", type=int, default=1, metavar="N", help="seed of every cell (default 1)")
     parser.add_argument("--fuzz-frames", type=int, default=None, metavar="N",
                         help="MAVLink frames for the fuzz (default 100,000; 10,000 with --quick; 0 = skip)")

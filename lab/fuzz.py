@@ -4,7 +4,7 @@ One module because the frame catalogue and both drivers are one measurement: the
 count what each category of the catalogue did to their consumer.
 
 A field team trusts the daemon only if it has seen it survive bad input
-(issue 9, "Hostile input"). This module makes the bad input and measures what
+(DESIGN sec. 5, hostile input). This module makes the bad input and measures what
 the two MAVLink consumers of the project do with it:
 
 - :class:`FrameFactory` (seeded) builds MAVLink 1 and 2 datagrams in
@@ -712,7 +712,7 @@ async def _feed(rig: _Rig, next_frame, per_cat: dict, frames: int, rate_hz: floa
     deliver to (the exact input path). Counts per category what decoded, and times each frame;
     an exception escaping the input path is a crash."""
     links = {"autopilot": rig.daemon.ap, "team": rig.daemon.team}
-    protocols = {n: link._transport.get_protocol() for n, link in links.items()}
+    protocols = {n: link.transport.get_protocol() for n, link in links.items()}
     peer = ("127.0.0.1", rig.ap_port)
     errs0 = {n: link.parse_errors for n, link in links.items()}
     fed = {"autopilot": 0, "team": 0}

@@ -1,11 +1,14 @@
 """Report of a loopback run (demo, fault campaign): numbers and pictures.
 
+One module: the table, the reading and the pictures are drawn from the same per-run records
+(results.json, the trace, the certificate), and are written together.
+
 Numbers come from the mock's judgement with TRUE positions (results.json)
 and from guidance (the certificate, W(t0) at the first traced instant).
 summary.md's reading says what the certificate is, why runs escape when eps
 is below it, and which certified runs are not within it (TRUE miss >
-certificate + (v_i + v_r) x setpoint period, issue 15's definition with the
-kinematic certificate) and why. Pictures are drawn in the site's local metric
+certificate + (v_i + v_r) x setpoint period, with the kinematic certificate)
+and why. Pictures are drawn in the site's local metric
 frame: the map, per run the whole site (water, S with P1/P2, scale bar, north
 arrow, tracks, crossing point, nearest boat) beside a panel along S (arc
 length across, distance off S up, stretched so the tracks show), and the
@@ -43,7 +46,7 @@ def certificate_tolerance_m(team_cfg) -> float:
 
 
 def within_certificate(miss_m, certificate_m, tolerance_m) -> bool | None:
-    """TRUE miss <= certificate + tolerance (issue 15's definition); None when either is unknown.
+    """TRUE miss <= certificate + tolerance; None when either is unknown.
 
     >>> within_certificate(64.0, 62.2, 2.5), within_certificate(65.0, 62.2, 2.5), within_certificate(None, 62.2, 2.5)
     (True, False, None)
@@ -159,7 +162,7 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
         "eps_m": team_cfg.threat.eps_m,
         "certificate_m": cert_m,                  # kinematic, in formation (DESIGN sec. 3)
         "certificate_kind": "kinematic",
-        # issue 15's 'within the certificate', with the kinematic certificate; null for the paper law
+        # 'within the certificate', with the kinematic certificate; null for the paper law
         "certificate_tolerance_m": tol_m,
         "within_certificate": within_certificate(main.get("miss_m"), cert_m, tol_m) if certified else None,
         # |c_j - c_j*| of the boat nearest the crossing, at the crossing (the certificate assumes 0)
@@ -291,7 +294,7 @@ def reading(team_cfg, rows, *, notes=()) -> list[str]:
         "is what the certified law guarantees: once the boats are in formation, no intruder motion gets a "
         "miss above it, and on a straight S no strategy guarantees less. It holds in formation (a run that "
         "starts out of formation carries that error on top) and it is kinematic: it assumes boats change "
-        "speed instantly. A dynamic certificate carrying the hulls' acceleration is to come (issue 15).",
+        "speed instantly; the hulls' acceleration, turn rate and latency are not in it.",
         "",
     ]
     if eps < cert_m:

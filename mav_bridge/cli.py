@@ -42,7 +42,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS):
+        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS, [], ()):
             return text
         if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction,
                                argparse._HelpAction, argparse._VersionAction)):

@@ -62,21 +62,34 @@ class MissionItem:
                    float(m.param4), int(m.x), int(m.y), float(m.z), int(m.autocontinue))
 
 
+class _LoopClock:
+    """The event loop's own time: for a command-line tool that has no other clock."""
+
+    def now(self) -> float:
+        return asyncio.get_running_loop().time()
+
+    async def sleep(self, dt_s: float) -> None:
+        await asyncio.sleep(dt_s)
+
+
 class MissionClient:
     """Mission and parameter transfers with one autopilot over an open link.
 
     Feed it every message the link receives (:meth:`handle`, e.g. from the link's
-    ``on_message``); it keeps those from the target system and component.
+    ``on_message``); it keeps those from the target system and component. ``clock`` (``now()``,
+    ``async sleep(s)``) times every wait: the daemon passes its own, so a sped-up or hand-driven
+    daemon clock drives the protocol's timeouts too; the default is the event loop's time.
     """
 
     def __init__(self, link, target_system: int, target_component: int = 1, *, timeout_s: float = TIMEOUT_S,
-                 retries: int = RETRIES):
+                 retries: int = RETRIES, clock=None):
         self.link = link
         self.target_system = int(target_system)
         self.target_component = int(target_component)
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
         self._queue: asyncio.Queue = asyncio.Queue()
+        self._clock = clock if clock is not None else _LoopClock()
         self.resent = 0                 #: requests we sent again after a timeout
 
     # -- receiving ------------------------------------------------------------------------
@@ -88,21 +101,27 @@ class MissionClient:
             self._queue.put_nowait(msg)
 
     async def _next(self, types: tuple[str, ...], deadline: float):
-        """The next message of one of ``types`` before ``deadline`` (loop time), or None."""
-        loop = asyncio.get_running_loop()
+        """The next message of one of ``types`` before ``deadline`` (on ``clock``), or None."""
         while True:
-            left = deadline - loop.time()
-            if left <= 0:
-                return None
-            try:
-                msg = await asyncio.wait_for(self._queue.get(), left)
-            except asyncio.TimeoutError:
-                return None
+            if self._queue.empty():
+                left = deadline - self._clock.now()
+                if left <= 0:
+                    return None
+                getter = asyncio.ensure_future(self._queue.get())
+                timer = asyncio.ensure_future(self._clock.sleep(left))
+                done, _ = await asyncio.wait({getter, timer}, return_when=asyncio.FIRST_COMPLETED)
+                timer.cancel()
+                if getter not in done:
+                    getter.cancel()
+                    continue                   # the deadline passed (or a message came at that moment)
+                msg = getter.result()
+            else:
+                msg = self._queue.get_nowait()
             if msg.get_type() in types:
                 return msg
 
     def _deadline(self) -> float:
-        return asyncio.get_running_loop().time() + self.timeout_s
+        return self._clock.now() + self.timeout_s
 
     def _drain(self) -> None:
         while not self._queue.empty():
@@ -110,7 +129,7 @@ class MissionClient:
 
     async def heartbeat(self, timeout_s: float):
         """The autopilot's next HEARTBEAT (None after ``timeout_s``)."""
-        return await self._next(("HEARTBEAT",), asyncio.get_running_loop().time() + timeout_s)
+        return await self._next(("HEARTBEAT",), self._clock.now() + timeout_s)
 
     # -- the mission protocol -------------------------------------------------------------
     async def upload(self, items: list[MissionItem], mission_type: int) -> None:

@@ -6,10 +6,11 @@ scheduling, parameters) that differs in a few rules, each written where the shar
 The core, ``Autopilot``, is sans-IO: ``receive(data) -> [datagrams]`` answers
 what a client sent, ``update(dt_s) -> [datagrams]`` advances the boat's
 true state with ``dynamics.step``, runs the autopilot's own timeouts and
-emits the telemetry streams that are due. ``AutopilotEndpoint`` puts it on a
-UDP port (asyncio datagram endpoint): it answers the address it last heard
-from, like pymavlink's ``udpin:``, and optionally also sends to a fixed
-``udpout`` peer.
+emits the telemetry streams that are due. The world serves it through
+``sitl_mock.links`` (one link per UDP peer, each with its own replies and
+stream rates, and TCP listeners for ground stations). ``AutopilotEndpoint`` is
+a simpler single-link UDP transport that answers the address it last heard
+from, like pymavlink's ``udpin:``; only the lab's fuzzer still uses it.
 
 Behaviours copied from the real autopilots (DESIGN sec. 7; read in ArduPilot
 Rover's ``GCS_Mavlink.cpp``/``mode_guided.cpp`` and PX4's commander):
@@ -37,7 +38,8 @@ PX4 flavour
     signal alive) and obeyed only in OFFBOARD. OFFBOARD can be entered only
     while the signal is alive (a setpoint within COM_OF_LOSS_T, 1 s);
     otherwise the mode change is TEMPORARILY_REJECTED with a STATUSTEXT.
-    In OFFBOARD, no setpoint for COM_OF_LOSS_T -> Hold, with a STATUSTEXT.
+    In OFFBOARD, no setpoint for COM_OF_LOSS_T while armed -> POSCTL, system_status CRITICAL,
+    still armed, "Failsafe activated" (COM_OBL_RC_ACT 0, as measured on PX4 SITL).
     The yaw of a setpoint is ignored (a boat goes where its velocity
     points; zero velocity = stop, heading kept).
 Both

@@ -1,7 +1,7 @@
 """``usv-intercept mock TEAM_CONFIG``: the whole mock world for a site's team in one process.
 
-Reads the team file with ``mav_bridge.config.load_team`` (the only place in
-sitl_mock that reads it), turns it into plain ``WorldConfig`` parameters,
+Reads the team file with ``mav_bridge.config.load_team`` (and its ``[mock]`` table
+with ``sitl_mock.teamfile.load_mock``), turns it into plain ``WorldConfig`` parameters,
 and runs the world until SIGINT/SIGTERM (exit 0, every socket closed) or,
 with ``--exit-when-done``, until every intruder has an outcome. Faults and
 other mock knobs come from command-line flags and an optional ``--faults``

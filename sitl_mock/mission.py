@@ -1,5 +1,8 @@
 """The MAVLink mission microservice of the mock autopilot (mission, fence and rally), sans-IO.
 
+One module: the three mission types share one transfer state machine, and the two flavours
+differ in a few of its rules, each written where that step happens.
+
 https://mavlink.io/en/services/mission.html. One ``MissionServer`` per autopilot holds the three
 stores and the upload transfers; it is kept apart from what the items mean: the autopilot reads the
 stores (``items(mission_type)``) and gets ``on_stored(mission_type)`` after every change. Every

@@ -53,3 +53,26 @@ def test_fence_help_shows_defaults():
     sub = [a for a in p._actions if a.__class__.__name__ == "_SubParsersAction"][0]
     text = sub.choices["check"].format_help()
     assert "--timeout S" in text and "(default 10)" in text and "--connect CONN" in text
+
+
+def test_daemon_and_mock_take_a_bare_site_name(tmp_path, monkeypatch):
+    """`daemon sydney-heads` and `mock sydney-heads` find the shipped site, as demo does (issue 16);
+    a file of that name here still wins."""
+    from mav_bridge.config import load_team
+
+    monkeypatch.chdir(tmp_path)
+    cfg = load_team("sydney-heads")
+    assert cfg.path == (ROOT / "configs" / "sydney-heads" / "team.toml").resolve()
+    from sitl_mock.cli import add_arguments, build_world_config
+    from mav_bridge.cli import CommandParser
+
+    p = CommandParser(prog="mock")
+    add_arguments(p, "mock")
+    world = build_world_config(load_team("harbour-breakwater"), p.parse_args(["harbour-breakwater"]), {})
+    assert len(world.boats) == 3
+    (tmp_path / "sydney-heads").mkdir()
+    import pytest as _pytest
+    from mav_bridge.errors import ConfigError
+
+    with _pytest.raises(ConfigError, match="team file does not exist"):
+        load_team("sydney-heads")                   # the empty local folder is what was named

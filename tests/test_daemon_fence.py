@@ -26,13 +26,14 @@ SITE = ROOT / "configs" / "sydney-heads"
 SPEEDUP = 4.0
 
 
-def _team_file(tmp_path, port: int, require: bool):
+def _team_file(tmp_path, port: int, require: bool | None):
     text = (SITE / "team.toml").read_text()
     head = text[: text.index("[[boat]]")].replace('engage = "manual"', 'engage = "auto"')
     (tmp_path / "site.geojson").write_text((SITE / "site.geojson").read_text())
     path = tmp_path / "team.toml"
     path.write_text(head + f'[[boat]]\nid = "b1"\nsysid = 1\nautopilot = "udpout:127.0.0.1:{port}"\n'
-                    f'team_link = "udpout:127.0.0.1:9"\n\n[fence]\nrequire = {"true" if require else "false"}\n')
+                    f'team_link = "udpout:127.0.0.1:9"\n\n'
+                    + ("" if require is None else f'[fence]\nrequire = {"true" if require else "false"}\n'))
     return path
 
 
@@ -95,7 +96,10 @@ def test_require_blocks_engagement_until_the_fence_matches(tmp_path):
     assert "not engaging" in text and "fence matches the site" in text
 
 
-def test_without_require_the_mismatch_is_reported_and_the_boat_engages(tmp_path):
-    seen, text = _run(tmp_path, require=False, upload_after_s=None)
+def test_without_a_fence_table_the_default_fence_is_checked_reported_and_the_boat_engages(tmp_path):
+    """No [fence] table: the daemon still reads the fence back (against the defaults) and says it
+    differs, as a notice (level INFO, not a warning), and engages as usual."""
+    seen, text = _run(tmp_path, require=None, upload_after_s=None)
     assert any(armed for _, (armed, _) in seen)
-    assert "fence differs from the site" in text and "not engaging" not in text
+    [line] = [ln for ln in text.splitlines() if "event=fence" in ln]
+    assert "level=INFO" in line and "fence differs from the site" in line and "not engaging" not in text

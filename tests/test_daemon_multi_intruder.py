@@ -44,3 +44,11 @@ def test_five_daemons_answer_both_intruders(tmp_path):
     # both intruders are answered (which boat answers which first depends on when each daemon
     # first heard each AIS track, so the assertion is on the whole run, not on the first plan)
     assert set().union(*answered.values()) == mmsis, f"not both intruders answered: {answered}"
+    # what a ground station sees: NAMED_VALUE_INT target_id carries each MMSI exactly (a float32 could not)
+    from test_daemon_integration import _tlog
+
+    sent = set()
+    for b in team.boats:
+        sent |= {int(m.value) for _, m in _tlog(raw["folder"] / "tlogs" / f"{b.id}.tlog")
+                 if m.get_type() == "NAMED_VALUE_INT" and m.name == "target_id"}
+    assert mmsis <= sent <= mmsis | {0}, (sent, mmsis)

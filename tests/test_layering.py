@@ -26,9 +26,11 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGES = ("guidance", "mav_bridge", "sitl_mock", "lab")
 #: package -> the packages of ours it may import (itself included)
 ALLOWED = {p: set(PACKAGES[: i + 1]) for i, p in enumerate(PACKAGES)}
-#: mav_bridge modules the world may use (configuration, its errors, the geo frame, the dispatcher)
-WORLD_MAY_USE = ("mav_bridge.config", "mav_bridge.errors", "mav_bridge.geo", "mav_bridge.cli")
-_DOTTED = re.compile(r"(guidance|mav_bridge|sitl_mock|lab)(\.[A-Za-z_][A-Za-z0-9_]*)+")
+#: mav_bridge modules the world may use: the configuration (to read the team file), its errors, the geo frame
+WORLD_MAY_USE = ("mav_bridge.config", "mav_bridge.errors", "mav_bridge.geo")
+#: a string that names one of our modules: a package alone ("lab"), a dotted module ("lab.report"), or
+#: the start of one an f-string completes (f"lab.{name}")
+_MODULE_STRING = re.compile(r"(guidance|mav_bridge|sitl_mock|lab)(\.[A-Za-z_][A-Za-z0-9_]*)*\.?")
 
 
 def _module_name(root: pathlib.Path, path: pathlib.Path) -> str:
@@ -63,8 +65,8 @@ def references(root: pathlib.Path, path: pathlib.Path):
                 if (isinstance(a, ast.Constant) and a.value == "-m" and isinstance(b, ast.Constant)
                         and isinstance(b.value, str)):
                     yield b.lineno, b.value
-        if isinstance(node, ast.Constant) and isinstance(node.value, str) and _DOTTED.fullmatch(node.value):
-            yield node.lineno, node.value
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and _MODULE_STRING.fullmatch(node.value):
+            yield node.lineno, node.value.rstrip(".")
 
 
 def violations(root: pathlib.Path) -> list[str]:
@@ -117,6 +119,12 @@ def _scratch(tmp_path: pathlib.Path) -> pathlib.Path:
     ("sitl_mock/world.py", "def _f():\n    from mav_bridge.daemon import app\n",
      "the world may not import mav_bridge.daemon"),
     ("mav_bridge/cli.py", "_ARGV = ['python', '-m', 'lab', 'demo']\n", "mav_bridge may not import lab"),
+    ("mav_bridge/cli.py", "import importlib\n_M = importlib.import_module('sitl_mock')\n",
+     "mav_bridge may not import sitl_mock"),
+    ("mav_bridge/cli.py", "def _f(x):\n    return __import__(f'lab.{x}')\n", "mav_bridge may not import lab"),
+    ("guidance/margin.py", "_PKG = 'mav_bridge'\n", "guidance may not import mav_bridge"),
+    ("sitl_mock/world.py", "def _f():\n    from mav_bridge.cli import dispatch\n",
+     "the world may not import mav_bridge.cli"),
 ])
 def test_checker_catches_an_upward_import(tmp_path, where, text, expect):
     root = _scratch(tmp_path)

@@ -144,7 +144,8 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
     Parameters
     ----------
     path : str or Path
-        The team TOML file, or a site folder holding ``team.toml``.
+        The team TOML file, a site folder holding ``team.toml``, or the bare name of a site under
+        the repository's ``configs/`` (when no such file or folder exists here).
     crs : str, optional
         Projected CRS for the frame; overrides the file's ``frame.crs``.
 
@@ -163,6 +164,8 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
         For every defect, naming the file, the key and the value.
     """
     path = Path(path)
+    if not path.exists() and len(path.parts) == 1 and (REPO_CONFIGS / path / "team.toml").is_file():
+        path = REPO_CONFIGS / path              # a bare site name: the shipped site of that name
     if path.is_dir():
         path = path / "team.toml"
     doc = read_toml(path)

@@ -398,19 +398,22 @@ class Daemon:
             await self.clock.sleep(1.0 / self.s.heartbeat_rate_hz)
 
     async def _fence_task(self) -> None:
-        """At start: does the autopilot hold the site's fence? Read back with the mission protocol on
-        the autopilot link, logged (``event=fence``) and sent as STATUSTEXT. With ``[fence] require``
-        the daemon engages only once it matches, reading it again every ``FENCE_RETRY_S`` until then."""
+        """At start: does the autopilot hold the site's fence (the team file's ``[fence]``, or the
+        defaults)? Read back with the mission protocol on the autopilot link, logged (``event=fence``)
+        and sent as STATUSTEXT. With ``[fence] require`` the daemon engages only once it matches,
+        reading it again every ``FENCE_RETRY_S`` until then."""
         from ..fence import fence_exchange
         from ..mission import MissionClient
 
         if self.s.fence is None:
-            self.event("fence", "the autopilot's fence is not checked (no [fence] table in the team file)")
+            self.event("fence", f"the autopilot's fence is not checked: {self.s.fence_note}")
             return
+        # without a [fence] table a missing fence is news, not a fault: a notice
+        level, severity = (logging.WARNING, 4) if self.s.fence_configured else (logging.INFO, 5)
         while True:
             while self.heartbeat is None:
                 await self.clock.sleep(0.2)
-            self._mission = MissionClient(self.ap, self.s.sysid, COMP_AUTOPILOT)
+            self._mission = MissionClient(self.ap, self.s.sysid, COMP_AUTOPILOT, clock=self.clock)
             try:
                 report = await fence_exchange(self._mission, "check", self.s.fence, self.s.fence_action,
                                               self.s.flavour, frame=self.dcfg.frame,
@@ -431,9 +434,8 @@ class Daemon:
                 self._statustext("fence matches the site", 6)
                 self._fence_block = None
                 return
-            self.event("fence", why, logging.WARNING, match=False, differences=len(diffs),
-                       require=self.s.fence_require)
-            self._statustext("fence DIFFERS from the site" if diffs else "fence not read", 4)
+            self.event("fence", why, level, match=False, differences=len(diffs), require=self.s.fence_require)
+            self._statustext("fence DIFFERS from the site" if diffs else "fence not read", severity)
             if not self.s.fence_require:
                 return
             self._fence_block = f"the autopilot's fence does not match the site ([fence] require); {why}"

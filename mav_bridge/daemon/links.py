@@ -348,6 +348,12 @@ class MavLink:
         self._transport = None
         self.connected = False
 
+    @property
+    def transport(self):
+        """The open asyncio transport (None before :meth:`open`, on serial, or once closed): for
+        tools that feed the exact input path, such as the lab's fuzzer."""
+        return self._transport
+
     def close(self) -> None:
         self._closed = True
         if self._reconnect_task is not None:

@@ -39,12 +39,16 @@ class DaemonSettings:
     #: with a key, also take AIS_VESSEL unsigned on the team link (an AIS gateway that cannot
     #: sign). Off by default: anyone on the radio could then inject an intruder.
     accept_unsigned_ais: bool = False
-    #: the site's fence (``mav_bridge.fence.Fence``) the autopilot should hold, checked at start;
-    #: None without a [fence] table in the team file
+    #: the site's fence (``mav_bridge.fence.Fence``) the autopilot should hold, checked at start: the
+    #: team file's [fence] table, or its defaults; None when the defaults do not fit the site
     fence: object = None
     fence_action: str = "hold"
     #: do not engage unless the autopilot's fence matches ``fence`` ([fence] require)
     fence_require: bool = False
+    #: the team file has a [fence] table (a mismatch is then a warning, not a notice)
+    fence_configured: bool = False
+    #: why there is no fence to check (``fence`` None)
+    fence_note: str = ""
 
 
 def decision_config(team, boat) -> DecisionConfig:
@@ -68,11 +72,18 @@ def decision_config(team, boat) -> DecisionConfig:
 
 def settings_from_team(team, boat) -> DaemonSettings:
     """The loop's settings for ``boat`` of a loaded team file."""
+    from ..config.team import fence_config
+    from ..errors import ConfigError
     from ..fence import site_fence
 
     t = team.team
     key = boat.signing_key()
-    fence = None if team.fence is None else site_fence(team.site, team.fence.margin_m, team.fence.max_vertices)
+    fence, note = None, ""
+    try:
+        fcfg = fence_config(team)
+        fence = site_fence(team.site, fcfg.margin_m, fcfg.max_vertices)
+    except ConfigError as exc:          # only without a [fence] table: the loader checked a given one
+        fcfg, note = None, f"the default fence does not fit this site ({exc})"
     return DaemonSettings(
         boat_id=str(boat.id), sysid=int(boat.sysid), flavour=str(boat.flavour),
         autopilot=str(boat.autopilot), team_link=str(boat.team_link),
@@ -80,5 +91,5 @@ def settings_from_team(team, boat) -> DaemonSettings:
         engage_auto=(str(t.engage) == "auto"),
         setpoint_rate_hz=float(t.setpoint_rate_hz), publish_rate_hz=float(t.publish_rate_hz),
         setpoint_gap_tolerance_s=float(t.setpoint_gap_tolerance_s), signing_key=key, fence=fence,
-        fence_action=team.fence.action if team.fence else "hold",
-        fence_require=bool(team.fence.require) if team.fence else False)
+        fence_action=fcfg.action if fcfg else "hold", fence_require=bool(fcfg.require) if fcfg else False,
+        fence_configured=team.fence is not None, fence_note=note)
