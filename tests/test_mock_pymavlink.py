@@ -222,3 +222,71 @@ def test_signed_pymavlink_client_works_unsigned_setpoints_refused():
     assert after["refused_unsigned"] - before["refused_unsigned"] == 20
     assert after["setpoints_received"] == before["setpoints_received"]
     assert speed == 0.0 and math.hypot(n1 - n0, e1 - e0) < 1e-6
+
+
+def _serve_upload(conn, loader, mission_type, timeout_s=20.0):
+    """Answer the autopilot's item requests from a pymavlink loader until its MISSION_ACK."""
+    conn.mav.mission_count_send(1, 1, loader.count(), mission_type)
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        m = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True,
+                            timeout=0.2)
+        if m is None or getattr(m, "mission_type", 0) != mission_type:
+            continue
+        if m.get_type() == "MISSION_ACK":
+            return m.type
+        it = loader.item(m.seq)
+        it.target_system, it.target_component = 1, 1
+        conn.mav.send(it)
+    raise AssertionError("no MISSION_ACK")
+
+
+def _fetch(conn, mission_type, timeout_s=20.0):
+    conn.mav.mission_request_list_send(1, 1, mission_type)
+    count = _recv(conn, "MISSION_COUNT", timeout_s, lambda m: m.mission_type == mission_type).count
+    got = []
+    for seq in range(count):
+        conn.mav.mission_request_int_send(1, 1, seq, mission_type)
+        got.append(_recv(conn, "MISSION_ITEM_INT", timeout_s, lambda m: m.seq == seq))
+    conn.mav.mission_ack_send(1, 1, mavutil.mavlink.MAV_MISSION_ACCEPTED, mission_type)
+    return got
+
+
+def test_pymavlink_mission_helpers_upload_download_clear_fence_and_waypoints(world, client):
+    """pymavlink's own mission containers (mavwp.MissionItemProtocol_Fence, MAVWPLoader) and the
+    mavfile waypoint helpers against the mock ArduPilot: the site-style fence and a waypoint list go
+    up, come back equal, and clear."""
+    from pymavlink import mavwp
+
+    _recv(client, "HEARTBEAT", 10, lambda m: m.get_srcComponent() == 1)
+    fence_t = mavutil.mavlink.MAV_MISSION_TYPE_FENCE
+    square = [(LAT0 + 0.001, LON0 - 0.001), (LAT0 + 0.001, LON0 + 0.001), (LAT0 - 0.001, LON0 + 0.001),
+              (LAT0 - 0.001, LON0 - 0.001)]
+    fence = mavwp.MissionItemProtocol_Fence()
+    for i, (la, lo) in enumerate(square):
+        fence.add(mavutil.mavlink.MAVLink_mission_item_int_message(
+            1, 1, i, mavutil.mavlink.MAV_FRAME_GLOBAL, mavutil.mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            0, 0, 4, 0, 0, 0, int(la * 1e7), int(lo * 1e7), 0, fence_t))
+    assert fence.mav_mission_type() == fence_t
+    assert _serve_upload(client, fence, fence_t) == mavutil.mavlink.MAV_MISSION_ACCEPTED
+    back = _fetch(client, fence_t)
+    assert [(m.command, m.param1, m.x, m.y) for m in back] == \
+        [(fence.item(i).command, fence.item(i).param1, fence.item(i).x, fence.item(i).y) for i in range(4)]
+    assert len(world.call(lambda w: w.autopilots["b1"].fence.inclusions)) == 1
+    # waypoints with MAVWPLoader and the mavfile helpers (mission type 0, MAVLink's oldest path)
+    wps = mavwp.MAVWPLoader(target_system=1, target_component=1)
+    for i, (la, lo) in enumerate([(LAT0, LON0)] + square[:2]):
+        wps.add(mavutil.mavlink.MAVLink_mission_item_int_message(
+            1, 1, i, mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT,
+            0, 1, 0, 0, 0, 0, int(la * 1e7), int(lo * 1e7), 0, 0))
+    assert _serve_upload(client, wps, 0) == mavutil.mavlink.MAV_MISSION_ACCEPTED
+    client.waypoint_request_list_send()
+    assert _recv(client, "MISSION_COUNT", 10, lambda m: m.mission_type == 0).count == 3
+    client.mav.mission_ack_send(1, 1, mavutil.mavlink.MAV_MISSION_ACCEPTED, 0)
+    client.waypoint_clear_all_send()
+    assert _recv(client, "MISSION_ACK", 10, lambda m: m.mission_type == 0).type == \
+        mavutil.mavlink.MAV_MISSION_ACCEPTED
+    client.mav.mission_clear_all_send(1, 1, fence_t)
+    assert _recv(client, "MISSION_ACK", 10, lambda m: m.mission_type == fence_t).type == \
+        mavutil.mavlink.MAV_MISSION_ACCEPTED
+    assert _fetch(client, fence_t) == []
