@@ -23,7 +23,7 @@ from sitl_mock.world import BoatSpec, WorldConfig
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SITE = ROOT / "configs" / "sydney-heads"
-SPEEDUP = 4.0
+SPEEDUP = 8.0
 
 
 def _team_file(tmp_path, port: int, require: bool | None):

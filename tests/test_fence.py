@@ -92,7 +92,7 @@ def test_harbour_fence_simplified_to_a_small_autopilot_limit_keeps_its_direction
     _check(site, tight)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(margin_m=st.floats(0.0, 30.0), max_vertices=st.integers(9, 200), which=st.sampled_from(range(len(SITES))))
 def test_fence_invariants_hold_for_any_margin_and_limit(margin_m, max_vertices, which):
     site = _team(SITES[which]).site

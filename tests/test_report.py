@@ -84,7 +84,7 @@ def test_reading_says_what_the_certificate_is_and_why_runs_escape(cfg):
     cert = report.summarise_run(cfg, "greedy", "certified", {"intruders": []}, [])["certificate_m"]
     rows = [_run(cfg, "greedy", "certified", cert)[0], _run(cfg, "greedy", "paper", cert + 3)[0]]
     text = "\n".join(report.reading(cfg, rows))
-    for phrase in ("eps* = (1 - k) L / (2n)", f"= {cert:.1f} m", "in formation", "kinematic", "issue 15",
+    for phrase in ("eps* = (1 - k) L / (2n)", f"= {cert:.1f} m", "in formation", "kinematic", "acceleration, turn rate and latency are not in it",
                    "Why the runs 'escape'", "eps = 5 m is the operator's tolerance", "below the certificate",
                    "within the certificate", "is within it", "no certificate"):
         assert phrase in text, phrase
