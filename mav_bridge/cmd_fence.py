@@ -17,7 +17,6 @@ from __future__ import annotations
 import asyncio
 import json
 import sys
-from pathlib import Path
 
 from .errors import UsageError
 
@@ -49,12 +48,11 @@ def add_arguments(parser, command: str) -> None:
 
 
 def run(args) -> int:
-    from .config import load_team, resolve_site
+    from .config import load_team
     from .config.team import fence_config
     from .fence import site_fence
 
-    p = Path(args.team_config)
-    team = load_team(p if p.exists() else resolve_site(args.team_config))
+    team = load_team(args.team_config)          # a file, its folder, or a shipped site's name
     boat = team.boat(args.boat)
     if not args.timeout > 0:
         raise UsageError(f"--timeout must be > 0 seconds (got {args.timeout:g})")

@@ -164,8 +164,8 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
         For every defect, naming the file, the key and the value.
     """
     path = Path(path)
-    if not path.exists() and len(path.parts) == 1 and (REPO_CONFIGS / path / "team.toml").is_file():
-        path = REPO_CONFIGS / path              # a bare site name: the shipped site of that name
+    if not path.exists() and _shipped_site(path) is not None:
+        path = _shipped_site(path)              # a bare site name: the shipped site of that name
     if path.is_dir():
         path = path / "team.toml"
     doc = read_toml(path)
@@ -192,10 +192,20 @@ def resolve_site(site: str | Path) -> Path:
     """A site argument: a folder holding ``team.toml``, or the name of a site under the
     repository's ``configs/``. ``UsageError`` naming both places when neither holds one."""
     p = Path(site)
-    for cand in (p, REPO_CONFIGS / p):
-        if (cand / "team.toml").is_file():
-            return cand.resolve()
+    if (p / "team.toml").is_file():
+        return p.resolve()
+    shipped = _shipped_site(p)
+    if shipped is not None:
+        return shipped
     raise UsageError(f"site {str(site)!r}: no team.toml in {p} or {REPO_CONFIGS / p}")
+
+
+def _shipped_site(name: Path) -> Path | None:
+    """The shipped site folder of a bare name (``configs/<name>/team.toml`` exists), else None."""
+    if len(name.parts) != 1:
+        return None
+    folder = REPO_CONFIGS / name
+    return folder.resolve() if (folder / "team.toml").is_file() else None
 
 
 def _threat_and_team(doc: dict, path: Path) -> tuple[Threat, Team]:
