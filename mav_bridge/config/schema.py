@@ -11,6 +11,8 @@ import tomllib
 from pathlib import Path
 
 from ..errors import ConfigError
+from .hull import (DEFAULT_ACCEL_M_S2, DEFAULT_LATENCY_S, DEFAULT_TURN_RATE_DEG_S, check_accel, check_latency,
+                   check_turn_rate)
 
 LAWS = ("certified", "paper")
 FLAVOURS = ("ardupilot", "px4")
@@ -119,6 +121,9 @@ TABLES: dict[str, dict[str, Field]] = {
         "v_i_m_s": Field("float", check=_SPEED),
         "eps_m": Field("float", check=lambda v: positive(v) or _EPS(v)),
         "track_timeout_s": Field("float", 5.0, _TIMEOUT),
+        # the intruder's limits (mav_bridge.config.hull); absent: kinematic, the worst case
+        "lat_accel_m_s2": Field("float", None, check_accel),
+        "accel_m_s2": Field("float", None, check_accel),
     },
     "team": {
         "v_r_m_s": Field("float", check=_SPEED),
@@ -137,6 +142,11 @@ TABLES: dict[str, dict[str, Field]] = {
         "standoff_m": Field("float", None, within(0, 1e4, "metres", lo_open=False)),
         "shore_clearance_m": Field("float", 5.0, within(0, 1e3, "metres", lo_open=False)),
         "position_error_m": Field("float", 2.0, within(0, 100, "metres", lo_open=False)),
+        # the hull envelope (mav_bridge.config.hull); brake_m_s2 None: as accel_m_s2
+        "accel_m_s2": Field("float", DEFAULT_ACCEL_M_S2, check_accel),
+        "brake_m_s2": Field("float", None, check_accel),
+        "turn_rate_deg_s": Field("float", DEFAULT_TURN_RATE_DEG_S, check_turn_rate),
+        "latency_s": Field("float", DEFAULT_LATENCY_S, check_latency),
     },
     "boat": {
         "id": Field("str", check=lambda v: None if re.fullmatch(r"[A-Za-z0-9_.-]+", v)
@@ -147,6 +157,11 @@ TABLES: dict[str, dict[str, Field]] = {
         "team_link": Field("str"),
         "flavour": Field("str", "ardupilot", one_of(FLAVOURS)),
         "signing_key_file": Field("str", None),
+        # a boat's own hull (mav_bridge.config.hull); None: the [team] value
+        "accel_m_s2": Field("float", None, check_accel),
+        "brake_m_s2": Field("float", None, check_accel),
+        "turn_rate_deg_s": Field("float", None, check_turn_rate),
+        "latency_s": Field("float", None, check_latency),
     },
     "fence": {
         "margin_m": Field("float", 0.5, within(0, 1e3, "metres", lo_open=False)),

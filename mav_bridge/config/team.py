@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ConfigError, UsageError
+from .hull import DEFAULT_ACCEL_M_S2, DEFAULT_LATENCY_S, DEFAULT_TURN_RATE_DEG_S
 from .schema import TABLES, TOP_LEVEL, did_you_mean, read_table, read_toml, validate_connection
 from .site import Site, load_site_files
 
@@ -28,6 +29,8 @@ class Threat:
     v_i_m_s: float                      #: assumed intruder maximum speed, m/s
     eps_m: float                        #: interception tolerance, m
     track_timeout_s: float = 5.0        #: an AIS track older than this is stale
+    lat_accel_m_s2: float | None = None  #: the intruder's turn limit (radius v^2 / a), m/s^2; None: none
+    accel_m_s2: float | None = None     #: the intruder's speed-change limit, m/s^2; None: none
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,11 @@ class Team:
     shore_clearance_m: float = 5.0
     #: how far a boat's GNSS fix may be off, m: a margin where the daemon decides how near S it may swing
     position_error_m: float = 2.0
+    #: the hull envelope of every boat (a [[boat]] table may override each; mav_bridge.config.hull)
+    accel_m_s2: float = DEFAULT_ACCEL_M_S2     #: how fast a boat gains speed, m/s^2
+    brake_m_s2: float | None = None            #: how fast it sheds speed, m/s^2; None: as accel_m_s2
+    turn_rate_deg_s: float = DEFAULT_TURN_RATE_DEG_S   #: how fast its heading turns, deg/s
+    latency_s: float = DEFAULT_LATENCY_S       #: intruder report to the hull answering, s
 
 
 @dataclass(frozen=True)
@@ -70,6 +78,11 @@ class Boat:
     team_link: str
     flavour: str = "ardupilot"          #: "ardupilot" | "px4"
     signing_key_file: Path | None = None  #: absolute path (relative ones resolved to the team file)
+    #: this boat's hull where it differs from [team]'s (None: the team's; mav_bridge.config.hull.boat_hull)
+    accel_m_s2: float | None = None
+    brake_m_s2: float | None = None
+    turn_rate_deg_s: float | None = None
+    latency_s: float | None = None
 
     def signing_key(self) -> bytes | None:
         """The 32-byte MAVLink 2 signing key, or None when no key file is set.
@@ -311,10 +324,6 @@ def _check_fence(fence: FenceConfig, team: Team, site: Site, path: Path) -> None
             f"{which}", file=path, key="fence.margin_m", value=fence.margin_m)
 
 
-#: the turn rate (deg/s) the default standoff assumes: the mock's hull; a planing boat turns faster
-DEFAULT_TURN_RATE_DEG_S = 45.0
-
-
 def default_standoff_m(v_r_m_s: float, turn_rate_deg_s: float = DEFAULT_TURN_RATE_DEG_S) -> float:
     """The default standoff: one turn radius r = v_r / omega of a hull at full speed.
 
@@ -327,6 +336,11 @@ def default_standoff_m(v_r_m_s: float, turn_rate_deg_s: float = DEFAULT_TURN_RAT
     return float(v_r_m_s) / math.radians(turn_rate_deg_s)
 
 
-def effective_standoff_m(team: Team) -> float:
-    """How far into the water from S the boats track: ``team.standoff_m``, or :func:`default_standoff_m`."""
-    return default_standoff_m(team.v_r_m_s) if team.standoff_m is None else float(team.standoff_m)
+def effective_standoff_m(team: Team, turn_rate_deg_s: float | None = None) -> float:
+    """How far into the water from S the boats track: ``team.standoff_m``, or :func:`default_standoff_m`
+    at the hull's turn rate (``turn_rate_deg_s``; default the team's ``[team] turn_rate_deg_s``: pass a
+    boat's own, ``boat_hull(cfg, id).turn_rate_deg_s``, where a ``[[boat]]`` table overrides it)."""
+    if team.standoff_m is not None:
+        return float(team.standoff_m)
+    rate = team.turn_rate_deg_s if turn_rate_deg_s is None else turn_rate_deg_s
+    return default_standoff_m(team.v_r_m_s, rate)
