@@ -125,6 +125,10 @@ class WorldConfig:
     intruder_wait_max_s: float = 120.0      # set off by then at the latest
     gcs_tcp_base: int | None = None         # ground-station TCP ports per boat (None: none; 0: free ports)
     gcs_tcp_strict: bool = True             # False: a numbered port in use is replaced by a free one (logged)
+    #: boat id -> an autopilot this world does not simulate (lab.sitl: a real ArduPilot SITL's truth); it
+    #: needs the Autopilot attributes the world reads (state, config.boat, mode, armed, counters,
+    #: setpoint_gaps_long_s, step) and gets no port here: its daemon talks to it directly
+    external_autopilots: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.boats:
@@ -171,6 +175,9 @@ class World:
         self.gcs_listeners: dict[str, list[TcpListener]] = {}
         self._tlogs: dict[str, TlogWriter] = {}
         for i, b in enumerate(config.boats):
+            if b.id in config.external_autopilots:
+                self.autopilots[b.id] = config.external_autopilots[b.id]
+                continue
             cfg = AutopilotConfig(
                 sysid=b.sysid, flavour=b.flavour, boat=b.boat, cruise_speed_m_s=b.cruise_speed_m_s,
                 guided_timeout_s=b.guided_timeout_s, offboard_loss_timeout_s=b.offboard_loss_timeout_s,
@@ -223,25 +230,26 @@ class World:
             if c.tlog_dir is not None:
                 Path(c.tlog_dir).mkdir(parents=True, exist_ok=True)
             for i_boat, b in enumerate(c.boats):
-                ap = self.autopilots[b.id]
-                tlog = None
-                if c.tlog_dir is not None:
-                    tlog = TlogWriter(Path(c.tlog_dir) / f"{b.id}.tlog", self.epoch_s)
-                    self._tlogs[b.id] = tlog
-                router = LinkRouter(ap, tlog=tlog)
-                self.routers[b.id] = router
-                ep = UdpLinks(router, udpout=b.udpout, link_up=self._link_up_fn(b))
-                try:
-                    await loop.create_datagram_endpoint(lambda ep=ep: ep, local_addr=(c.host, b.autopilot_port))
-                except OSError as exc:
-                    raise OSError(exc.errno, f"boat {b.id!r}: cannot listen on autopilot port "
-                                             f"{c.host}:{b.autopilot_port}: {exc.strerror}") from None
-                self.endpoints[b.id] = ep
-                self.log.info("t=%8.2f %s: %s autopilot sysid %d on udp %s:%d%s", 0.0, b.id, b.flavour, b.sysid,
-                              c.host, self.autopilot_port(b.id),
-                              f", also sending to {b.udpout[0]}:{b.udpout[1]}" if b.udpout else "")
-                if c.gcs_tcp_base is not None:
-                    await self._open_gcs_ports(b, i_boat)
+                if b.id not in c.external_autopilots:
+                    ap = self.autopilots[b.id]
+                    tlog = None
+                    if c.tlog_dir is not None:
+                        tlog = TlogWriter(Path(c.tlog_dir) / f"{b.id}.tlog", self.epoch_s)
+                        self._tlogs[b.id] = tlog
+                    router = LinkRouter(ap, tlog=tlog)
+                    self.routers[b.id] = router
+                    ep = UdpLinks(router, udpout=b.udpout, link_up=self._link_up_fn(b))
+                    try:
+                        await loop.create_datagram_endpoint(lambda ep=ep: ep, local_addr=(c.host, b.autopilot_port))
+                    except OSError as exc:
+                        raise OSError(exc.errno, f"boat {b.id!r}: cannot listen on autopilot port "
+                                                 f"{c.host}:{b.autopilot_port}: {exc.strerror}") from None
+                    self.endpoints[b.id] = ep
+                    self.log.info("t=%8.2f %s: %s autopilot sysid %d on udp %s:%d%s", 0.0, b.id, b.flavour, b.sysid,
+                                  c.host, self.autopilot_port(b.id),
+                                  f", also sending to {b.udpout[0]}:{b.udpout[1]}" if b.udpout else "")
+                    if c.gcs_tcp_base is not None:
+                        await self._open_gcs_ports(b, i_boat)
                 if b.team_port is not None:
                     try:
                         port = await self.hub.open_link(b.id, b.team_port, peer=b.team_peer)
