@@ -27,7 +27,7 @@ def _rate(fn, n):
 def bench_dynamics(n):
     s = BoatState.at(-33.83, 151.30)
     c = Command(speed_m_s=3.0, heading_rad=1.0)
-    p = BoatParams()
+    p = BoatParams(max_speed_m_s=5.0, max_accel_m_s2=1.0, max_turn_rate_deg_s=45.0)
     for _ in range(n):
         s = step(s, c, 0.05, p)
 

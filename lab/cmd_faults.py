@@ -449,6 +449,12 @@ def _reading(summary: dict) -> list[str]:
                        f"the table shows it rather than hiding it.")
         if worst:
             out.append(f"- The worst cell is '{worst['cell']}' with a TRUE miss of {_fmt(worst['miss_m'])} m.")
+        from .report import hull_fault_text
+
+        for r in rows:
+            if r.get("hull_fault"):
+                out.append(f"- Hull fault in '{r['cell']}': the mock's hulls were not the team file's "
+                           f"({hull_fault_text(r['hull_faults'])}); the guidance was told about a better boat.")
         out.append(f"- Unhandled exceptions over all cells: {exc}.")
         slow = [r for r in rows if r.get("overloaded_runs")]
         if slow:

@@ -28,7 +28,7 @@ import numpy as np
 from .plots import boat_colours         # one palette for every figure of the lab
 
 __all__ = ["summarise_run", "one_line", "write_report", "summary_md", "default_t_max_s", "draw_site", "reading",
-           "within_certificate", "certificate_tolerance_m", "hull_accel_m_s2", "along_s", "figures",
+           "within_certificate", "certificate_tolerance_m", "hull_accel_m_s2", "hull_faults", "hull_fault_text", "along_s", "figures",
            "plot_map", "plot_timeline"]
 
 
@@ -56,17 +56,18 @@ def within_certificate(miss_m, certificate_m, tolerance_m) -> bool | None:
     return bool(miss_m <= certificate_m + tolerance_m)
 
 
-def hull_accel_m_s2(team_cfg) -> float | None:
-    """The boats' acceleration limit, m/s^2: the team file's when it has one, else the mock hull's."""
-    a = getattr(team_cfg.team, "accel_m_s2", None)
-    if a is None:
-        try:
-            from sitl_mock.dynamics import BoatParams
+def hull_accel_m_s2(team_cfg) -> float:
+    """The team's acceleration limit, m/s^2: the worst boat's in the team file (``mav_bridge.config.team_hull``)."""
+    from mav_bridge.config import team_hull
 
-            a = BoatParams().max_accel_m_s2
-        except (ImportError, TypeError, AttributeError):
-            return None
-    return float(a)
+    return float(team_hull(team_cfg).accel_m_s2)
+
+
+def hull_faults(results: dict) -> dict:
+    """{boat id: {key: {"team_file": v, "mock": v}}} of every boat whose mock hull is not the team
+    file's (a faults file's ``[boat]`` / ``[boats.<id>]`` hull keys), from the mock's results.json."""
+    return {bid: dict(st.get("hull_fault_keys") or {}) for bid, st in (results.get("boats") or {}).items()
+            if isinstance(st, dict) and st.get("hull_fault")}
 
 
 def _local(site, lonlat) -> np.ndarray:
@@ -182,6 +183,10 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
         "late_ticks": late,
         "radio_packets_lost": lost,
         "intruders": intruders,
+        # the mock's hulls were not the team file's (a faults file's hull keys): the run tests a hull
+        # worse (or better) than the guidance was told about
+        "hull_fault": bool(hull_faults(results)),
+        "hull_faults": hull_faults(results),
     }
 
 
@@ -330,8 +335,19 @@ def reading(team_cfg, rows, *, notes=()) -> list[str]:
         out += [rule + f" **Not within the certificate** ({len(outside)} of {len(certified)}):", ""]
         out += [f"- {_why_outside(r, cert_m, tol_m, hull_accel_m_s2(team_cfg), v_r)}" for r in outside]
         out += [""]
+    faulted = [r for r in rows if r.get("hull_fault")]
+    if faulted:
+        out += ["**Hull faults.** In these runs the mock's hulls were not the ones the team file gives the "
+                "guidance (a faults file's hull keys): the run tests a boat worse than claimed.", ""]
+        out += [f"- {r['attack']} / {r['law']}: {hull_fault_text(r['hull_faults'])}" for r in faulted] + [""]
     out += [f"- {note}" for note in notes] + ([""] if notes else [])
     return out
+
+
+def hull_fault_text(faults: dict) -> str:
+    """'b2 max_accel_m_s2 0.5 (team file 1), ...' for :func:`hull_faults`' table."""
+    return "; ".join(f"{bid} " + ", ".join(f"{k} {v['mock']:g} (team file {v['team_file']:g})"
+                                           for k, v in keys.items()) for bid, keys in sorted(faults.items()))
 
 
 # -- pictures -------------------------------------------------------------------

@@ -156,13 +156,19 @@ _SUBSTEP_S = 0.05
 LONG_GAP_S = 0.15
 
 
+#: the hull of an autopilot built without one (test rigs, benchmarks; a world built from a team file
+#: gives every boat its own, sitl_mock.teamfile.boat_params): the team file's default hull
+#: (mav_bridge.config.hull, kept equal by tests/test_hull_config.py) at 5 m/s
+RIG_BOAT = BoatParams(max_speed_m_s=5.0, max_accel_m_s2=1.0, max_turn_rate_deg_s=45.0)
+
+
 @dataclass
 class AutopilotConfig:
     """Plain settings of one mock autopilot (no file parsing here)."""
 
     sysid: int = 1
     flavour: str = "ardupilot"
-    boat: BoatParams = field(default_factory=BoatParams)
+    boat: BoatParams = RIG_BOAT
     cruise_speed_m_s: float | None = None     # WP_SPEED / RO_SPEED_LIM; default: the hull's maximum
     guided_timeout_s: float = 3.0             # ArduPilot: velocity target lifetime in GUIDED
     offboard_loss_timeout_s: float = 1.0      # PX4 COM_OF_LOSS_T

@@ -35,7 +35,7 @@ _FAULT_KEYS = {
 }
 _BOUND = "bound"            # a window bound: a number (absolute s) or a string "+N" (N s after the go)
 _HULL_KEYS = {"max_speed_m_s": float, "max_reverse_speed_m_s": float, "max_accel_m_s2": float,
-              "max_turn_rate_deg_s": float, "current_north_m_s": float, "current_east_m_s": float,
+              "max_brake_m_s2": float, "max_turn_rate_deg_s": float, "current_north_m_s": float, "current_east_m_s": float,
               "guided_timeout_s": float, "offboard_loss_timeout_s": float, "ekf_origin_auto": bool,
               "cruise_speed_m_s": float}
 _RADIO_KEYS = {"loss": float, "latency_s": float, "jitter_s": float, "duplicate": float,
@@ -257,7 +257,7 @@ def build_world_config(team, args, faults: dict, mock=None):
     from .radio import LinkFaults, Partition
     from .world import BoatSpec, IntruderSetup, WorldConfig
 
-    from .teamfile import load_mock
+    from .teamfile import boat_params, load_mock
 
     path = team.path
     mock = load_mock(team) if mock is None else mock
@@ -287,9 +287,8 @@ def build_world_config(team, args, faults: dict, mock=None):
         hosts |= {host if kind == "udpout" else "127.0.0.1", thost if tkind == "udpout" else "127.0.0.1"}
         over = {**hull, **per_boat.get(b.id, {})}
         boat_kw = {k: over.pop(k) for k in list(over) if k in BoatParams.__dataclass_fields__}
-        boat_kw.setdefault("max_speed_m_s", team.team.v_r_m_s)
-        try:
-            params = BoatParams(**boat_kw)
+        try:        # the team file's hull; the faults file's hull keys over it are a fault (hull_fault)
+            params, hull_fault = boat_params(team, b.id, boat_kw)
         except ValueError as exc:
             raise ConfigError(str(exc), file=args.faults, key=f"boats.{b.id}") from None
         udpout = None
@@ -314,7 +313,7 @@ def build_world_config(team, args, faults: dict, mock=None):
             id=b.id, sysid=b.sysid, autopilot_port=port, lon_deg=lon, lat_deg=lat,
             team_port=tport if tkind == "udpout" else 0, flavour=args.flavour or b.flavour,
             heading_deg=over.pop("heading_deg", 0.0), signing_key=b.signing_key(), udpout=udpout,
-            boat=params, cruise_speed_m_s=over.pop("cruise_speed_m_s", None),
+            boat=params, hull_fault=hull_fault, cruise_speed_m_s=over.pop("cruise_speed_m_s", None),
             gps_noise_m=over.pop("gps_noise_m", gps_noise), gps_lock_s=over.pop("gps_lock_s", gps_lock),
             guided_timeout_s=over.pop("guided_timeout_s", 3.0),
             offboard_loss_timeout_s=over.pop("offboard_loss_timeout_s", 1.0),

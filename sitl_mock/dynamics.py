@@ -12,8 +12,9 @@ Model (per step of length ``dt_s``):
   any speed, including zero (a simplification: the ArduPilot boat does turn
   on the spot to face north when told to stop, DESIGN sec. 7);
 - the signed speed along the heading moves toward the commanded speed by at
-  most ``max_accel_m_s2 * dt_s`` and stays in
-  ``[-max_reverse_speed_m_s, max_speed_m_s]``;
+  most ``max_accel_m_s2 * dt_s`` while its magnitude grows and at most
+  ``max_brake_m_s2 * dt_s`` while it shrinks (through zero: braking to zero,
+  then accelerating), and stays in ``[-max_reverse_speed_m_s, max_speed_m_s]``;
 - the position moves with the mean of the old and new water velocity plus
   the water current ``(current_north_m_s, current_east_m_s)``.
 
@@ -116,12 +117,15 @@ class LocalTangentFrame:
 
 @dataclass(frozen=True, slots=True)
 class BoatParams:
-    """Limits of a small USV (defaults: a 4 m survey boat)."""
+    """Limits of one mock hull. The hull's own numbers have no defaults here: the world builds them
+    from the team file (``sitl_mock.teamfile.boat_params``: the boat's ``[[boat]]`` / ``[team]`` hull,
+    ``mav_bridge.config.boat_hull``), so the mock's boats are the boats the guidance assumes."""
 
-    max_speed_m_s: float = 5.0            # hull top speed, forward
+    max_speed_m_s: float                  # hull top speed, forward
+    max_accel_m_s2: float                 # how fast the speed grows in magnitude, m/s^2
+    max_turn_rate_deg_s: float            # |d heading / dt|
+    max_brake_m_s2: float | None = None   # how fast the speed shrinks in magnitude, m/s^2 (None: max_accel_m_s2)
     max_reverse_speed_m_s: float = 1.0    # only used when a setpoint with yaw asks for reverse
-    max_accel_m_s2: float = 1.0           # |d speed / dt|
-    max_turn_rate_deg_s: float = 45.0     # |d heading / dt|
     arrive_radius_m: float = 1.0          # a position target closer than this is reached
     current_north_m_s: float = 0.0        # water current, true north
     current_east_m_s: float = 0.0         # water current, true east
@@ -131,6 +135,10 @@ class BoatParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"BoatParams.{name} must be a finite number > 0 (got {v!r})")
+        if self.max_brake_m_s2 is None:
+            object.__setattr__(self, "max_brake_m_s2", self.max_accel_m_s2)
+        elif not (math.isfinite(self.max_brake_m_s2) and self.max_brake_m_s2 > 0):
+            raise ValueError(f"BoatParams.max_brake_m_s2 must be a finite number > 0 (got {self.max_brake_m_s2!r})")
         if not (math.isfinite(self.max_reverse_speed_m_s) and self.max_reverse_speed_m_s >= 0):
             raise ValueError(f"BoatParams.max_reverse_speed_m_s must be >= 0 (got {self.max_reverse_speed_m_s!r})")
 
@@ -205,7 +213,23 @@ def _toward(value: float, goal: float, max_delta: float) -> float:
     return goal
 
 
-def step(state: BoatState, command: Command, dt_s: float, params: BoatParams = BoatParams()) -> BoatState:
+def _speed_toward(speed: float, goal: float, accel_m_s2: float, brake_m_s2: float, dt_s: float) -> float:
+    """The signed speed after ``dt_s`` toward ``goal``: its magnitude shrinks at most at the brake
+    limit and grows at most at the acceleration limit (a reversal brakes to zero first)."""
+    if accel_m_s2 == brake_m_s2:
+        return _toward(speed, goal, accel_m_s2 * dt_s)
+    if goal == speed:
+        return goal
+    if speed != 0.0 and (goal * speed <= 0.0 or abs(goal) < abs(speed)):      # shedding speed
+        slowed = _toward(speed, 0.0 if goal * speed <= 0.0 else goal, brake_m_s2 * dt_s)
+        if slowed != 0.0 or goal == 0.0:
+            return slowed
+        used_s = abs(speed) / brake_m_s2              # reached zero within the step: gather way the rest
+        return _toward(0.0, goal, accel_m_s2 * (dt_s - used_s))
+    return _toward(speed, goal, accel_m_s2 * dt_s)
+
+
+def step(state: BoatState, command: Command, dt_s: float, params: BoatParams) -> BoatState:
     """Advance the boat by ``dt_s`` seconds under ``command``; pure.
 
     Parameters
@@ -225,9 +249,10 @@ def step(state: BoatState, command: Command, dt_s: float, params: BoatParams = B
 
     Examples
     --------
+    >>> p = BoatParams(max_speed_m_s=10.0, max_accel_m_s2=1.0, max_turn_rate_deg_s=45.0)
     >>> s = BoatState.at(-33.83, 151.30)
     >>> for _ in range(100):
-    ...     s = step(s, Command(speed_m_s=3.0, heading_rad=0.0), 0.1)
+    ...     s = step(s, Command(speed_m_s=3.0, heading_rad=0.0), 0.1, p)
     >>> round(s.speed_m_s, 6), round(s.north_m, 3)     # 3 s to reach 3 m/s at 1 m/s^2
     (3.0, 25.5)
     """
@@ -245,7 +270,7 @@ def step(state: BoatState, command: Command, dt_s: float, params: BoatParams = B
         else:
             want_heading = math.atan2(de, dn)
             # slow so the boat can stop at the arrival radius
-            stop_speed = math.sqrt(2.0 * params.max_accel_m_s2 * (dist - params.arrive_radius_m))
+            stop_speed = math.sqrt(2.0 * params.max_brake_m_s2 * (dist - params.arrive_radius_m))
             want_speed = min(cap, stop_speed)
             # do not drive at full speed while pointing away from the target
             err = abs(wrap_pi(want_heading - state.heading_rad))
@@ -258,7 +283,7 @@ def step(state: BoatState, command: Command, dt_s: float, params: BoatParams = B
         err = wrap_pi(want_heading - state.heading_rad)
     turn = min(max(err, -max_turn), max_turn)
     heading = wrap_pi(state.heading_rad + turn)
-    speed = _toward(state.speed_m_s, want_speed, params.max_accel_m_s2 * dt_s)
+    speed = _speed_toward(state.speed_m_s, want_speed, params.max_accel_m_s2, params.max_brake_m_s2, dt_s)
     vn0, ve0 = state.speed_m_s * math.cos(state.heading_rad), state.speed_m_s * math.sin(state.heading_rad)
     vn1, ve1 = speed * math.cos(heading), speed * math.sin(heading)
     north = state.north_m + (0.5 * (vn0 + vn1) + params.current_north_m_s) * dt_s

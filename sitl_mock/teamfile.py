@@ -1,6 +1,7 @@
 """The team file's ``[mock]`` table: how the simulated world starts (speed-up, attacker, where the
-intruders and the boats start, a faults file). The world reads it through ``mav_bridge``'s
-configuration (the same schema reader and errors); a boat never does."""
+intruders and the boats start, a faults file), and each mock boat's hull from the team file
+(:func:`boat_params`). The world reads it through ``mav_bridge``'s configuration (the same schema
+reader and errors); a boat never does."""
 
 from __future__ import annotations
 
@@ -12,11 +13,14 @@ import numpy as np
 import shapely
 from shapely.geometry import Point
 
-from mav_bridge.config import Site, TeamConfig
+from mav_bridge.config import Site, TeamConfig, boat_hull
 from mav_bridge.config.schema import Field, one_of, positive, read_table, read_toml, validate_connection, within
 from mav_bridge.errors import ConfigError
 
-__all__ = ["Mock", "load_mock", "MOCK_TABLE"]
+__all__ = ["Mock", "load_mock", "MOCK_TABLE", "boat_params", "HULL_FAULT_KEYS"]
+
+#: the mock hull's limits a faults file may set; one that differs from the team file's is a hull fault
+HULL_FAULT_KEYS = ("max_speed_m_s", "max_accel_m_s2", "max_brake_m_s2", "max_turn_rate_deg_s")
 
 
 def _check_attacker(name):
@@ -134,3 +138,28 @@ def _default_intruder_start(site: Site) -> tuple[float, float]:
         p = np.asarray(site.region.polygon.point_on_surface().coords[0])
     lon, lat = site.frame.to_lonlat(p[0], p[1])
     return (float(lon), float(lat))
+
+
+def boat_params(team: TeamConfig, boat_id: str, overrides: dict | None = None):
+    """The mock hull of one boat: ``(BoatParams, hull_fault)``.
+
+    The limits are the team file's (``mav_bridge.config.boat_hull``: acceleration, brake, turn rate;
+    top speed ``team.v_r_m_s``). ``overrides`` are the faults file's ``[boat]`` / ``[boats.<id>]`` keys
+    that ``BoatParams`` takes (``max_accel_m_s2``, ``max_turn_rate_deg_s``, currents, ...): a hull limit
+    (:data:`HULL_FAULT_KEYS`) that differs from the team file's is a fault, a hull other than the one the
+    guidance was told about, and ``hull_fault`` says which: ``{key: {"team_file": v, "mock": v}}``
+    (empty: the mock's hull is the team file's). ``ValueError`` for a value ``BoatParams`` refuses.
+    """
+    from .dynamics import BoatParams
+
+    hull = boat_hull(team, boat_id)
+    claimed = {"max_speed_m_s": float(team.team.v_r_m_s), "max_accel_m_s2": float(hull.accel_m_s2),
+               "max_brake_m_s2": float(hull.brake_m_s2), "max_turn_rate_deg_s": float(hull.turn_rate_deg_s)}
+    kw = {**claimed, **(overrides or {})}
+    if "max_accel_m_s2" in (overrides or {}) and "max_brake_m_s2" not in (overrides or {}) \
+            and hull.brake_m_s2 == hull.accel_m_s2:
+        kw["max_brake_m_s2"] = kw["max_accel_m_s2"]      # the hull brakes as it accelerates: so does the fault
+    params = BoatParams(**kw)
+    fault = {k: {"team_file": claimed[k], "mock": float(getattr(params, k))}
+             for k in HULL_FAULT_KEYS if float(getattr(params, k)) != claimed[k]}
+    return params, fault

@@ -33,7 +33,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .autopilot import Autopilot, AutopilotConfig
+from .autopilot import RIG_BOAT, Autopilot, AutopilotConfig
 from .clock import SimClock
 from .dynamics import BoatParams, BoatState, LocalTangentFrame
 from .links import LinkRouter, TcpListener, UdpLinks
@@ -75,7 +75,8 @@ class BoatSpec:
     heading_deg: float = 0.0
     signing_key: bytes | None = None
     udpout: tuple[str, int] | None = None   # extra peer that gets everything the autopilot sends
-    boat: BoatParams = field(default_factory=BoatParams)
+    boat: BoatParams = RIG_BOAT             # the hull (sitl_mock.teamfile.boat_params from a team file)
+    hull_fault: dict = field(default_factory=dict)  # hull limits unlike the team file's: {key: {team_file, mock}}
     cruise_speed_m_s: float | None = None
     gps_noise_m: float = 0.0
     gps_lock_s: float = 43.0
@@ -150,6 +151,14 @@ class WorldConfig:
             raise ValueError(f"intruder_go must be 'engaged' or 'immediate' (got {self.intruder_go!r})")
 
 
+def _hull_record(spec: BoatSpec) -> dict:
+    """A boat's hull in results.json: its limits, and whether they are a fault (unlike the team file's)."""
+    b = spec.boat
+    return {"hull": {"max_speed_m_s": b.max_speed_m_s, "max_accel_m_s2": b.max_accel_m_s2,
+                     "max_brake_m_s2": b.max_brake_m_s2, "max_turn_rate_deg_s": b.max_turn_rate_deg_s},
+            "hull_fault": bool(spec.hull_fault), "hull_fault_keys": {k: dict(v) for k, v in spec.hull_fault.items()}}
+
+
 class World:
     """The mock world. ``await world.start()`` binds every socket; ``await world.run(stop)`` runs it.
 
@@ -170,6 +179,7 @@ class World:
         lon0 = sum(b.lon_deg for b in config.boats) / len(config.boats)
         self.frame = LocalTangentFrame(lat0, lon0)
         self.autopilots: dict[str, Autopilot] = {}
+        self._specs = {b.id: b for b in config.boats}
         self.endpoints: dict[str, UdpLinks] = {}
         self.routers: dict[str, LinkRouter] = {}
         self.gcs_listeners: dict[str, list[TcpListener]] = {}
@@ -445,6 +455,7 @@ class World:
             if ep is not None:
                 st["link_cut_dropped"] = ep.dropped_link_cut
             st["mode"], st["armed"] = ap.mode, ap.armed
+            st.update(_hull_record(self._specs[bid]))
             boats[bid] = st
         return {"t_s": round(self.clock.now_s(), 3),
                 "t_go_s": None if self._go_at_s is None else round(self._go_at_s, 3),

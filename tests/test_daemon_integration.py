@@ -42,6 +42,7 @@ import pytest
 from guidance.certified import certificate, certified_patrol_targets, certified_targets
 from mav_bridge.config import load_team
 from mav_bridge.daemon.links import signing_timestamp
+from mav_bridge.config.hull import DEFAULT_ACCEL_M_S2, DEFAULT_TURN_RATE_DEG_S
 from sitl_mock.dynamics import BoatParams
 from sitl_mock.harness import BackgroundWorld
 from sitl_mock.intruder import IntruderSpec
@@ -54,12 +55,12 @@ LON0, LAT0 = 151.20, -33.90          # a patch of sea; S runs 600 m east from he
 L_M, DEPTH_M = 600.0, 500.0
 V_R, V_I = 5.0, 7.5                  # k = 2/3; the mock hull's top speed is 5 m/s
 KEY = "intercept-test-passphrase"
-#: The mock hull (sitl_mock BoatParams defaults): 1 m/s^2, 45 deg/s, never reverses. The certificate
+#: The mock hull (the team file's default hull, mav_bridge.config.hull): 1 m/s^2, 45 deg/s, never reverses. The certificate
 #: assumes boats that reverse along S at once; this hull needs a U-turn (pi / omega = 4 s) and
 #: v_r / a = 5 s to get back to speed, so each reversal the intruder forces leaves the boats up to
 #: v_r (pi / omega + v_r / 2a) behind targets that move at up to v_r: they cannot catch up. Plus
 #: latency (AIS at 2 Hz, dead-reckoned; setpoints at 10 Hz): 0.3 s at v_r. Stated overhead:
-HULL = BoatParams(max_speed_m_s=V_R)
+HULL = BoatParams(max_speed_m_s=V_R, max_accel_m_s2=DEFAULT_ACCEL_M_S2, max_turn_rate_deg_s=DEFAULT_TURN_RATE_DEG_S)
 OVERHEAD_M = V_R * (math.pi / math.radians(HULL.max_turn_rate_deg_s) + V_R / (2 * HULL.max_accel_m_s2) + 0.3)
 ARRIVE_M = 1.5
 

@@ -102,3 +102,87 @@ def test_bad_hull_exits_2_from_the_cli(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "team.toml" in err and "team.latency_s" in err and "7.5" in err
+
+
+# -- the mock's hull from the team file -------------------------------------------------
+
+def _world(team_path, faults_text=None, tmp_path=None):
+    import argparse
+
+    from sitl_mock.cli import add_arguments, build_world_config, load_faults
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, "mock")
+    argv = [str(team_path)]
+    faults = {}
+    if faults_text is not None:
+        fp = tmp_path / "faults.toml"
+        fp.write_text(faults_text)
+        argv += ["--faults", str(fp)]
+        faults = load_faults(fp)
+    return build_world_config(load_team(team_path), parser.parse_args(argv), faults)
+
+
+def test_rig_hull_is_the_team_file_default():
+    from sitl_mock.autopilot import RIG_BOAT
+
+    assert (RIG_BOAT.max_accel_m_s2, RIG_BOAT.max_brake_m_s2, RIG_BOAT.max_turn_rate_deg_s) == (
+        DEFAULT_ACCEL_M_S2, DEFAULT_ACCEL_M_S2, DEFAULT_TURN_RATE_DEG_S)
+
+
+def test_mock_boats_get_their_team_file_hull(tmp_path):
+    d = make_site(tmp_path, team="accel_m_s2 = 0.8\nbrake_m_s2 = 2.0\n", boat="turn_rate_deg_s = 30.0\n")
+    boats = {b.id: b for b in _world(d / "team.toml").boats}
+    b1, b2 = boats["b1"].boat, boats["b2"].boat
+    assert (b1.max_speed_m_s, b1.max_accel_m_s2, b1.max_brake_m_s2, b1.max_turn_rate_deg_s) == (10.0, 0.8, 2.0, 30.0)
+    assert (b2.max_accel_m_s2, b2.max_brake_m_s2, b2.max_turn_rate_deg_s) == (0.8, 2.0, 45.0)
+    assert boats["b1"].hull_fault == {} and boats["b2"].hull_fault == {}
+
+
+def test_faults_file_hull_is_a_flagged_fault(tmp_path):
+    d = make_site(tmp_path)
+    text = "[boat]\ncurrent_north_m_s = 0.1\n[boats.b2]\nmax_accel_m_s2 = 0.5\nmax_turn_rate_deg_s = 20.0\n"
+    boats = {b.id: b for b in _world(d / "team.toml", text, tmp_path).boats}
+    assert boats["b1"].hull_fault == {}                  # a current is not the hull
+    assert boats["b1"].boat.current_north_m_s == 0.1
+    b2 = boats["b2"]
+    assert (b2.boat.max_accel_m_s2, b2.boat.max_brake_m_s2, b2.boat.max_turn_rate_deg_s) == (0.5, 0.5, 20.0)
+    assert b2.hull_fault == {"max_accel_m_s2": {"team_file": 1.0, "mock": 0.5},
+                             "max_brake_m_s2": {"team_file": 1.0, "mock": 0.5},
+                             "max_turn_rate_deg_s": {"team_file": 45.0, "mock": 20.0}}
+    # the world's results say so, per boat
+    from sitl_mock.world import _hull_record
+
+    rec = _hull_record(b2)
+    assert rec["hull_fault"] is True and rec["hull"]["max_accel_m_s2"] == 0.5
+    assert rec["hull_fault_keys"]["max_turn_rate_deg_s"] == {"team_file": 45.0, "mock": 20.0}
+    assert _hull_record(boats["b1"])["hull_fault"] is False
+
+
+def test_mock_brake_limit_apart_from_acceleration():
+    """A hull that brakes at 3 m/s^2 and accelerates at 1: 6 -> 0 m/s in 2 s, 0 -> 3 m/s in 3 s, and a
+    reversal of the commanded speed brakes through zero first."""
+    from sitl_mock.dynamics import BoatParams, BoatState, Command, step
+
+    p = BoatParams(max_speed_m_s=10.0, max_accel_m_s2=1.0, max_brake_m_s2=3.0, max_turn_rate_deg_s=45.0,
+                   max_reverse_speed_m_s=5.0)
+    s = BoatState.at(-33.83, 151.30)
+    s = s.__class__(frame=s.frame, north_m=s.north_m, east_m=s.east_m, speed_m_s=6.0)
+    speeds = []
+    for _ in range(40):
+        s = step(s, Command(speed_m_s=0.0, heading_rad=0.0), 0.05, p)
+        speeds.append(s.speed_m_s)
+    assert speeds[19] == pytest.approx(3.0) and speeds[39] == pytest.approx(0.0)
+    for _ in range(60):
+        s = step(s, Command(speed_m_s=3.0, heading_rad=0.0), 0.05, p)
+    assert s.speed_m_s == pytest.approx(3.0)
+    s = step(s, Command(speed_m_s=2.0, heading_rad=0.0), 0.05, p)
+    assert s.speed_m_s == pytest.approx(2.85)            # slowing: at the brake limit
+    # reversal 2.85 -> -2: 0.95 s of braking, then 1 m/s^2 the other way; each 0.05 s step within the limits
+    prev = s.speed_m_s
+    for _ in range(40):
+        s = step(s, Command(speed_m_s=-2.0, heading_rad=0.0), 0.05, p)
+        d = s.speed_m_s - prev
+        assert -3.0 * 0.05 - 1e-9 <= d <= 1e-9
+        prev = s.speed_m_s
+    assert s.speed_m_s == pytest.approx(-(2.0 - 0.95) * 1.0, abs=1e-9)

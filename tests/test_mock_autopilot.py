@@ -150,7 +150,8 @@ def test_never_reverses_a_southward_command_turns_it_round():
 
 def test_used_yaw_replaces_the_heading_and_negative_vx_reverses():
     """MAVSDK's mask (yaw used) against ArduPilot: yaw 0 with vx < 0 drives backwards."""
-    r = Rig(boat=BoatParams(max_speed_m_s=5.0, max_reverse_speed_m_s=2.0, max_accel_m_s2=2.0))
+    r = Rig(boat=BoatParams(max_speed_m_s=5.0, max_reverse_speed_m_s=2.0, max_accel_m_s2=2.0,
+                              max_turn_rate_deg_s=45.0))
     r.guided()
     r.run(3.0, every=lambda: r.velocity(-3.0, 0.0, mask=MAVSDK_MASK, yaw=0.0))
     assert r.ap.state.speed_m_s == pytest.approx(-2.0)        # reverse, at the reverse limit
@@ -368,7 +369,8 @@ def test_px4_int32_parameters_go_bytewise_ardupilot_values_as_floats():
 
 def test_telemetry_fields_never_overflow():
     """GPS_RAW_INT vel/eph are uint16: reverse speed or huge noise must not crash pack."""
-    r = Rig(gps_noise_m=1e6, boat=BoatParams(max_speed_m_s=5.0, max_reverse_speed_m_s=2.0))
+    r = Rig(gps_noise_m=1e6, boat=BoatParams(max_speed_m_s=5.0, max_reverse_speed_m_s=2.0, max_accel_m_s2=1.0,
+                                                   max_turn_rate_deg_s=45.0))
     r.guided()
     out = r.run(3.0, every=lambda: r.velocity(-3.0, 0.0, mask=MAVSDK_MASK))
     gps = [m for m in out if m.get_type() == "GPS_RAW_INT"]
@@ -505,7 +507,7 @@ def test_setpoint_delay_counts_the_time_the_clock_lost_to_stalls():
     from sitl_mock.clock import SimClock
     wall = iter([0.0] + [0.1 * i for i in range(1, 100)])
     clk = SimClock(1.0, max_step_s=0.25, wall=lambda: next(wall))
-    ap = Autopilot(AutopilotConfig(sysid=1, boat=BoatParams(max_speed_m_s=5.0)), BoatState.at(LAT0, LON0), clk)
+    ap = Autopilot(AutopilotConfig(sysid=1), BoatState.at(LAT0, LON0), clk)
     ap._note_delay(clk.now_s(), 0)
     clk.tick()                       # 0.1 s
     ap._note_delay(clk.now_s(), 100)

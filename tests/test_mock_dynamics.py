@@ -50,7 +50,8 @@ def test_step_is_pure():
 
 def _trajectory(seed, n=400):
     """A scripted run with a water current and GPS noise; returns true and reported tracks."""
-    p = BoatParams(max_speed_m_s=5.0, current_north_m_s=0.2, current_east_m_s=-0.1)
+    p = BoatParams(max_speed_m_s=5.0, max_accel_m_s2=1.0, max_turn_rate_deg_s=45.0, current_north_m_s=0.2,
+                   current_east_m_s=-0.1)
     s = BoatState.at(-33.83, 151.30, 30.0)
     rng = np.random.default_rng(seed)              # the script of commands is seeded too
     gps = GpsNoise(2.0, seed=seed)
@@ -82,7 +83,7 @@ def test_gps_noise_statistics_and_truth_untouched():
 
 
 def test_current_drifts_a_stopped_boat():
-    p = BoatParams(current_north_m_s=0.5, current_east_m_s=0.0)
+    p = BoatParams(max_speed_m_s=5.0, max_accel_m_s2=1.0, max_turn_rate_deg_s=45.0, current_north_m_s=0.5)
     s = BoatState.at(10.0, 20.0)
     for _ in range(100):
         s = step(s, Command(), 0.1, p)
@@ -94,7 +95,7 @@ def test_straight_run_measured_speed():
     """(3, 0) m/s for 20 s: the distance the ArduPilot SITL measured (DESIGN sec. 7: 50.5 m) is of the
     same kind: acceleration from rest, then the commanded speed."""
     s = BoatState.at(-33.83, 151.30)
-    p = BoatParams(max_accel_m_s2=1.0)
+    p = BoatParams(max_speed_m_s=5.0, max_accel_m_s2=1.0, max_turn_rate_deg_s=45.0)
     for _ in range(400):
         s = step(s, Command(speed_m_s=3.0, heading_rad=0.0), 0.05, p)
     # 1.5 s... 3 s to reach 3 m/s at 1 m/s^2: 4.5 m, then 17 s at 3 m/s: 51 m
@@ -131,4 +132,4 @@ def test_sim_clock_speedup_and_stall_clamp():
                                          ("max_turn_rate_deg_s", math.nan)])
 def test_bad_params_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
-        BoatParams(**{field: value})
+        BoatParams(**{"max_speed_m_s": 5.0, "max_accel_m_s2": 1.0, "max_turn_rate_deg_s": 45.0, field: value})
