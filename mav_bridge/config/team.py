@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ConfigError, UsageError
+from .params import load_autopilot_params
 from .hull import DEFAULT_ACCEL_M_S2, DEFAULT_LATENCY_S, DEFAULT_TURN_RATE_DEG_S
 from .schema import TABLES, TOP_LEVEL, did_you_mean, read_table, read_toml, validate_connection
 from .site import Site, load_site_files
@@ -131,6 +132,8 @@ class TeamConfig:
     team: Team
     boats: tuple[Boat, ...]
     fence: FenceConfig | None = None    #: None: the team file has no [fence] table
+    #: ``[autopilot_params]``: NAME -> value the tools set on every autopilot (mav_bridge.config.params)
+    autopilot_params: dict | None = None
 
     @property
     def n(self) -> int:
@@ -182,6 +185,7 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
     if path.is_dir():
         path = path / "team.toml"
     doc = read_toml(path)
+    autopilot_params = load_autopilot_params(doc, path)      # [autopilot_params], taken out of doc
     for key in doc:
         if key not in TOP_LEVEL:
             raise ConfigError(f"unknown table or key (known: {', '.join(TOP_LEVEL)}){did_you_mean(key, TOP_LEVEL)}",
@@ -198,7 +202,8 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
     if "fence" in doc:
         fence = FenceConfig(**read_table(doc["fence"], TABLES["fence"], file=path, where="fence"))
         _check_fence(fence, team, site, path)
-    return TeamConfig(path=path.resolve(), site=site, threat=threat, team=team, boats=tuple(boats), fence=fence)
+    return TeamConfig(path=path.resolve(), site=site, threat=threat, team=team, boats=tuple(boats), fence=fence,
+                      autopilot_params=autopilot_params)
 
 
 def resolve_site(site: str | Path) -> Path:
