@@ -16,6 +16,12 @@ fed the boats' arc lengths on S, from one of two sources:
 ``"true"``
     the mock's TRUE boat positions (the best-informed adversary).
 
+Limits. With a ``threat`` (``guidance.hull.Threat``: the team file's ``[threat]`` turn and
+speed-change limits) the velocity a policy wants goes through ``guidance.hull.limit_intruder_velocity``
+each step, the one turning model the simulators use too: the intruder turns on a radius of at
+least v^2 / lat_accel_m_s2 and changes speed at most at accel_m_s2. A kinematic threat (no limits,
+the default) takes the policy's velocity as it is, capped at v_i.
+
 Every ``ais_period_s`` (0.5 s: 2 Hz) each live intruder is broadcast on the
 radio as AIS_VESSEL from system id 250, component 1. When the team link is
 signed (the boats share one signing key: the daemons sign their team link with
@@ -56,6 +62,7 @@ import shapely.ops
 from shapely.geometry import LineString
 
 from guidance.attackers import make_attacker
+from guidance.hull import Threat, limit_intruder_velocity
 
 from .dynamics import LocalTangentFrame
 from .mav import Codec, mavlink2 as ml
@@ -209,17 +216,23 @@ class IntruderActor:
     signing_key : bytes or None
         The team link's key (:func:`team_signing_key`): AIS_VESSEL goes out signed with it, and
         boats' positions heard on the radio must be signed with it. None: unsigned.
+    threat : guidance.hull.Threat or None
+        The intruder's turn and speed-change limits (its ``v_i_m_s`` is ``v_i_m_s``'s); None: kinematic.
     """
 
     def __init__(self, specs, *, region, boundary, to_local, to_lonlat, v_i_m_s, v_r_m_s, eps_m,
                  true_boats, boat_sysids, knows="radio", send=None, on_event=None, step_s=0.05,
                  ais_period_s=0.5, t_max_s=math.inf, ais: AisFaults | None = None,
-                 respawn: Respawn | None = None, signing_key: bytes | None = None):
+                 respawn: Respawn | None = None, signing_key: bytes | None = None,
+                 threat: Threat | None = None):
         if knows not in ("radio", "true"):
             raise ValueError(f"intruder knows must be 'radio' or 'true' (got {knows!r})")
         self.region, self.boundary = region, boundary
         self.to_local, self.to_lonlat = to_local, to_lonlat
         self.v_i_m_s, self.v_r_m_s, self.eps_m = float(v_i_m_s), float(v_r_m_s), float(eps_m)
+        lat = math.inf if threat is None else threat.lat_accel_m_s2
+        acc = math.inf if threat is None else threat.accel_m_s2
+        self.threat = Threat(self.v_i_m_s, lat_accel_m_s2=lat, accel_m_s2=acc)
         self.true_boats = true_boats
         self.boat_sysids = dict(boat_sysids)
         self.knows = knows
@@ -336,9 +349,12 @@ class IntruderActor:
         for it in live:
             vx, vy = it.policy.velocity(self._t_s, it.x, c)
             v = np.array([vx, vy], dtype=float)
-            sp = float(np.hypot(*v))
-            if sp > self.v_i_m_s:
-                v *= self.v_i_m_s / sp
+            if self.threat.kinematic:
+                sp = float(np.hypot(*v))
+                if sp > self.v_i_m_s:
+                    v *= self.v_i_m_s / sp
+            else:       # the threat's turn and speed-change limits (guidance.hull, the simulators' model)
+                v = np.asarray(limit_intruder_velocity(it.v, v, self.step_s, self.threat), dtype=float)
             x_old = it.x
             x_new = x_old + v * self.step_s
             lon0, lat0 = it.lon_deg, it.lat_deg

@@ -102,6 +102,7 @@ class IntruderSetup:
     knows: str = "radio"
     ais: object = None                      # sitl_mock.intruder.AisFaults or None
     respawn: object = None                  # sitl_mock.intruder.Respawn or None (soak)
+    threat: object = None                   # guidance.hull.Threat: the intruder's limits (None: kinematic)
 
 
 @dataclass
@@ -210,7 +211,8 @@ class World:
                 boat_sysids={b.sysid: b.id for b in config.boats}, knows=s.knows,
                 send=lambda data: self.hub.submit("intruder", data), on_event=self._event_fn("intruders"),
                 t_max_s=math.inf, ais=s.ais, respawn=s.respawn,
-                signing_key=team_signing_key(b.signing_key for b in config.boats if b.team_port is not None))
+                signing_key=team_signing_key(b.signing_key for b in config.boats if b.team_port is not None),
+                threat=s.threat)
         self._go_at_s: float | None = None
         self._partition_on: dict[int, bool] = {}
         self._trace = None
