@@ -28,6 +28,7 @@ from guidance.attackers import ATTACKERS
 from mav_bridge.errors import UsageError
 from .loopback import RunSpec, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
+from .sitl import add_backend_argument, backend_note, backend_runner
 
 __all__ = ["add_arguments", "run", "DEFAULT_SITE", "ATTACKS", "LAWS", "law_refusal", "plan_laws"]
 
@@ -89,6 +90,7 @@ def add_arguments(parser, command):
     parser.add_argument("--t-max", type=_seconds, default=None, dest="t_max_s", metavar="S",
                         help="simulated seconds before an undecided intrusion counts as timeout "
                              "(default: three times R's diagonal at v_i, at least 120 s)")
+    add_backend_argument(parser)
 
 
 def law_refusal(base: dict, team_cfg, law: str) -> str | None:
@@ -183,6 +185,7 @@ def run(args) -> int:
         mock_cfg.speedup if mock_cfg.speedup and mock_cfg.speedup != 1.0 else 4.0)
     if not (math.isfinite(speedup) and 0.1 <= speedup <= 100):
         raise UsageError(f"[mock] speedup must be between 0.1 and 100 for the demo (got {speedup})")
+    runner, speedup = backend_runner(args, run_world, args.speedup, default=speedup)
     attacks = args.attackers or list(DEFAULT_ATTACKS)
     laws, skipped = plan_laws(base, team_cfg, args.law, not args.no_compare)
     t_max_s = args.t_max_s or report.default_t_max_s(team_cfg)
@@ -195,14 +198,15 @@ def run(args) -> int:
                 f"attacks {', '.join(attacks)}, laws {', '.join(laws)}, speedup {speedup:g}x -> {out}")
     for line in skipped:
         status.line(f"usv-intercept demo: {line}")
-    runs = []
+    runs, raws = [], []
     t0 = time.monotonic()
     with sigterm_as_interrupt() as interrupted:      # SIGTERM behaves like Ctrl-C
         try:
             for attack in attacks:
                 for law in laws:
                     spec = RunSpec(attack, law, out / f"{attack}-{law}")
-                    raw = run_world(spec, team_cfg, base, speedup, t_max_s, status)
+                    raw = runner(spec, team_cfg, base, speedup, t_max_s, status)
+                    raws.append(raw)
                     trace = load_trace(raw["trace_path"])
                     row = report.summarise_run(team_cfg, spec.attack, spec.law, raw["results"], trace,
                                                t_go_s=raw["t_go_s"], daemon_stats=raw["daemon_stats"])
@@ -217,7 +221,7 @@ def run(args) -> int:
             status.line("usv-intercept demo: interrupted; every process stopped")
             return 130 if not interrupted else 143
     summary = report.write_report(out, team_cfg, site_dir, speedup, time.monotonic() - t0, runs,
-                                 notes=skipped)
+                                 notes=skipped + backend_note([r for r in raws if 'backend' in r]))
     status.line(f"report: {out / 'summary.md'} ({len(summary['runs'])} runs, "
                 f"{summary['wall_s']:.1f} s wall at {speedup:g}x)")
     return 0
