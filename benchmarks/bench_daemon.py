@@ -216,6 +216,16 @@ def bench_latency(seconds: float) -> dict:
 
 
 # -- 2. how many boats in real time --------------------------------------------------------
+#: the team sizes of the scale table (``--boats`` picks others)
+SCALE_BOATS = (5, 10, 20, 30, 50)
+#: the site of the scale runs: the default site holds 50 boats (n * min_spacing_m = 250 m <= L = 1866.7 m;
+#: the static-barrier start points are L / n = 37.3 m apart, each boat's standoff line in the water)
+SCALE_SITE = ROOT / "configs" / "sydney-heads"
+#: the mock's harness check (lab.cmd_faults.harness_ok, sitl_mock.world.OVERLOAD_DELAY_S): in the window
+#: the autopilots' setpoint delay grew by at most this much, and the world's clock lost at most this much
+HARNESS_DELAY_LIMIT_S = 0.25
+HARNESS_CLOCK_LAG_LIMIT_S = 1.0
+
 #: a bare asyncio 10 Hz ticker, run beside the daemons as a control: how often the machine itself
 #: stalls a sleeping process by more than half a period (other users' load, VM scheduling)
 _PROBE = """
@@ -231,87 +241,205 @@ async def main(seconds):
 asyncio.run(main(float(sys.argv[1])))
 """
 
-def _scale_run(n: int, seconds: float, tmp: pathlib.Path) -> dict:
+
+def write_scale_team(folder: pathlib.Path, n_boats: int, ports: list[tuple[int, int]]) -> pathlib.Path:
+    """The default site (``configs/sydney-heads``: its geometry, threat and team values) with ``n_boats``
+    boats engaging by themselves, and a faults file that sends a new intruder 1-2 s after each outcome,
+    so that the boats answer a live track through the whole window (the daemons' most expensive state)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "site.geojson").write_text((SCALE_SITE / "site.geojson").read_text())
+    (folder / "faults.toml").write_text("[soak]\nrespawn = true\ndelay_s = [1.0, 2.0]\nmin_distance_m = 600.0\n")
+    lines = ["[site]", 'geojson = "site.geojson"', "[threat]", "v_i_m_s = 15.0", "eps_m = 20.0",
+             "[team]", "v_r_m_s = 10.0", 'law = "certified"', 'engage = "auto"', ""]
+    for i, (ap, tl) in enumerate(ports, start=1):
+        lines += ["[[boat]]", f'id = "b{i}"', f"sysid = {i}", f'autopilot = "udpout:127.0.0.1:{ap}"',
+                  f'team_link = "udpout:127.0.0.1:{tl}"', ""]
+    lines += ["[mock]", 'attacker = "greedy"', "intruder_start = [151.2950, -33.8310]", 'faults = "faults.toml"', ""]
+    (folder / "team.toml").write_text("\n".join(lines))
+    return folder / "team.toml"
+
+
+def _mock_world(team: pathlib.Path, log_path: pathlib.Path):
+    """The mock world of ``usv-intercept mock TEAM --speedup 1 --gps-lock 1 --no-gcs-tcp`` (the same
+    argument parser and world builder), run on a thread of this process so that its autopilots'
+    counters can be restarted and read at the window's edges."""
+    import logging
+
+    from mav_bridge.config import load_team
+    from sitl_mock import cli as mock_cli
+    from sitl_mock.harness import BackgroundWorld
+    from sitl_mock.teamfile import load_mock
+
+    parser = argparse.ArgumentParser()
+    mock_cli.add_arguments(parser, "mock")
+    args = parser.parse_args([str(team), "--speedup", "1", "--gps-lock", "1", "--no-gcs-tcp"])
+    team_cfg = load_team(team)
+    mock = load_mock(team_cfg)
+    args.faults = mock.faults
+    config = mock_cli.build_world_config(team_cfg, args, mock_cli.load_faults(args.faults), mock)
+    log = logging.getLogger(f"bench_daemon.mock.{log_path.stem}")
+    log.propagate = False
+    log.setLevel(logging.INFO)
+    log.addHandler(logging.FileHandler(log_path))
+    return BackgroundWorld(config, log=log)
+
+
+def _window_start(world) -> dict:
+    """Restart every autopilot's window counters; the clock's stall lag so far."""
+    for ap in world.autopilots.values():
+        ap.restart_window()
+    return {"clock_lag_s": float(getattr(world.clock, "lag_s", 0.0))}
+
+
+def _window_end(world, tol_s: float) -> dict:
+    """The autopilots' view of the window: gaps beyond ``tol_s``, delay growth, modes."""
+    aps = world.autopilots.values()
+    return {"ap_gaps": sum(sum(1 for g in ap.setpoint_gaps_long_s if g > tol_s) for ap in aps),
+            "ap_gap_max_s": max(ap.counters["setpoint_gap_max_ms"] for ap in aps) / 1e3,
+            "delay_growth_s": max(ap.counters["setpoint_delay_growth_ms"] for ap in aps) / 1e3,
+            "clock_lag_s": float(getattr(world.clock, "lag_s", 0.0)),
+            "engaged": sum(1 for ap in aps if ap.armed and ap.mode in ("GUIDED", "OFFBOARD")),
+            "intruders_decided": sum(1 for r in (world.actor.results() if world.actor else [])
+                                     if r.get("outcome") is not None)}
+
+
+def _thread_cpu_s(thread) -> float:
+    """CPU seconds (user + system) of one thread of this process."""
+    for t in psutil.Process().threads():
+        if t.id == thread.native_id:
+            return t.user_time + t.system_time
+    return math.nan
+
+
+def _wait(cond, timeout_s: float, step_s: float = 0.5) -> bool:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        time.sleep(step_s)
+    return cond()
+
+
+def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = 5.0) -> dict:
+    """One mock world (this process) + ``n`` daemon processes at 1x; the window starts once every boat is
+    armed in GUIDED and ``settle_s`` more have passed (counters restarted on both sides)."""
     ports = _free_udp_ports(2 * n)
-    team = write_site(tmp / f"n{n}", n, list(zip(ports[0::2], ports[1::2])))
-    mock_log = tmp / f"mock{n}.log"
-    with open(mock_log, "w") as err:
-        mock = subprocess.Popen([sys.executable, "-m", "lab", "mock", str(team), "--speedup", "1", "--gps-lock", "1",
-                                 "--results", str(tmp / f"res{n}.json")], stdout=subprocess.DEVNULL, stderr=err,
-                                cwd=ROOT, preexec_fn=_preexec)
-    time.sleep(1.5)
-    logs = [tmp / f"n{n}_b{i}.log" for i in range(1, n + 1)]
-    procs = [_daemon(team, f"b{i}", logs[i - 1]) for i in range(1, n + 1)]
-    pss = [psutil.Process(p.pid) for p in procs]
-    time.sleep(4.0 + 0.15 * n)     # start-up: imports, engagement
-    for p in procs:
-        p.send_signal(signal.SIGUSR1)           # counters restart: the window is steady state only
-    probe = subprocess.Popen([sys.executable, "-c", _PROBE, str(seconds)], stdout=subprocess.PIPE, text=True,
-                             preexec_fn=_preexec)
-    c0 = [p.cpu_times() for p in pss]
-    mc0 = psutil.Process(mock.pid).cpu_times()
-    w0 = time.perf_counter()
-    time.sleep(seconds)
-    c1 = [p.cpu_times() for p in pss]
-    mc1 = psutil.Process(mock.pid).cpu_times()
-    w1 = time.perf_counter()
-    for p in procs:
-        p.send_signal(signal.SIGUSR1)           # the window's counters
-    time.sleep(0.5)
-    for p in procs:
-        p.send_signal(signal.SIGTERM)
-    rcs = [p.wait(10) for p in procs]
-    mock.send_signal(signal.SIGTERM)
+    team = write_scale_team(tmp / f"n{n}", n, list(zip(ports[0::2], ports[1::2])))
+    tol_s = 0.5                                 # setpoint_gap_tolerance_s: the team file's default
+    bw = _mock_world(team, tmp / f"mock{n}.log")
+    bw.start()
+    procs, logs = [], [tmp / f"n{n}_b{i}.log" for i in range(1, n + 1)]
     try:
-        mock.wait(10)
-    except subprocess.TimeoutExpired:
-        mock.kill()
+        t_launch = time.perf_counter()
+        procs = [_daemon(team, f"b{i}", logs[i - 1]) for i in range(1, n + 1)]
+        pss = [psutil.Process(p.pid) for p in procs]
+        engaged = _wait(lambda: bw.call(lambda w: all(ap.armed and ap.mode == "GUIDED"
+                                                       for ap in w.autopilots.values())), 60.0 + 3.0 * n)
+        startup_s = time.perf_counter() - t_launch
+        time.sleep(settle_s)
+        for p in procs:
+            p.send_signal(signal.SIGUSR1)           # counters restart: the window is steady state only
+        w_start = bw.call(_window_start)
+        probe = subprocess.Popen([sys.executable, "-c", _PROBE, str(seconds)], stdout=subprocess.PIPE, text=True,
+                                 preexec_fn=_preexec)
+        c0 = [p.cpu_times() for p in pss]
+        mc0, w0 = _thread_cpu_s(bw._thread), time.perf_counter()
+        time.sleep(seconds)
+        c1 = [p.cpu_times() for p in pss]
+        mc1, w1 = _thread_cpu_s(bw._thread), time.perf_counter()
+        rss = [p.memory_info().rss for p in pss]
+        for p in procs:
+            p.send_signal(signal.SIGUSR1)           # the window's counters
+        w_end = bw.call(lambda w: _window_end(w, tol_s))
+        load = os.getloadavg()
+        time.sleep(0.5)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        rcs = []
+        for p in procs:
+            try:
+                rcs.append(p.wait(15))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                rcs.append(p.wait())
+        bw.stop()
     probe_late, probe_ticks = (int(v) for v in probe.communicate(timeout=30)[0].split())
     sums = [_exit_summary(lg, "stats") for lg in logs]
     cpu = [(b.user + b.system - a.user - a.system) / (w1 - w0) for a, b in zip(c0, c1)]
-    missed = [int(s.get("late_ticks", -1)) for s in sums]
-    jit = [float(s.get("tick_jitter_ms_p99", math.nan)) for s in sums]
+    gaps = [int(s.get("setpoint_gaps_over_tolerance", -1)) for s in sums]
+    late = [int(s.get("late_ticks", -1)) for s in sums]
     periods = [int(s.get("periods", 0)) for s in sums]
-    ok = (all(0 <= m <= 0.01 * p for m, p in zip(missed, periods)) and all(p >= 0.95 * 10 * seconds for p in periods)
-          and all(rc == 0 for rc in rcs))
-    return {"n": n, "ok": ok, "missed": missed, "jitter_ms_p99_max": max(jit),
-            "cpu_per_daemon_mean": statistics.mean(cpu), "cpu_mock": (mc1.user + mc1.system - mc0.user - mc0.system)
-            / (w1 - w0), "latency_ms_median": [s.get("latency_median_ms") for s in sums],
-            "load_avg_1min": os.getloadavg()[0], "periods": periods, "probe_late": probe_late,
-            "probe_ticks": probe_ticks}
+    lag_s = w_end["clock_lag_s"] - w_start["clock_lag_s"]
+    harness_ok = w_end["delay_growth_s"] <= HARNESS_DELAY_LIMIT_S and lag_s <= HARNESS_CLOCK_LAG_LIMIT_S
+    ok = (engaged and w_end["engaged"] == n and all(g == 0 for g in gaps) and w_end["ap_gaps"] == 0 and harness_ok
+          and all(p >= 0.95 * 10 * seconds for p in periods) and all(rc == 0 for rc in rcs))
+    return {"n": n, "ok": ok, "seconds": seconds, "startup_s": startup_s, "engaged": w_end["engaged"],
+            "gaps_daemon": sum(max(g, 0) for g in gaps), "gaps_autopilot": w_end["ap_gaps"],
+            "ap_gap_max_s": w_end["ap_gap_max_s"],
+            "gap_max_daemon_s": max(float(s.get("setpoint_gap_max_s", math.nan)) for s in sums),
+            "late_ticks": sum(max(x, 0) for x in late), "late_ticks_max": max(late),
+            "periods": sum(periods), "periods_min": min(periods),
+            "cpu_per_daemon_mean": statistics.mean(cpu), "cpu_per_daemon_max": max(cpu),
+            "cpu_mock": (mc1 - mc0) / (w1 - w0),
+            "rss_mb_mean": statistics.mean(rss) / 2**20, "rss_mb_max": max(rss) / 2**20,
+            "harness_ok": harness_ok, "delay_growth_s": w_end["delay_growth_s"], "clock_lag_s": lag_s,
+            "intruders_decided": w_end["intruders_decided"],
+            "jitter_ms_p99_max": max(float(s.get("tick_jitter_ms_p99", math.nan)) for s in sums),
+            "load_avg": load, "probe_late": probe_late, "probe_ticks": probe_ticks, "rcs": sorted(set(rcs))}
 
 
-def bench_scale(seconds: float, max_boats: int) -> list[dict]:
+def print_scale_row(r: dict) -> None:
+    print(f"  n={r['n']:3d} {'OK  ' if r['ok'] else 'FAIL'} gaps > 0.5 s: daemons {r['gaps_daemon']}, autopilots "
+          f"{r['gaps_autopilot']} (longest {r['gap_max_daemon_s']:.2f} / {r['ap_gap_max_s']:.2f} s); late ticks "
+          f"{r['late_ticks']} of {r['periods']} (control ticker {r['probe_late']} of {r['probe_ticks']}); "
+          f"CPU/daemon {100 * r['cpu_per_daemon_mean']:.1f} % (max {100 * r['cpu_per_daemon_max']:.1f} %), "
+          f"mock {100 * r['cpu_mock']:.1f} %; RSS/daemon {r['rss_mb_mean']:.1f} MB (max {r['rss_mb_max']:.1f}); "
+          f"harness {'held' if r['harness_ok'] else 'FAILED'} (delay growth {r['delay_growth_s']:.2f} s, clock lag "
+          f"{r['clock_lag_s']:.2f} s); engaged {r['engaged']}/{r['n']} after {r['startup_s']:.0f} s; "
+          f"load {r['load_avg'][0]:.2f} {r['load_avg'][1]:.2f} {r['load_avg'][2]:.2f}", flush=True)
+
+
+def bench_scale(seconds: float, boats: tuple[int, ...]) -> list[dict]:
     out = []
-    with tempfile.TemporaryDirectory() as d:
-        for n in [1, 2, 3, 4, 6, 8, 10, 12, 16, 20, 24, 32]:
-            if n > max_boats:
-                break
+    for n in boats:
+        with tempfile.TemporaryDirectory() as d:
             r = _scale_run(n, seconds, pathlib.Path(d))
-            out.append(r)
-            print(f"  n={n:3d} {'OK  ' if r['ok'] else 'FAIL'} missed={sum(max(m, 0) for m in r['missed'])} "
-                  f"of {sum(r['periods'])} periods (control ticker: {r['probe_late']} of {r['probe_ticks']}), "
-                  f"jitter p99 max {r['jitter_ms_p99_max']:.1f} ms, CPU/daemon {100 * r['cpu_per_daemon_mean']:.1f} %, "
-                  f"mock {100 * r['cpu_mock']:.1f} %, load {r['load_avg_1min']:.1f}", flush=True)
-            if not r["ok"]:
-                break
+        out.append(r)
+        print_scale_row(r)
     return out
+
+
+def _boat_list(text: str) -> tuple[int, ...]:
+    try:
+        ns = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--boats must be comma-separated integers (got {text!r})") from None
+    if not ns or any(not 1 <= v <= 250 for v in ns):
+        raise argparse.ArgumentTypeError(f"--boats: each team size must be in 1..250 (got {text!r})")
+    return ns
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=20.0, help="measurement window per run (wall s)")
-    ap.add_argument("--max-boats", type=int, default=32)
+    ap.add_argument("--seconds", type=float, default=60.0, help="measurement window per run (wall s)")
+    ap.add_argument("--boats", type=_boat_list, default=SCALE_BOATS, metavar="N,N,...",
+                    help="team sizes of the scale runs (default: %(default)s)")
     ap.add_argument("--only", choices=("latency", "scale"), default=None)
+    ap.add_argument("--json", type=pathlib.Path, default=None, metavar="FILE", help="write every run's figures here")
     ap.add_argument("--nice", type=int, default=0,
-                    help="niceness for the daemons and the mock (negative = higher priority; needs root)")
+                    help="niceness for the daemons (negative = higher priority; needs root)")
     args = ap.parse_args(argv)
+    if not args.seconds > 0:
+        ap.error(f"--seconds must be > 0 (got {args.seconds})")
     global NICE
     NICE = args.nice
-    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (1 min) at start; "
+    print(f"machine: {os.cpu_count()} CPUs, load average {' '.join(f'{v:.2f}' for v in os.getloadavg())} at start; "
           f"processes under test at nice {NICE}")
+    out = {}
     if args.only in (None, "latency"):
-        r = bench_latency(args.seconds)
+        r = out["latency"] = bench_latency(args.seconds)
         d = r["daemon"]
         print(f"latency (GLOBAL_POSITION_INT out -> setpoint in, loopback, {r['setpoints']} setpoints): "
               f"median {r['latency_ms_median']:.2f} ms, p99 {r['latency_ms_p99']:.2f} ms")
@@ -324,10 +452,14 @@ def main(argv=None) -> int:
               f"{d.get('tick_jitter_ms_p99', math.nan):.2f} ms; late ticks {d.get('late_ticks')}, "
               f"setpoint gaps beyond tolerance {d.get('setpoint_gaps_over_tolerance')}")
     if args.only in (None, "scale"):
-        print("boats in real time (mock + N daemons, 10 Hz, <= 1 % ticks late by more than half a period in the window):")
-        rs = bench_scale(args.seconds, args.max_boats)
+        print(f"boats in real time on {SCALE_SITE.name} (one mock world + one daemon process per boat, 1x, "
+              f"{args.seconds:g} s window once every boat is engaged; real time = no setpoint gap beyond 0.5 s at "
+              "the daemons and at the autopilots, harness held, >= 95 % of the 10 Hz periods):")
+        rs = out["scale"] = bench_scale(args.seconds, args.boats)
         good = [r["n"] for r in rs if r["ok"]]
         print(f"largest N in real time: {max(good) if good else 0}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=1))
     return 0
 
 

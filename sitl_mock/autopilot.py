@@ -1113,6 +1113,17 @@ class Autopilot:
         body = m.coordinate_frame in (ml.MAV_FRAME_BODY_NED, ml.MAV_FRAME_BODY_OFFSET_NED)
         self._setpoint(m, "SET_POSITION_TARGET_LOCAL_NED", target, m.vx, m.vy, body=body)
 
+    def restart_window(self) -> None:
+        """Start the stream and harness measurements afresh (a benchmark's window): the longest gap,
+        the gaps over LONG_GAP_S, and the setpoint delay's baseline and growth. The gap that spans the
+        restart still counts (the stream's last setpoint is kept)."""
+        self.counters["setpoint_gap_max_ms"] = 0
+        self.counters["setpoint_gaps_long"] = 0
+        self.counters["setpoint_delay_growth_ms"] = 0
+        self.setpoint_gaps_long_s = []
+        self._delay_base_s = None
+        self._delay_stamp_ms = -1
+
     def _note_stream(self, now: float) -> None:
         """Measure the accepted-setpoint stream: its longest gap, and every gap over LONG_GAP_S."""
         prev, self._stream_prev_t_s = self._stream_prev_t_s, now
