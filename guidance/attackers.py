@@ -46,6 +46,30 @@ random
     drift toward the nearest point of S of weight ``drift`` (default 0.7);
     a step that would leave R goes toward S instead.
 
+The dynamics hunters (DESIGN sec. 3 "Real hulls": they look for the lag of
+boats that cannot change speed at once; against the kinematic model they are
+ordinary slides):
+
+reverse
+    Drive to just inside S ``start_m`` (default 0) from the end it will cross
+    at (``end`` = "p1" | "p2"; default the one nearer its foot), slide away
+    from that end until the boats' observed speed along S has stopped rising
+    (a plateau: the formation is moving at full speed, ``settle_s``, default
+    0.5 s, without a 1 % gain) plus ``hold_s`` (default 0), then turn back and
+    run to the end: the boats, moving the wrong way at full speed, fall
+    behind by the most their hull allows just as the intruder arrives (the
+    way out took as long as the boats' answer to the reversal, give or take
+    the turn). ``reversals`` (default 1) legs of that kind before the run home.
+jink
+    ``reverse`` with ``reversals`` = 3 by default: repeated reversals, each
+    when the boats have answered the last one.
+turn-slide
+    Dive at ``dive_deg`` (default 45) to S toward the end it will cross at
+    (``end``), entering the slide from a turn at full speed rather than from
+    a stop, then slide to that end. With a turn-limited threat the turn is
+    flown at the threat's own lateral limit (the simulators pass every
+    velocity through ``guidance.hull.limit_intruder_velocity``).
+
 Examples
 --------
 >>> from guidance.geometry import Region
@@ -73,7 +97,7 @@ from .margin import escape_margin_batch
 __all__ = ["ATTACKERS", "Attacker", "make_attacker", "attacker_parameters", "inward_normals"]
 
 #: names of the policies, in the order the suite runs them
-ATTACKERS = ("straight", "greedy", "slide", "feint", "waypoints", "random")
+ATTACKERS = ("straight", "greedy", "slide", "feint", "waypoints", "random", "reverse", "jink", "turn-slide")
 
 _STREAM_FEINT = 11
 _STREAM_RANDOM = 12
@@ -426,7 +450,145 @@ class RandomWalk(Attacker):
         return T
 
 
-_CLASSES = {c.name: c for c in (Straight, Greedy, Slide, Feint, Waypoints, RandomWalk)}
+def _end_choice(name, end):
+    if end not in (None, "p1", "p2"):
+        raise GuidanceError(f"attacker {name!r}: end must be 'p1' or 'p2' (got {end!r})")
+    return end
+
+
+class Reverse(Attacker):
+    """Slide away from the end, reverse when the boats are at full speed, run back to the end."""
+
+    name = "reverse"
+    PARAMS = {"end": None, "start_m": 0.0, "settle_s": 0.5, "hold_s": 0.0, "reversals": 1,
+              "standoff_m": 0.05}
+
+    def _check_params(self):
+        p = self.params
+        _end_choice(self.name, p["end"])
+        for key, low in (("start_m", 0.0), ("settle_s", 0.0), ("hold_s", 0.0)):
+            v = float(p[key])
+            if not v >= low:
+                raise GuidanceError(f"attacker {self.name!r}: {key} must be >= {low:g} (got {p[key]!r})")
+        r = p["reversals"]
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1:
+            raise GuidanceError(f"attacker {self.name!r}: reversals must be an integer >= 1 (got {r!r})")
+        if not float(p["standoff_m"]) > 0:
+            raise GuidanceError(f"attacker {self.name!r}: standoff_m must be > 0 m (got {p['standoff_m']!r})")
+        self.standoff_m = float(p["standoff_m"])
+
+    def _start(self, t_s, X, C):
+        bd = self.region.boundary
+        L = bd.length_m
+        B = X.shape[0]
+        foot = bd.project(X)[0]
+        end = self.params["end"]
+        to_p1 = (foot <= 0.5 * L) if end is None else np.full(B, end == "p1")
+        self.home = np.where(to_p1, 0.0, L)                      # the end it crosses at
+        away = np.where(to_p1, 1.0, -1.0)                        # the first slide's direction
+        self.direction = away.copy()
+        s0 = np.clip(self.home + away * float(self.params["start_m"]), 0.0, L)
+        self.aim_s = s0
+        self.phase = np.zeros(B, dtype=int)                      # 0 approach, 1 legs, 2 home, 3 cross
+        self.legs = np.zeros(B, dtype=int)
+        self.best = np.zeros(B)                                  # best boat speed along the leg so far
+        self.best_t = np.full(B, t_s)
+        self.plateau_t = np.full(B, np.nan)
+
+    def _boat_speed(self, C, dt):
+        if self._prev_c is None or self._prev_c.shape != C.shape or not dt:
+            return np.zeros(C.shape[0])
+        return np.mean(C - self._prev_c, axis=1) / dt
+
+    def _target(self, t_s, X, C, dt):
+        bd = self.region.boundary
+        L = bd.length_m
+        s_here = bd.project(X)[0]
+        T = self._standoff_point(np.where(self.phase == 0, self.aim_s, s_here), self.standoff_m)
+        # at S when the next step would reach it (a turn-limited intruder never lands on a point)
+        near = bd.project(X)[1] <= self.standoff_m + self.v_i * (dt or 0.0) + self._tol_m
+        arrived = (self.phase == 0) & (self._reached(X, T) | near)
+        self.phase[arrived] = 1
+        self.best[arrived] = 0.0
+        self.best_t[arrived] = t_s
+        w = self._boat_speed(C, dt) * self.direction
+        leg = self.phase == 1
+        grew = leg & (w > 1.01 * self.best + 1e-9)
+        self.best_t[grew] = t_s
+        self.best = np.where(leg, np.maximum(self.best, w), self.best)
+        settle = float(self.params["settle_s"])
+        flat = leg & (w > 0) & (w >= 0.97 * self.best) & (t_s - self.best_t >= settle) & np.isnan(self.plateau_t)
+        self.plateau_t[flat] = t_s
+        turn = leg & np.isfinite(self.plateau_t) & (t_s - self.plateau_t >= float(self.params["hold_s"]) - 1e-12)
+        if turn.any():
+            self.direction[turn] *= -1.0
+            self.legs[turn] += 1
+            self.best[turn] = 0.0
+            self.best_t[turn] = t_s
+            self.plateau_t[turn] = np.nan
+            home = turn & (self.legs >= int(self.params["reversals"]))
+            self.direction[home] = np.where(self.home[home] == 0.0, -1.0, 1.0)
+            self.phase[home] = 2
+        moving = (self.phase == 1) | (self.phase == 2)
+        step = self.v_i * (dt if dt is not None else 1.0)
+        s_next = s_here + self.direction * step
+        at_end = moving & ((s_next <= 0.0) | (s_next >= L))
+        self.aim_s = np.where(at_end, np.where(s_next <= 0.0, 0.0, L), self.aim_s)
+        self.phase[at_end] = 3
+        moving = (self.phase == 1) | (self.phase == 2)
+        T[moving] = self._standoff_point(s_next[moving], self.standoff_m)
+        cross = self.phase == 3
+        T[cross] = bd.point_at(self.aim_s[cross])
+        return T
+
+
+class Jink(Reverse):
+    name = "jink"
+    PARAMS = {**Reverse.PARAMS, "reversals": 3}
+
+
+class TurnSlide(Attacker):
+    """Dive to S at an angle toward the end, enter the slide at full speed, slide to the end."""
+
+    name = "turn-slide"
+    PARAMS = {"end": None, "dive_deg": 45.0, "standoff_m": 0.05}
+
+    def _check_params(self):
+        _end_choice(self.name, self.params["end"])
+        d = float(self.params["dive_deg"])
+        if not 0.0 < d <= 90.0:
+            raise GuidanceError(f"attacker 'turn-slide': dive_deg must be in (0, 90] (got {d!r})")
+        if not float(self.params["standoff_m"]) > 0:
+            raise GuidanceError(f"attacker 'turn-slide': standoff_m must be > 0 m "
+                                f"(got {self.params['standoff_m']!r})")
+        self.standoff_m = float(self.params["standoff_m"])
+
+    def _start(self, t_s, X, C):
+        bd = self.region.boundary
+        L = bd.length_m
+        foot = bd.project(X)[0]
+        end = self.params["end"]
+        to_p1 = (foot <= 0.5 * L) if end is None else np.full(X.shape[0], end == "p1")
+        self.home = np.where(to_p1, 0.0, L)
+        self.direction = np.where(to_p1, -1.0, 1.0)
+        self.sliding = np.zeros(X.shape[0], dtype=bool)
+
+    def _target(self, t_s, X, C, dt):
+        bd = self.region.boundary
+        L = bd.length_m
+        s_here, dist = bd.project(X)
+        self.sliding |= dist <= self.standoff_m + self._tol_m + self.v_i * (dt or 0.0)
+        ahead = dist / math.tan(math.radians(float(self.params["dive_deg"])))
+        step = self.v_i * (dt if dt is not None else 1.0)
+        s_aim = np.where(self.sliding, s_here + self.direction * step, s_here + self.direction * ahead)
+        s_aim = np.clip(s_aim, 0.0, L)
+        T = self._standoff_point(s_aim, self.standoff_m)
+        home = (np.abs(s_aim - self.home) <= 1e-9) & self.sliding
+        T[home] = bd.point_at(self.home[home])
+        return T
+
+
+_CLASSES = {c.name: c for c in (Straight, Greedy, Slide, Feint, Waypoints, RandomWalk, Reverse, Jink, TurnSlide)}
 
 
 def attacker_parameters(name) -> dict:

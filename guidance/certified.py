@@ -43,7 +43,9 @@ The b_i are the static barrier, ``guidance.team.static_barrier`` (also
 
 from __future__ import annotations
 
+import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -64,12 +66,27 @@ __all__ = [
     "team_size_paper_claim",
     "team_size_certified",
     "barrier_points",
+    "DynamicCertificate",
+    "dynamic_certificate",
+    "tracking_lag",
+    "team_size_certified_dynamic",
 ]
 
 
 def _k(v_r, v_i) -> float:
     """k = min(V_R / V_I, 1) after checking both speeds."""
     return min(speed_ratio(v_r, v_i), 1.0)
+
+
+def _gain(v_r, v_i, gain) -> float:
+    """k' of the tuned family: ``gain`` checked against [0, k], or k when None."""
+    k = _k(v_r, v_i)
+    if gain is None:
+        return k
+    g = float(gain)
+    if not (0.0 <= g <= k + 1e-12):
+        raise GuidanceError(f"gain: must lie in [0, k = {k:.6g}] (got {gain!r})")
+    return min(g, k)
 
 
 def _n(n) -> int:
@@ -128,13 +145,16 @@ def formation_targets(length_m, n, k, a_m):
     return k * a[..., None] + (1.0 - k) * b
 
 
-def certified_targets(region, n, x, v_r, v_i):
-    """The certified formation c_i* (i = 1..n) for intruder position x (2,) -> (n,)."""
-    k = _k(v_r, v_i)
+def certified_targets(region, n, x, v_r, v_i, gain=None):
+    """The certified formation c_i* (i = 1..n) for intruder position x (2,) -> (n,).
+
+    ``gain`` is k' of the tuned family (0 <= k' <= k; None: k, the kinematic law).
+    """
+    k = _gain(v_r, v_i, gain)
     return formation_targets(region.boundary.length_m, _n(n), k, threat_point(region, x))
 
 
-def certified_patrol_targets(region, n, v_r, v_i):
+def certified_patrol_targets(region, n, v_r, v_i, gain=None):
     """Patrol posture before any intruder is seen: the formation about a = L / 2 (DESIGN sec. 3).
 
     From this posture the formation error at detection is at most k L / 2,
@@ -145,7 +165,7 @@ def certified_patrol_targets(region, n, v_r, v_i):
     >>> certified_patrol_targets(r, 2, 1.0, 2.0).round(6).tolist()
     [37.5, 62.5]
     """
-    k = _k(v_r, v_i)
+    k = _gain(v_r, v_i, gain)
     L = region.boundary.length_m
     return formation_targets(L, _n(n), k, 0.5 * L)
 
@@ -315,3 +335,272 @@ def team_size_certified(region, eps_m, v_r, v_i, *, n_max=100_000):
     if bound(n) > eps_m:
         n += 1
     return n if n <= n_max else None
+
+
+# ----------------------------------------------------------------------------
+# the dynamic certificate: the bound with real hulls (DESIGN sec. 3 "Real hulls")
+# ----------------------------------------------------------------------------
+#: the step of the certificate's tracking computation (s)
+LAG_DT_S = 0.02
+#: gains tried when k' is chosen (the grid over [0, k]; the best is then refined)
+GAIN_GRID = 41
+
+
+class DynamicCertificate(NamedTuple):
+    """The dynamic certificate and its terms (metres); ``gain`` is the k' it holds for.
+
+    value_m = coverage_m + curvature_m + lag_m + latency_m, with
+    coverage (1 - k') L / (2n), curvature k' max(L - D12, 0) / 2, lag the worst
+    tracking error of the hull behind a target that moves at k' V_I, latency
+    k' V_I tau. ``kinematic_m`` is today's eps* (the kinematic certificate, k' = k).
+    """
+
+    value_m: float
+    kinematic_m: float
+    gain: float
+    lag_m: float
+    latency_m: float
+    coverage_m: float
+    curvature_m: float
+
+    def as_dict(self) -> dict:
+        return {"certificate_dynamic_m": self.value_m, "certificate_kinematic_m": self.kinematic_m,
+                "gain": self.gain, "lag_m": self.lag_m, "latency_m": self.latency_m,
+                "coverage_m": self.coverage_m, "curvature_m": self.curvature_m}
+
+
+def _reference_family(u, jinks: bool, settle_s: float):
+    """The target motions the lag is the worst of: (levels (R, P), switch times (R, P), v0, heading0, u).
+
+    Each row is a target whose along-S velocity steps through ``levels`` at
+    ``times`` (ramped by the caller at the reference's acceleration limit),
+    from an initial boat speed v0 and heading theta0 with the boat on target:
+
+    - start: boat at rest facing the target's way (theta 0) or away (pi), target to +u;
+    - stop: boat tracking +u, target stops;
+    - reversal: boat tracking +u, target to -u;
+    - with ``jinks``: reversal then back to +u after T1, and a periodic jink
+      train (half-period T1), T1 on a grid up to ``settle_s``; start facing
+      away then reversal after T1.
+    """
+    u = np.asarray(u, dtype=float).reshape(-1)
+    rows = []
+    inf = math.inf
+    for ui in u:
+        rows.append(([ui, ui, ui, ui], [0.0, inf, inf, inf], 0.0, 0.0, ui))
+        rows.append(([ui, ui, ui, ui], [0.0, inf, inf, inf], 0.0, math.pi, ui))
+        rows.append(([0.0, 0.0, 0.0, 0.0], [0.0, inf, inf, inf], ui, 0.0, ui))
+        rows.append(([-ui, -ui, -ui, -ui], [0.0, inf, inf, inf], ui, 0.0, ui))
+        if jinks:
+            for t1 in np.linspace(0.25, settle_s, 24):
+                rows.append(([-ui, ui, ui, ui], [0.0, t1, inf, inf], ui, 0.0, ui))
+                rows.append(([-ui, ui, -ui, ui], [0.0, t1, 2 * t1, 3 * t1], ui, 0.0, ui))
+                rows.append(([ui, -ui, -ui, -ui], [0.0, t1, inf, inf], 0.0, math.pi, ui))
+    levels = np.array([r[0] for r in rows])
+    times = np.array([r[1] for r in rows])
+    v0 = np.array([r[2] for r in rows])
+    th0 = np.array([r[3] for r in rows])
+    ref0 = np.where(v0 > 0, np.array([r[4] for r in rows]), 0.0)
+    return levels, times, v0, th0, ref0
+
+
+def _settle_s(hull, v_r) -> float:
+    """A time by which the hull has answered any change of its target's speed (s)."""
+    a = min(hull.accel_m_s2, hull.brake_m_s2)
+    t = 2.0 * v_r / a if math.isfinite(a) else 0.0
+    if math.isfinite(hull.turn_rate_rad_s):
+        t += math.pi / hull.turn_rate_rad_s
+    return t + 2.0
+
+
+def tracking_lag(u_m_s, hull, v_r_m_s, *, ref_accel_m_s2=math.inf, room_m=math.inf, jinks=False,
+                 dt_s=LAG_DT_S):
+    """The worst tracking error of the hull behind a target moving at most ``u_m_s`` (metres, per u).
+
+    The boat follows the target with the daemon's rule (``guidance.hull.
+    track_speed``: feed-forward of the target's speed plus a no-overshoot
+    correction) through the hull's along-S model (``guidance.hull.along_step``:
+    acceleration and braking limits, reversal by turning at the turn rate when
+    the room allows, by braking through zero when it does not). The error is
+    the largest |target - boat| over the reference family of
+    :func:`_reference_family` (start from rest facing either way, stop,
+    reversal, and with ``jinks`` repeated reversals on a grid of timings),
+    each target velocity ramped at ``ref_accel_m_s2`` (the threat's limit
+    times k'; infinite: steps). Vectorised over ``u_m_s``; 0 for a kinematic
+    hull. Computed, not closed-form: the step is ``dt_s`` and a reference
+    outside the family is covered by the argument in docs/certificate.md
+    and tested by the adversaries, not by this function.
+    """
+    from .hull import along_step, track_speed
+
+    u = np.atleast_1d(np.asarray(u_m_s, dtype=float))
+    if hull.kinematic or not np.any(u > 0):
+        return np.zeros(u.shape)
+    ref_accel = np.broadcast_to(np.asarray(ref_accel_m_s2, dtype=float), u.shape)
+    out = np.zeros(u.shape)
+    settle = _settle_s(hull, v_r_m_s)
+    # one batch per distinct reference acceleration (usually one, or one per gain)
+    for j in np.unique(ref_accel):
+        sel = np.flatnonzero(ref_accel == j)
+        levels, times, v0, th0, ref_v = _reference_family(u[sel], jinks, settle)
+        per = levels.shape[0] // sel.size
+        owner = np.repeat(np.arange(sel.size), per)
+        horizon = float(np.nanmax(np.where(np.isfinite(times), times, 0.0))) + 2.0 * settle + 10.0
+        if math.isfinite(j):
+            horizon += 2.0 * float(np.max(u[sel])) / max(j, 1e-9)
+        steps = int(math.ceil(horizon / dt_s))
+        R = levels.shape[0]
+        v, th = v0.copy(), th0.copy()
+        e = np.zeros(R)
+        worst = np.zeros(R)
+        rv = ref_v.copy()
+        for s in range(steps):
+            t = s * dt_s
+            idx = np.sum(times <= t + 1e-12, axis=1) - 1
+            want_ref = np.where(idx >= 0, levels[np.arange(R), np.maximum(idx, 0)], rv)
+            rv_new = want_ref if not math.isfinite(j) else rv + np.clip(want_ref - rv, -j * dt_s, j * dt_s)
+            w = track_speed(e, rv_new, v_r_m_s, hull.brake_m_s2)
+            v, th, ds = along_step(v, th, w, dt_s, hull, v_r_m_s, room_m)
+            e = e + 0.5 * (rv + rv_new) * dt_s - ds
+            rv = rv_new
+            np.maximum(worst, np.abs(e), out=worst)
+        out[sel] = np.maximum.reduceat(worst, np.arange(0, R, per)) if per else 0.0
+        del owner
+    return out
+
+
+def _ref_accel_per_gain(region, threat, gains):
+    """The target's acceleration limit k' a_I for each gain (infinite for a curved S or a kinematic threat)."""
+    g = np.asarray(gains, dtype=float)
+    if threat is None or threat.kinematic or not region.boundary.is_straight:
+        return np.full(g.shape, math.inf)
+    with np.errstate(invalid="ignore"):
+        return np.where(g > 0, g * threat.max_accel_m_s2, math.inf)
+
+
+def _dynamic_terms(region, n, v_r, v_i, hull, threat, gains, room_m, jinks):
+    """(value, lag, latency, coverage, curvature) arrays over ``gains``."""
+    L = region.boundary.length_m
+    g = np.asarray(gains, dtype=float)
+    curv1 = curvature_term(region, 1.0)
+    u = g * v_i
+    lag = tracking_lag(u, hull, v_r, ref_accel_m_s2=_ref_accel_per_gain(region, threat, g), room_m=room_m,
+                       jinks=jinks)
+    latency = u * hull.latency_s
+    coverage = (1.0 - g) * L / (2.0 * n)
+    curvature = g * curv1
+    return coverage + curvature + lag + latency, lag, latency, coverage, curvature
+
+
+@functools.lru_cache(maxsize=256)
+def _dynamic_cached(region, n, v_r, v_i, hull, threat, gain, room_m):
+    k = _k(v_r, v_i)
+    kin = certificate(region, n, v_r, v_i)
+    if hull.kinematic and (gain is None or gain == k):
+        return DynamicCertificate(kin, kin, k, 0.0, 0.0, (1.0 - k) * region.boundary.length_m / (2.0 * n),
+                                  curvature_term(region, k))
+    if gain is None:
+        grid = np.linspace(0.0, k, GAIN_GRID)
+        val = _dynamic_terms(region, n, v_r, v_i, hull, threat, grid, room_m, False)[0]
+        i = int(np.argmin(val))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+        fine = np.linspace(lo, hi, 21)
+        val_f = _dynamic_terms(region, n, v_r, v_i, hull, threat, fine, room_m, False)[0]
+        # the chosen gain is checked against the full reference family (with jinks) and
+        # against the static barrier (k' = 0 has no lag: L / (2n), always available)
+        cands = np.unique(np.concatenate([fine[np.argsort(val_f)[:3]], [0.0]]))
+        full = _dynamic_terms(region, n, v_r, v_i, hull, threat, cands, room_m, True)
+        j = int(np.argmin(full[0]))
+        g = float(cands[j])
+        terms = [float(t[j]) for t in full]
+    else:
+        g = _gain(v_r, v_i, gain)
+        terms = [float(t[0]) for t in _dynamic_terms(region, n, v_r, v_i, hull, threat, [g], room_m, True)]
+    value, lag, latency, coverage, curvature = terms
+    return DynamicCertificate(value, kin, g, lag, latency, coverage, curvature)
+
+
+def dynamic_certificate(region, n, v_r, v_i, hull=None, threat=None, *, gain=None, room_m=math.inf):
+    """The dynamic certificate: a bound on the certified law's miss with real hulls (DESIGN sec. 3).
+
+    The tuned family holds c_i* = k' a(x) + (1 - k') b_i, 0 <= k' <= k, and
+    each boat tracks its target with ``guidance.hull.track_speed`` through its
+    hull. At any instant the nearest boat to a point p of S is within
+    (1 - k') L / (2n) + k' |p - a| + E of it, E the formation's tracking
+    error; at the crossing p = a's foot and the curvature slack adds
+    k' max(L - D12, 0) / 2, so
+
+        miss <= (1 - k') L / (2n) + k' max(L - D12, 0) / 2 + E.
+
+    E <= lag(k' V_I) + k' V_I tau: the worst error of the hull behind a target
+    moving at most u = k' V_I (``tracking_lag``; with a turn- or speed-limited
+    threat on a straight S the target also accelerates at most k' a_I), plus
+    what the target moves within the latency tau. With ``gain`` None, k' is
+    chosen to minimise the bound (a grid over [0, k], refined, checked against
+    the full reference family); k' = 0 is the static barrier (L / (2n), no
+    motion, no lag), so the bound never exceeds it. A kinematic hull keeps
+    k' = k and gives today's certificate exactly. Like the kinematic one it
+    holds from formation; from any other start add the formation error at
+    detection. The (V_I + V_R) dt term of a simulation with step dt comes on top.
+
+    Parameters
+    ----------
+    region : Region
+    n : int
+    v_r, v_i : float
+        Top speeds (m/s).
+    hull : guidance.hull.Hull, optional
+        The team's envelope (worst boat); None: kinematic.
+    threat : guidance.hull.Threat, optional
+        The intruder's limits; None: kinematic.
+    gain : float, optional
+        Evaluate the bound for this k' instead of choosing it.
+    room_m : float
+        Water-side room for a U-turn (inf: open water off S).
+
+    Returns
+    -------
+    DynamicCertificate
+
+    Examples
+    --------
+    >>> from guidance.geometry import Region
+    >>> from guidance.hull import Hull
+    >>> r = Region([[0, 0], [1000, 0], [1000, 800], [0, 800]], [[0, 0], [1000, 0]])
+    >>> d = dynamic_certificate(r, 5, 10.0, 15.0)
+    >>> d.value_m == d.kinematic_m == certificate(r, 5, 10.0, 15.0)
+    True
+    >>> d = dynamic_certificate(r, 5, 10.0, 15.0, Hull(0.5, turn_rate_deg_s=45.0))
+    >>> d.kinematic_m < d.value_m <= 1000 / 10
+    True
+    """
+    from .hull import KINEMATIC
+
+    hull = KINEMATIC if hull is None else hull
+    n = _n(n)
+    v_r, v_i = float(v_r), float(v_i)
+    speed_ratio(v_r, v_i)
+    g = None if gain is None else float(gain)
+    return _dynamic_cached(region, n, v_r, v_i, hull, threat, g, float(room_m))
+
+
+def team_size_certified_dynamic(region, eps_m, v_r, v_i, hull=None, threat=None, *, n_max=1000,
+                                room_m=math.inf):
+    """Smallest n whose dynamic certificate (with its best gain) is <= eps; None if none up to ``n_max``."""
+    from .hull import KINEMATIC
+
+    hull = KINEMATIC if hull is None else hull
+    if hull.kinematic:
+        return team_size_certified(region, eps_m, v_r, v_i, n_max=n_max)
+    eps_m = float(eps_m)
+    k = _k(v_r, v_i)
+    L = region.boundary.length_m
+    # the lag does not depend on n: tabulate it once over the gains, then scan n
+    grid = np.linspace(0.0, k, 4 * GAIN_GRID + 1)
+    _, lag, latency, _, curvature = _dynamic_terms(region, 1, v_r, v_i, hull, threat, grid, room_m, False)
+    for n in range(1, n_max + 1):
+        best = np.min((1.0 - grid) * L / (2.0 * n) + curvature + lag + latency)
+        if best <= eps_m + 1e-9 and dynamic_certificate(region, n, v_r, v_i, hull, threat,
+                                                        room_m=room_m).value_m <= eps_m + 1e-9:
+            return n
+    return None

@@ -36,7 +36,8 @@ import numpy as np
 
 from .errors import GuidanceError
 
-__all__ = ["Hull", "Threat", "worst_hull", "limit_intruder_velocity", "KINEMATIC"]
+__all__ = ["Hull", "Threat", "worst_hull", "limit_intruder_velocity", "KINEMATIC", "track_speed", "along_step",
+           "TRACK_TAU_S"]
 
 
 def _limit(value, name: str, owner: str, *, allow_zero: bool = False) -> float:
@@ -163,3 +164,72 @@ def limit_intruder_velocity(v_now, v_want, dt_s: float, threat: Threat):
     h = np.where(at_rest & (sp_want > 0), h_want, h_now + turn)
     out = np.stack([sp * np.cos(h), sp * np.sin(h)], axis=-1)
     return out
+
+
+# ----------------------------------------------------------------------------
+# a boat along S: the hull's 1-D model (the simulators' and the certificate's)
+# ----------------------------------------------------------------------------
+#: the tracking response time of :func:`track_speed` (s), the daemon's ``law.tau_s``
+TRACK_TAU_S = 0.5
+
+
+def track_speed(error_m, feedforward_m_s, v_r_m_s: float, brake_m_s2: float, tau_s: float = TRACK_TAU_S):
+    """The along-track speed that brings a boat onto a moving target without overshoot.
+
+    u = clip(u_ff + sign(e) min(|e| / tau, sqrt(2 b |e|)), -v_r, v_r), e = target - boat:
+    the target's own speed fed forward, plus a correction that closes the
+    gap in about ``tau_s`` and never faster than the hull can brake out of
+    (``brake_m_s2``: the boat arrives at the target at the target's speed).
+    With an infinite braking limit the correction is e / tau. Vectorised.
+    The daemon (``mav_bridge.daemon.decision.track_target``) and the
+    simulators use this one rule.
+    """
+    e = np.asarray(error_m, dtype=float)
+    mag = np.abs(e) / float(tau_s)
+    if math.isfinite(brake_m_s2):
+        mag = np.minimum(mag, np.sqrt(2.0 * float(brake_m_s2) * np.abs(e)))
+    return np.clip(np.asarray(feedforward_m_s, dtype=float) + np.sign(e) * mag, -v_r_m_s, v_r_m_s)
+
+
+def along_step(speed_m_s, heading_rad, want_m_s, dt_s: float, hull: Hull, v_max_m_s: float,
+               room_m: float = math.inf):
+    """One step of the hull along S: ``(speed, heading, ds)`` after ``dt_s`` toward velocity ``want_m_s``.
+
+    The state is the boat's speed v >= 0 and its heading relative to S,
+    theta in [0, pi] (0: toward P2, pi: toward P1); its velocity along S is
+    v cos(theta). The cross-track part of the turn is not modelled, only the
+    room it needs. Per step, as the mock's unicycle hull does:
+
+    - theta turns toward the wanted direction (0 or pi; kept when the wanted
+      speed is 0) by at most omega dt (``turn_rate_deg_s``; instantly when
+      unlimited): a reversal along S is a turn at speed, its along-S velocity
+      swinging through v cos(theta);
+    - v moves toward |want| by at most ``accel_m_s2`` dt up and
+      ``brake_m_s2`` dt down, and stays in [0, v_max];
+    - a turn needs room 2 v / omega on the water side (``room_m``): with less,
+      the boat brakes to omega room / 2 before it turns (with no room at all
+      it brakes to rest and turns on the spot: braking through zero).
+
+    ``ds`` is the distance along S (trapezoid of the along-S velocities).
+    Vectorised over the arrays' common shape.
+    """
+    v = np.asarray(speed_m_s, dtype=float)
+    th = np.asarray(heading_rad, dtype=float)
+    want = np.asarray(want_m_s, dtype=float)
+    th_want = np.where(want > 0, 0.0, np.where(want < 0, math.pi, th))
+    sp_want = np.minimum(np.abs(want), v_max_m_s)
+    omega = hull.turn_rate_rad_s
+    turning = np.abs(th_want - th) > 1e-12
+    if math.isinf(omega):
+        th_new = th_want
+    else:
+        v_fit = omega * max(float(room_m), 0.0) / 2.0
+        too_fast = turning & (v > v_fit + 1e-12)
+        sp_want = np.where(too_fast, np.minimum(sp_want, v_fit), sp_want)
+        step = np.clip(th_want - th, -omega * dt_s, omega * dt_s)
+        th_new = np.where(too_fast, th, th + step)
+    up = hull.accel_m_s2 * dt_s
+    down = hull.brake_m_s2 * dt_s
+    v_new = np.clip(v + np.clip(sp_want - v, -down, up), 0.0, v_max_m_s)
+    ds = 0.5 * (v * np.cos(th) + v_new * np.cos(th_new)) * dt_s
+    return v_new, th_new, ds

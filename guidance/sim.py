@@ -42,8 +42,9 @@ import numpy as np
 
 from .assign import team_velocity
 from .attackers import ATTACKERS, make_attacker
-from .certified import certificate, formation_targets, threat_point
+from .certified import certificate, dynamic_certificate, formation_targets, threat_point
 from .errors import GuidanceError
+from .hull import along_step, limit_intruder_velocity, track_speed
 from .kinematics import (check_run, crossing_fraction, crossings_at_start, random_start, step,
                          step_count)
 from .team import static_barrier
@@ -87,6 +88,8 @@ class IntruderOutcome:
     margin_t0_m: float
     certificate_m: float
     bound_m: float | None
+    #: the dynamic certificate for the run's hull and threat (== certificate_m for a kinematic hull)
+    certificate_dynamic_m: float | None = None
 
     def as_dict(self) -> dict:
         return {
@@ -96,6 +99,7 @@ class IntruderOutcome:
             "s_cross_m": self.s_cross_m,
             "margin_t0_m": self.margin_t0_m,
             "certificate_m": self.certificate_m,
+            "certificate_dynamic_m": self.certificate_dynamic_m,
             "bound_m": self.bound_m,
             "nearest_boat": self.nearest_boat,
         }
@@ -139,6 +143,8 @@ class BatchResult:
     certificate_m: float
     start_xy_m: np.ndarray       #: (B, 2)
     steps: int                   #: steps run (the batch stops when every row is done)
+    certificate_dynamic_m: float | None = None   #: for the run's hull and threat (see simulate)
+    gain: float | None = None    #: the certified law's k' (None for the other laws)
 
     def records(self) -> list[dict]:
         """One JSON-ready dict per seed."""
@@ -155,6 +161,7 @@ class BatchResult:
                 "s_cross_m": num(self.s_cross_m),
                 "margin_t0_m": num(self.margin_t0_m),
                 "certificate_m": self.certificate_m,
+                "certificate_dynamic_m": self.certificate_dynamic_m,
                 "bound_m": num(self.bound_m),
                 "start_m": [float(self.start_xy_m[i, 0]), float(self.start_xy_m[i, 1])],
             })
@@ -171,16 +178,16 @@ def _check_common(law, v_r, v_i, dt_s, t_max_s, eps_m):
     return check_run(v_r, v_i, dt_s, t_max_s, eps_m)
 
 
-def initial_boats(region, n, boats_start, v_r, v_i, x0):
+def initial_boats(region, n, boats_start, v_r, v_i, x0, gain=None):
     """The boats' arc lengths (n,) at t0 for a named posture or given arc lengths (see ``simulate``)."""
-    return _boats_start(region, n, boats_start, v_r, v_i, np.asarray(x0, dtype=float).reshape(1, 2))[0]
+    return _boats_start(region, n, boats_start, v_r, v_i, np.asarray(x0, dtype=float).reshape(1, 2), gain)[0]
 
 
-def _boats_start(region, n, boats_start, v_r, v_i, X0):
-    """Initial arc lengths (B, n) for intruders X0 (B, 2)."""
+def _boats_start(region, n, boats_start, v_r, v_i, X0, gain=None):
+    """Initial arc lengths (B, n) for intruders X0 (B, 2); the formations use the gain k' (None: k)."""
     L = region.boundary.length_m
     B = X0.shape[0]
-    k = min(v_r / v_i, 1.0)
+    k = min(v_r / v_i, 1.0) if gain is None else float(gain)
     if isinstance(boats_start, str):
         if n is None:
             raise GuidanceError("team: n is needed when boats start at a named posture")
@@ -211,7 +218,7 @@ def _threat_batch(region, X):
 class _Law:
     """Law dispatch: ``single(c, x)`` for one team/intruder, ``batch(C, X)`` vectorised."""
 
-    def __init__(self, region, law, v_r, v_i, dt_s, delta_m, min_spacing_m):
+    def __init__(self, region, law, v_r, v_i, dt_s, delta_m, min_spacing_m, gain=None):
         self.region = region
         self.law = law
         self.v_r = float(v_r)
@@ -221,6 +228,7 @@ class _Law:
         self.min_spacing_m = float(min_spacing_m)
         self.L = region.boundary.length_m
         self.k = min(self.v_r / self.v_i, 1.0)
+        self.gain = self.k if gain is None else float(gain)
 
     def _toward(self, target, c):
         return np.clip((target - c) / self.dt, -self.v_r, self.v_r)
@@ -229,6 +237,8 @@ class _Law:
         if self.law == "static":
             return self._toward(static_barrier(self.L, c.size), c)
         if self.law == "certified":
+            if self.gain != self.k:
+                return self.batch(c[None], np.asarray(x, dtype=float).reshape(1, 2))[0]
             from .certified import certified_law
             return certified_law(self.region, c, x, self.v_r, self.v_i, dt=self.dt)
         from .paper_law import paper_law
@@ -240,11 +250,83 @@ class _Law:
         if self.law == "static":
             return self._toward(static_barrier(self.L, n)[None], C)
         if self.law == "certified":
-            target = formation_targets(self.L, n, self.k, _threat_batch(self.region, X))
+            target = formation_targets(self.L, n, self.gain, _threat_batch(self.region, X))
             return self._toward(target, C)
         from .paper_law import paper_law_batch
         return np.asarray(paper_law_batch(self.region, C, X, self.v_r, self.v_i,
                                           delta_m=self.delta_m, min_spacing_m=self.min_spacing_m), dtype=float)
+
+
+class _Motion:
+    """How the boats move in a step: the kinematic model, or through the hull (DESIGN sec. 3 "Real hulls").
+
+    Kinematic hull (None or no limits): the law's speeds are the boats' speeds
+    (``guidance.kinematics.step``), exactly as without a hull. Otherwise every
+    boat has a speed and a heading along S (``guidance.hull.along_step``); the
+    certified and static laws give target points, tracked with
+    ``guidance.hull.track_speed`` (feed-forward of the target's motion, from the
+    intruder's velocity), the paper law gives the wanted speed directly; the
+    law sees the intruder ``hull.latency_s`` late (rounded to whole steps).
+    ``commands`` returns the boats' mean along-S velocity over the step, which
+    ``step`` integrates.
+    """
+
+    def __init__(self, region, lawf, hull, n, B, dt_s, heading_rad, room_m):
+        self.region, self.lawf, self.hull = region, lawf, hull
+        self.kinematic = hull is None or hull.kinematic
+        self.dt = float(dt_s)
+        self.L = region.boundary.length_m
+        self.room_m = float(room_m)
+        if not self.kinematic:
+            h = np.asarray(heading_rad, dtype=float)
+            if not np.all(np.isfinite(h)):
+                raise GuidanceError(f"team.heading: must be finite (got {h.tolist()})")
+            self.speed = np.zeros((B, n))
+            self.heading = np.broadcast_to(np.clip(h, 0.0, math.pi), (B, n)).copy()
+            self.delay = int(round(hull.latency_s / self.dt))
+            self.seen = []
+
+    def commands(self, C, X, V):
+        """Along-S velocities (B, n) for boats C (B, n) against intruders X (B, 2) moving at V (B, 2)."""
+        lawf = self.lawf
+        if self.kinematic:
+            return lawf.batch(C, X)
+        self.seen.append((X.copy(), V.copy()))
+        if len(self.seen) > self.delay + 1:
+            self.seen.pop(0)
+        Xs, Vs = self.seen[0]
+        n = C.shape[1]
+        if lawf.law == "paper":
+            want = lawf.batch(C, Xs)
+        else:
+            if lawf.law == "certified":
+                g = lawf.gain
+                a0 = _threat_batch(self.region, Xs)
+                a1 = _threat_batch(self.region, Xs + Vs * self.dt)
+                target = formation_targets(self.L, n, g, a0)
+                ff = (g * (a1 - a0) / self.dt)[:, None]
+            else:
+                target = np.broadcast_to(static_barrier(self.L, n)[None], C.shape)
+                ff = 0.0
+            want = track_speed(target - C, ff, lawf.v_r, self.hull.brake_m_s2)
+        self.speed, self.heading, ds = along_step(self.speed, self.heading, want, self.dt, self.hull,
+                                                  lawf.v_r, self.room_m)
+        return ds / self.dt
+
+
+def _limit_threat(threat, V_prev, V_want, dt_s):
+    """The intruders' velocities after their own limits (the policy's wish when kinematic)."""
+    if threat is None or threat.kinematic:
+        return V_want
+    return limit_intruder_velocity(V_prev, V_want, dt_s, threat)
+
+
+def _resolve_dynamics(region, law, n, v_r, v_i, hull, threat, gain, room_m):
+    """(certificate_dynamic_m, gain) for a run: the dynamic certificate and the law's k'."""
+    if threat is not None and abs(threat.v_i_m_s - v_i) > 1e-9:
+        raise GuidanceError(f"threat.v_i_m_s: {threat.v_i_m_s} differs from v_i = {v_i}")
+    dyn = dynamic_certificate(region, n, v_r, v_i, hull, threat, gain=gain, room_m=room_m)
+    return dyn.value_m, dyn.gain
 
 
 def _margin_single(region, c, x, v_r, v_i):
@@ -257,12 +339,15 @@ def _margin_batch(region, C, X, v_r, v_i):
     return escape_margin_batch(region, C, X, v_r, v_i)[0]
 
 
-def _bounds(law, region, C0, X0, v_r, v_i, cert):
-    """The bound that applies to each row's run (see IntruderOutcome.bound_m)."""
+def _bounds(law, region, C0, X0, v_r, v_i, cert, gain=None):
+    """The bound that applies to each row's run (see IntruderOutcome.bound_m).
+
+    ``cert`` is the certificate in formation (the dynamic one with a hull) and
+    ``gain`` the law's k' (None: k)."""
     L = region.boundary.length_m
     n = C0.shape[1]
     if law == "certified":
-        k = min(v_r / v_i, 1.0)
+        k = min(v_r / v_i, 1.0) if gain is None else gain
         err = np.max(np.abs(C0 - formation_targets(L, n, k, _threat_batch(region, X0))), axis=1)
         return cert + err
     if law == "static":
@@ -294,7 +379,8 @@ def _attacker_list(attacker, attacker_params, m):
 # ----------------------------------------------------------------------------
 def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attacker_params=None,
              law="certified", n=None, boats_start="static", eps_m=0.0, dt_s=0.01, t_max_s=200.0,
-             seed=1, delta_m=0.0, min_spacing_m=0.0, assign=None, progress=None) -> SimResult:
+             seed=1, delta_m=0.0, min_spacing_m=0.0, assign=None, hull=None, threat=None, gain=None,
+             room_m=math.inf, boats_heading_rad=0.0, progress=None) -> SimResult:
     """Simulate one scenario with one or more intruders.
 
     Parameters
@@ -332,6 +418,21 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
         stretch of S). If it takes ``previous``, it gets what it returned last
         step (None at the start and whenever the set of live intruders
         changes), for hysteresis. With one intruder every boat answers it.
+    hull : guidance.hull.Hull, optional
+        The boats' envelope (one intruder only). None or no limits: the
+        kinematic model, exactly as without it. Otherwise each boat moves
+        through ``guidance.hull.along_step`` and the certified and static laws
+        track their targets (see ``_Motion``).
+    threat : guidance.hull.Threat, optional
+        The intruder's limits: its policy's velocity goes through
+        ``guidance.hull.limit_intruder_velocity``. None: kinematic.
+    gain : float, optional
+        The certified law's k'; None: the one the dynamic certificate chooses
+        for the hull and threat (k for a kinematic hull).
+    room_m : float
+        Water-side room for a boat's U-turn (``guidance.hull.along_step``).
+    boats_heading_rad : float or array_like (n,)
+        With a hull: the boats' headings along S at t0 (0: toward P2, pi: toward P1).
     progress : callable, optional
         ``progress(fraction)`` called now and then with the fraction of t_max done.
 
@@ -349,24 +450,30 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
     if m > 1 and assign is None:
         raise GuidanceError(f"simulate: {m} intruders need an assign callable "
                             "(which intruder each boat answers; see guidance/assign.py)")
-    C = _boats_start(region, n, boats_start, v_r, v_i, X[:1])[0].copy()
+    n_team = n if n is not None else np.asarray(boats_start, dtype=float).reshape(-1).size
+    cert_dyn, g = _resolve_dynamics(region, law, n_team, v_r, v_i, hull, threat, gain, room_m)
+    C = _boats_start(region, n, boats_start, v_r, v_i, X[:1], g)[0].copy()
     n = C.size
-    lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m)
+    lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m, g)
+    motion = _Motion(region, lawf, hull, n, 1, dt_s, boats_heading_rad, room_m)
+    if m > 1 and not motion.kinematic:
+        raise GuidanceError("simulate: a hull with limits takes one intruder (several: kinematic only)")
     pols = [make_attacker(names[j], region, v_i, eps_m, seed + 7919 * j, v_r=v_r, dt_s=dt_s, **params[j])
             for j in range(m)]
     cert = certificate(region, n, v_r, v_i)
     w0 = [_margin_single(region, C, X[j], v_r, v_i) for j in range(m)]
-    bound0 = [_bounds(law, region, C[None], X[j:j + 1], v_r, v_i, cert)[0] for j in range(m)]
+    bound0 = [_bounds(law, region, C[None], X[j:j + 1], v_r, v_i, cert_dyn, g)[0] for j in range(m)]
     active = np.ones(m, dtype=bool)
     result = [None] * m
     team = _TeamCommand(region, lawf, assign, v_r, v_i, dt_s, delta_m, min_spacing_m)
 
     def score(cross):
         for i, j in enumerate(cross.col):
-            result[j] = _outcome(cross, i, eps_m, w0[j], cert, bound0[j])
+            result[j] = _outcome(cross, i, eps_m, w0[j], cert, bound0[j], cert_dyn)
             active[j] = False
 
     steps = step_count(t_max_s, dt_s)
+    V_prev = np.zeros((m, 2))
     ts, cs, us, xs = [], [], [], []
     score(crossings_at_start(region, C[None], X[None], active[None]))     # an intruder placed on S
     for k_step in range(steps + 1):
@@ -378,7 +485,9 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
         V = np.zeros((m, 2))
         for j in act:
             V[j] = pols[j].velocity(t, X[j], C)
-        U = team(C, X, act)
+        V = _limit_threat(threat, V_prev, V, dt_s)
+        V_prev = V
+        U = team(C, X, act) if motion.kinematic else motion.commands(C[None], X[:1], V[:1])[0]
         ts.append(t); cs.append(C.copy()); us.append(U.copy()); xs.append(X.copy())
         Cn, Xn, cross = step(region, C[None], U[None], X[None], V[None], active[None], t, dt_s)
         C, X = Cn[0], Xn[0]
@@ -388,7 +497,7 @@ def simulate(region, *, v_r, v_i, intruder_start=None, attacker="greedy", attack
     for j in range(m):
         if result[j] is None:
             result[j] = IntruderOutcome("timeout", None, None, None, None, None,
-                                        float(w0[j]), float(cert), _num(bound0[j]))
+                                        float(w0[j]), float(cert), _num(bound0[j]), float(cert_dyn))
     if progress is not None:
         progress(1.0)
     return SimResult(law=law, attackers=tuple(names), dt_s=float(dt_s), eps_m=float(eps_m),
@@ -444,13 +553,13 @@ def _num(v):
     return None if math.isnan(v) else v
 
 
-def _outcome(cross, i, eps_m, w0, cert, bound):
+def _outcome(cross, i, eps_m, w0, cert, bound, cert_dyn):
     """The IntruderOutcome of crossing i of a ``guidance.kinematics.Crossings``."""
     miss = float(cross.miss_m[i])
     out = "intercepted" if miss <= eps_m else "escaped"
     xy = cross.xy_m[i]
     return IntruderOutcome(out, miss, float(cross.t_s[i]), float(cross.s_m[i]), (float(xy[0]), float(xy[1])),
-                           int(cross.nearest[i]), float(w0), float(cert), _num(bound))
+                           int(cross.nearest[i]), float(w0), float(cert), _num(bound), float(cert_dyn))
 
 
 def _starts(region, intruder_start, seeds):
@@ -474,8 +583,8 @@ def _starts(region, intruder_start, seeds):
 # ----------------------------------------------------------------------------
 def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="greedy",
                    attacker_params=None, law="certified", n=None, boats_start="static", eps_m=0.0,
-                   dt_s=0.01, t_max_s=200.0, delta_m=0.0, min_spacing_m=0.0,
-                   progress=None) -> BatchResult:
+                   dt_s=0.01, t_max_s=200.0, delta_m=0.0, min_spacing_m=0.0, hull=None, threat=None,
+                   gain=None, room_m=math.inf, boats_heading_rad=0.0, progress=None) -> BatchResult:
     """Simulate B scenarios (one intruder each), vectorised over the batch.
 
     Parameters are those of :func:`simulate`, except: ``seeds`` (B,) ints,
@@ -502,14 +611,18 @@ def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="gr
     if not isinstance(attacker, str):
         raise GuidanceError("simulate_batch: one attacker name for the whole batch")
     names, params = _attacker_list(attacker, attacker_params, 1)
-    C = _boats_start(region, n, boats_start, v_r, v_i, X)
+    n_team = n if n is not None else np.asarray(boats_start, dtype=float).reshape(-1).size
+    cert_dyn, g = _resolve_dynamics(region, law, n_team, v_r, v_i, hull, threat, gain, room_m)
+    C = _boats_start(region, n, boats_start, v_r, v_i, X, g)
     n = C.shape[1]
-    lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m)
+    lawf = _Law(region, law, v_r, v_i, dt_s, delta_m, min_spacing_m, g)
+    motion = _Motion(region, lawf, hull, n, B, dt_s, boats_heading_rad, room_m)
     pol = make_attacker(names[0], region, v_i, eps_m, seeds, v_r=v_r, dt_s=dt_s, **params[0])
     cert = certificate(region, n, v_r, v_i)
     start = X.copy()
     w0 = np.asarray(_margin_batch(region, C, X, v_r, v_i), dtype=float)
-    bound = _bounds(law, region, C, X, v_r, v_i, cert)
+    bound = _bounds(law, region, C, X, v_r, v_i, cert_dyn, g)
+    V_prev = np.zeros((B, 2))
     miss = np.full(B, np.nan)
     t_cross = np.full(B, np.nan)
     s_cross = np.full(B, np.nan)
@@ -528,8 +641,9 @@ def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="gr
         if done.all():
             break
         t = k_step * dt_s
-        V = pol.velocity_batch(t, X, C)
-        U = lawf.batch(C, X)
+        V = _limit_threat(threat, V_prev, pol.velocity_batch(t, X, C), dt_s)
+        V_prev = V
+        U = motion.commands(C, X, V)
         U[done] = 0.0
         C, Xn, cross = step(region, C, U, X[:, None], V[:, None], ~done[:, None], t, dt_s)
         X = Xn[:, 0]
@@ -541,7 +655,8 @@ def simulate_batch(region, *, seeds, v_r, v_i, intruder_start=None, attacker="gr
     outcome = np.where(~done, "timeout", np.where(miss <= eps_m, "intercepted", "escaped"))
     return BatchResult(law=law, attacker=names[0], seeds=seeds, outcome=outcome.astype(str),
                        miss_m=miss, t_cross_s=t_cross, s_cross_m=s_cross, margin_t0_m=w0,
-                       bound_m=bound, certificate_m=float(cert), start_xy_m=start, steps=k_step + 1)
+                       bound_m=bound, certificate_m=float(cert), start_xy_m=start, steps=k_step + 1,
+                       certificate_dynamic_m=float(cert_dyn), gain=g if law == "certified" else None)
 
 
 def _accepts_previous(fn) -> bool:
