@@ -164,7 +164,7 @@ def simulate_report(sc, *, seeds=None, fixed_start=False, progress=None):
     params = sc.params_for(sc.attacker)
     common = dict(v_r=sc.v_r, v_i=sc.v_i, attacker=sc.attacker, attacker_params=params, law=sc.law,
                   n=sc.n, boats_start=sc.boats_start, eps_m=sc.eps_m, dt_s=sc.dt_s, t_max_s=sc.t_max_s,
-                  delta_m=sc.delta_m, min_spacing_m=sc.min_spacing_m)
+                  delta_m=sc.delta_m, min_spacing_m=sc.min_spacing_m, **sc.dynamics())
     if seeds is None:
         res = simulate(sc.region, intruder_start=sc.intruder_start, seed=sc.seed, progress=progress, **common)
         o = res.outcomes[0]
@@ -242,7 +242,7 @@ def run(args) -> int:
                            attacker=sc.attacker, attacker_params=sc.params_for(sc.attacker), law=sc.law,
                            n=sc.n, boats_start=sc.boats_start, eps_m=sc.eps_m, dt_s=sc.dt_s,
                            t_max_s=sc.t_max_s, seed=int(b.seeds[worst_i]), delta_m=sc.delta_m,
-                           min_spacing_m=sc.min_spacing_m)
+                           min_spacing_m=sc.min_spacing_m, **sc.dynamics())
         try:
             plot_run(sc.region, res, args.plot, title=f"{sc.path.name}: law {sc.law}, attacker {sc.attacker}")
         except OSError as exc:

@@ -9,10 +9,15 @@ region = [[0, 0], [100, 0], [100, 80], [0, 80]]
 n = 5                           # at static barrier positions unless `start` is given
 # start = [10, 30, 50, 70, 90]  # arc lengths (m), or "static" | "patrol" | "formation"
 v_r = 3.0
+# accel_m_s2 = 1.0              # the hull (guidance.hull.Hull): speed gain limit, m/s^2;
+# brake_m_s2 = 1.0              #   speed loss limit (default: accel_m_s2); turn_rate_deg_s = 45.0;
+# latency_s = 0.3               #   latency_s; none of them: the kinematic hull (no limit)
 [intruder]
 v_i = 4.2
 start = [50, 50]                # local metres; with a site: lon_deg = ..., lat_deg = ... instead
 attacker = "greedy"             # straight | greedy | slide | feint | waypoints | random
+# lat_accel_m_s2 = 4.0          # the intruder's turn limit, m/s^2; accel_m_s2 its speed-change limit;
+# accel_m_s2 = 2.0              #   none of them: the kinematic threat (no limit)
 # waypoints = [[20, 40], [70, 20]]   # with a site: [[lon, lat], ...]
 # standoff_m, first, switch_t_s, switch_fraction, hold_s, drift: attacker parameters
 [run]
@@ -40,8 +45,10 @@ import numpy as np
 
 from guidance import GuidanceError, Region
 from guidance.attackers import ATTACKERS, attacker_parameters, make_attacker
+from guidance.hull import Hull, Threat
 from guidance.sim import LAWS
 
+from mav_bridge.config.hull import check_accel, check_latency, check_turn_rate
 from mav_bridge.errors import ConfigError
 
 __all__ = ["Scenario", "load_scenario", "ATTACKER_PARAMS"]
@@ -51,8 +58,8 @@ ATTACKER_PARAMS = ("waypoints", "standoff_m", "first", "switch_t_s", "switch_fra
 
 _KEYS = {
     "geometry": ("boundary", "region", "site"),
-    "team": ("n", "start", "v_r"),
-    "intruder": ("v_i", "start", "lon_deg", "lat_deg", "attacker") + ATTACKER_PARAMS,
+    "team": ("n", "start", "v_r", "accel_m_s2", "brake_m_s2", "turn_rate_deg_s", "latency_s"),
+    "intruder": ("v_i", "start", "lon_deg", "lat_deg", "attacker", "lat_accel_m_s2", "accel_m_s2") + ATTACKER_PARAMS,
     "run": ("law", "eps", "dt", "t_max", "seed", "delta", "min_spacing"),
 }
 _POSTURES = ("static", "patrol", "formation")
@@ -79,6 +86,13 @@ class Scenario:
     delta_m: float = 0.0
     min_spacing_m: float = 0.0
     site: object = field(default=None, repr=False)
+    hull: Hull | None = None     #: the boats' limits ([team] accel_m_s2, ...); None: kinematic
+    threat: Threat | None = None  #: the intruder's limits ([intruder] lat_accel_m_s2, ...); None: kinematic
+
+    def dynamics(self) -> dict:
+        """``hull=`` / ``threat=`` for ``guidance.sim.simulate`` and ``simulate_batch``: only those the
+        scenario names, so that a kinematic scenario makes exactly today's call."""
+        return {k: v for k, v in (("hull", self.hull), ("threat", self.threat)) if v is not None}
 
     def with_overrides(self, *, law=None, attacker=None) -> "Scenario":
         """A copy with the law and/or attacker replaced (command-line overrides)."""
@@ -147,12 +161,40 @@ def load_scenario(path) -> Scenario:
     v_i = _number(intr, "intruder.v_i", path, positive=True)
     x0 = _intruder_start(intr, path, region, site)
     attacker, params = _attacker(intr, path, region, site)
+    hull, threat = _limits(raw["team"], intr, path, v_i)
     run = _run(raw["run"], path)
     _check_attacker_parameters(attacker, params, path, region, v_i, v_r, run)
     return Scenario(path=path, region=region, n=int(n), boats_start=boats_start, v_r=v_r, v_i=v_i,
                     intruder_start=x0, attacker=attacker, attacker_params=params, law=run["law"],
                     eps_m=run["eps"], dt_s=run["dt"], t_max_s=run["t_max"], seed=run["seed"],
-                    delta_m=run["delta"], min_spacing_m=run["spacing"], site=site)
+                    delta_m=run["delta"], min_spacing_m=run["spacing"], site=site, hull=hull, threat=threat)
+
+
+#: scenario key -> (its check, the keyword of guidance.hull.Hull / Threat)
+_HULL_KEYS = {"team.accel_m_s2": (check_accel, "accel_m_s2"), "team.brake_m_s2": (check_accel, "brake_m_s2"),
+              "team.turn_rate_deg_s": (check_turn_rate, "turn_rate_deg_s"),
+              "team.latency_s": (check_latency, "latency_s")}
+_THREAT_KEYS = {"intruder.lat_accel_m_s2": (check_accel, "lat_accel_m_s2"),
+                "intruder.accel_m_s2": (check_accel, "accel_m_s2")}
+
+
+def _limits(team: dict, intr: dict, path: Path, v_i: float) -> tuple[Hull | None, Threat | None]:
+    """The hull and the threat the scenario names (None where it names no limit: kinematic), with
+    the team file's ranges (``mav_bridge.config.hull``)."""
+    def read(table, keys):
+        out = {}
+        for key, (check, kw) in keys.items():
+            v = _number(table, key, path, default=None, required=False)
+            if v is None:
+                continue
+            problem = check(v)
+            if problem:
+                raise ConfigError(problem, file=path, key=key, value=v)
+            out[kw] = v
+        return out
+    h = read(team, _HULL_KEYS)
+    t = read(intr, _THREAT_KEYS)
+    return (Hull(**h) if h else None), (Threat(v_i, **t) if t else None)
 
 
 def _read_tables(path: Path) -> dict:
