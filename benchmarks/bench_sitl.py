@@ -191,7 +191,7 @@ def hull(args) -> int:
         time.sleep(1.0)
         boat = Boat(ports[0], 1)
         boat.m.wait_heartbeat(timeout=60)
-        for mid, hz in ((2, 50), (108, 50)):
+        for mid, hz in ((2, 20), (108, 20)):
             boat.interval(mid, hz)
         out["params"] = {k: boat.param(k, v) for k, v in params.items()}
         for k in ("ATC_ACCEL_MAX", "ATC_DECEL_MAX", "ATC_STR_RAT_MAX", "ATC_TURN_MAX_G", "CRUISE_SPEED",
@@ -204,10 +204,13 @@ def hull(args) -> int:
             boat.pump(1.0)
             if time.monotonic() - t_arm > 180:
                 raise RuntimeError("not armable in 180 s: " + "; ".join(boat.texts[-5:]))
-        boat.command(176, 1, 15)
-        boat.pump(1.0)
+        while boat.heartbeat.custom_mode != 15:       # GUIDED is refused until the EKF has a position
+            boat.command(176, 1, 15)
+            boat.pump(1.0)
+            if time.monotonic() - t_arm > 180:
+                raise RuntimeError("no GUIDED in 180 s: " + "; ".join(boat.texts[-5:]))
         while not boat.samples:                      # a request sent while SITL boots can be lost
-            for mid, hz in ((2, 50), (108, 50)):
+            for mid, hz in ((2, 20), (108, 20)):
                 boat.interval(mid, hz)
             boat.pump(1.0)
         print(f"armed GUIDED at sim {boat.t_s:.1f} s", flush=True)
@@ -234,7 +237,14 @@ def main(argv=None) -> int:
     h.add_argument("--instance", type=int, default=20, help="first SITL instance number to try")
     h.add_argument("--out", default=None)
     args = p.parse_args(argv)
-    return hull(args)
+    from lab.procs import sigterm_as_interrupt
+
+    with sigterm_as_interrupt():          # SIGTERM stops the SITL as Ctrl-C does (SitlFleet's exit)
+        try:
+            return hull(args)
+        except KeyboardInterrupt:
+            print("interrupted; the SITL is stopped", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

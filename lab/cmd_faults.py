@@ -49,6 +49,7 @@ from sitl_mock.world import OVERLOAD_DELAY_S
 from mav_bridge.errors import UsageError
 from .loopback import RunSpec, go_time, load_trace, run_world
 from .procs import ChildFailed, sigterm_as_interrupt
+from .sitl import SITL_CELL_KINDS, add_backend_argument, backend_runner
 
 __all__ = ["add_arguments", "run", "Cell", "cells_for", "evaluate_cell", "harness_ok"]
 
@@ -84,10 +85,12 @@ def add_arguments(parser, command):
                         help="report folder (default ./faults-report/<UTC timestamp>/)")
     # 4x by default: a host too slow for the speed-up starves the mock first (the README's
     # reliability section has the figures); the harness check then re-runs the cell slower
-    parser.add_argument("--speedup", type=float, default=4.0, metavar="X",
-                        help="mock and daemon clock scale, 0.1 to 100 (default 4; too fast for the host "
+    parser.add_argument("--speedup", type=float, default=None, metavar="X",
+                        help="mock and daemon clock scale, 0.1 to 100 (default 4, 1 with --backend sitl; too "
+                             "fast for the host "
                              "and the harness check re-runs a cell slower)")
     parser.add_argument("--seed", type=int, default=1, metavar="N", help="seed of every cell (default 1)")
+    add_backend_argument(parser)
     parser.add_argument("--fuzz-frames", type=int, default=None, metavar="N",
                         help="MAVLink frames for the fuzz (default 100,000; 10,000 with --quick; 0 = skip)")
     parser.add_argument("--soak-s", type=float, default=None, metavar="S",
@@ -317,7 +320,8 @@ def harness_ok(harness: dict) -> bool:
             and float(harness.get("clock_lag_s", 0.0)) <= HARNESS_CLOCK_LAG_LIMIT_S)
 
 
-def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed: int, t_max_s: float) -> dict:
+def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed: int, t_max_s: float,
+              runner=run_world) -> dict:
     folder = out / re.sub(r"[^a-z0-9]+", "-", cell.name.lower()).strip("-")
     folder.mkdir(parents=True, exist_ok=True)
     args = ["--seed", str(seed), *cell.mock_args]
@@ -349,7 +353,7 @@ def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed:
         spec.mock_args += ["--link-cut", f"{cell.cut_boat}@{window}"]
     if cell.kind == "gap":
         spec.mock_args += ["--partition", f"intruder@{window}"]
-    raw = run_world(spec, team_cfg, base, speedup, t_max_s, _Quiet(), on_poll=on_poll,
+    raw = runner(spec, team_cfg, base, speedup, t_max_s, _Quiet(), on_poll=on_poll,
                     team_overrides=cell.team_overrides or None)
     trace = load_trace(raw["trace_path"])
     row = evaluate_cell(cell, raw, team_cfg, trace, speedup)
@@ -358,12 +362,12 @@ def _run_cell(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed:
 
 
 def _run_cell_kept_up(cell: Cell, team_cfg, base: dict, out: Path, speedup: float, seed: int, t_max_s: float,
-                      say) -> dict:
+                      say, runner=run_world) -> dict:
     """Run a cell; while the mock could not keep up (:func:`harness_ok`), run it again at half the
     speed-up (not below 1x). The discarded runs stay on disk and in the row (``overloaded_runs``)."""
     discarded: list[dict] = []
     while True:
-        row = _run_cell(cell, team_cfg, base, out, speedup, seed, t_max_s)
+        row = _run_cell(cell, team_cfg, base, out, speedup, seed, t_max_s, runner)
         if row["harness_ok"] or speedup <= 1.0:
             break
         h = row["harness"]
@@ -580,6 +584,7 @@ def run(args) -> int:
     team_cfg = load_team(site_dir / "team.toml")
     with open(site_dir / "team.toml", "rb") as f:
         base = tomllib.load(f)
+    runner, args.speedup = backend_runner(args, run_world, args.speedup, default=4.0)
     if not (math.isfinite(args.speedup) and 0.1 <= args.speedup <= 100):
         raise UsageError(f"--speedup must be between 0.1 and 100 (got {args.speedup})")
     boat_ids = [b.id for b in team_cfg.boats]
@@ -601,6 +606,9 @@ def run(args) -> int:
             soak_s = soak_s or 3600.0
         else:
             soak_s = 0.0
+    if args.backend == "sitl":       # the cells SITL can play; fuzz, mutations, signing and soak test no autopilot
+        cells, fuzz_frames, soak_s, want_mutations, want_signing = (
+            [c for c in cells if c.kind in SITL_CELL_KINDS], 0, 0.0, False, False)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     out = (args.out or Path("faults-report") / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -609,6 +617,7 @@ def run(args) -> int:
     t_max_s = default_t_max_s(team_cfg)
     summary = {
         "site": site_dir.name, "boats": len(boat_ids), "seed": args.seed, "speedup": args.speedup,
+        "backend": args.backend,
         "mate_timeout_s": team_cfg.team.mate_timeout_s,
         "command": "usv-intercept faults " + shlex.join(sys.argv[2:] if sys.argv[1:2] == ["faults"] else sys.argv[1:]),
         "cells": [],
@@ -618,7 +627,7 @@ def run(args) -> int:
     with sigterm_as_interrupt() as interrupted:      # SIGTERM (kill, systemd) behaves like Ctrl-C
         try:
             for i, cell in enumerate(cells, 1):
-                row = _run_cell_kept_up(cell, team_cfg, base, out, args.speedup, args.seed, t_max_s, say)
+                row = _run_cell_kept_up(cell, team_cfg, base, out, args.speedup, args.seed, t_max_s, say, runner)
                 summary["cells"].append(row)
                 failed = [k for k, v in row["checks"].items() if not v]
                 say(f"[{i}/{len(cells)}] {cell.name}: {row['outcome']}, miss {_fmt(row['miss_m'])} m, "

@@ -523,9 +523,9 @@ class SitlTruth:
         self._rtt_min_s = min(self._rtt_min_s, rtt)
         self.counters["timesync_rtt_max_ms"] = round(max(self.counters["timesync_rtt_max_ms"], rtt * 1e3), 2)
         lag_growth = lag - self._lag_min_s
-        self.counters["sim_lag_growth_ms"] = max(self.counters["sim_lag_growth_ms"], int(lag_growth * 1e3))
+        self.counters["sim_lag_growth_ms"] = max(self.counters["sim_lag_growth_ms"], round(lag_growth * 1e3))
         growth = lag_growth + (rtt - self._rtt_min_s) * self.speedup
-        self.counters["setpoint_delay_growth_ms"] = max(self.counters["setpoint_delay_growth_ms"], int(growth * 1e3))
+        self.counters["setpoint_delay_growth_ms"] = max(self.counters["setpoint_delay_growth_ms"], round(growth * 1e3))
 
     def _on_PARAM_VALUE(self, msg, wall) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
@@ -801,7 +801,7 @@ def run_world(spec, team_cfg, base: dict, speedup: float, t_max_s: float, status
                "cpu_s": {"sitl": round(sum(v for k, v in cpu.items() if k.startswith("sitl")), 1),
                          "daemons": round(sum(v for k, v in cpu.items() if k.startswith("daemon")), 1),
                          "world": round(cpu.get("world", 0.0), 1)},
-               "wall_s": round(wall_s, 1), "sitl_exit_codes": sitl_codes,
+               "wall_s": round(wall_s, 1), "sitl_exit_codes": sitl_codes, "pids": pids,
                "load_avg": Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else None}
     backend["cpu_cores_used"] = round(sum(backend["cpu_s"].values()) / wall_s, 2) if wall_s > 0 else None
     (spec.folder / "backend.json").write_text(json.dumps(backend, indent=1))

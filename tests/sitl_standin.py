@@ -6,7 +6,7 @@ It takes SITL's command line (``--model M --defaults A,B -I N --sysid S --home L
 127.0.0.1 (every connection a link of its own, as SITL's serial ports), until SIGTERM. The mock sends
 no SIM_STATE: a reader of its truth falls back to GLOBAL_POSITION_INT (no GPS noise here). It has the
 SITL's sea parameters (SIM_WAVE_ENABLE, SIM_WIND_SPD) so a client can set them. ``SITL_STANDIN_MARK``
-(a file path in the environment) is written with this process's pid once it listens, so a test can
+(a file path in the environment) gets one JSON line, this process's pid and argv, once it listens, so a test can
 see which processes ran.
 """
 
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import os
 import signal
 import sys
@@ -41,7 +42,7 @@ async def serve(args) -> int:
     mark = os.environ.get("SITL_STANDIN_MARK")
     if mark:
         with open(mark, "a") as f:
-            f.write(f"{os.getpid()}\n")
+            f.write(json.dumps({"pid": os.getpid(), "argv": sys.argv[1:]}) + "\n")
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
