@@ -413,6 +413,9 @@ def _plot(path: Path, rows: list[dict]) -> None:
                     label=f"latency {r['latency_s'] * 1000:.0f} ms, no input-age compensation")
     cert = radio[0]["certificate_m"]
     ax.axhline(cert, color="k", ls="--", lw=1, label=f"certificate {cert:.1f} m (kinematic)")
+    dyn = radio[0].get("certificate_dynamic_m")
+    if dyn is not None:
+        ax.axhline(dyn, color="k", ls="-.", lw=1, label=f"certificate {dyn:.1f} m (dynamic, from t0 of the first run)")
     ax.axhline(radio[0]["eps_m"], color="#c0392b", ls=":", lw=1, label=f"eps {radio[0]['eps_m']:g} m")
     ax.set_xlabel("radio loss per hop (%)")
     ax.set_ylabel("TRUE miss (m)")
@@ -432,12 +435,17 @@ def _reading(summary: dict) -> list[str]:
         unsafe = [r["cell"] for r in rows if not r["safe"]]
         exc = sum(r["unhandled_exceptions"] for r in rows)
         if base and base["miss_m"] is not None:
-            within = base["miss_m"] <= base["certificate_m"]
-            out.append(f"- Without faults the TRUE miss is {_fmt(base['miss_m'])} m against the certified law's "
-                       f"kinematic certificate of {_fmt(base['certificate_m'])} m"
-                       + (" (within it)." if within else
-                          "; the excess is the hulls' acceleration and turn limits, which the certificate "
-                          "does not model."))
+            out.append(f"- Without faults the TRUE miss is {_fmt(base['miss_m'])} m against the run's dynamic "
+                       f"certificate of {_fmt(base.get('certificate_dynamic_m'))} m (+ "
+                       f"{_fmt(base.get('certificate_tolerance_m'))} m for one setpoint period; kinematic "
+                       f"{_fmt(base['certificate_m'])} m): "
+                       + {True: "within it.", False: "NOT within it.", None: "not judged."}[base.get("within_certificate")])
+        judged = [r for r in rows if r.get("within_certificate") is not None]
+        if judged:
+            outside = [r["cell"] for r in judged if r["within_certificate"] is False]
+            out.append(f"- Within the certificate (TRUE miss <= the run's dynamic certificate + tolerance): "
+                       f"{len(judged) - len(outside)} of {len(judged)} cells"
+                       + (f"; not: {', '.join(outside)}." if outside else "."))
         for r in rows:
             if r["kind"] == "radio" and not r.get("predict_input_age", True):
                 twin = next((q for q in rows if q["kind"] in ("radio", "baseline") and q.get("predict_input_age", True)
@@ -556,10 +564,10 @@ def write_report(out: Path, summary: dict) -> None:
         f"the speed-up, and the speed-up column says so. Misses are TRUE (from the mock). Timed faults start "
         f"{FAULT_AT_S:g} s after the intruder sets off. Command: `{summary['command']}`.",
         "",
-        "| cell | outcome | miss (m) | certificate (m) | safe | failed checks | setpoints sent "
+        "| cell | outcome | miss (m) | certificate (m), dynamic / kinematic | within | safe | failed checks | setpoints sent "
         "| setpoint gaps > tolerance (daemons / autopilots) | late ticks | radio lost | exceptions "
         "| speed-up (setpoint delay growth, s) | notes |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     if not summary["cells"]:
         lines[-3:] = ["No cells were run (`--only` named none)."]
@@ -567,7 +575,8 @@ def write_report(out: Path, summary: dict) -> None:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
         notes = "; ".join(f"{k.replace('_', ' ')} {v}" for k, v in r["detail"].items() if v not in (None, []))
         lines.append(
-            f"| {r['cell']} | {r['outcome']} | {_fmt(r['miss_m'])} | {_fmt(r['certificate_m'])} | "
+            f"| {r['cell']} | {r['outcome']} | {_fmt(r['miss_m'])} | {_fmt(r.get('certificate_dynamic_m'))} / "
+            f"{_fmt(r['certificate_m'])} | { {True: 'yes', False: 'NO', None: '-'}[r.get('within_certificate')] } | "
             f"{'yes' if r['safe'] else 'NO'} | {failed} | {_fmt(r['setpoints_sent'], 'd')} | "
             f"{_fmt(r['missed_periods'], 'd')} / {_fmt(r.get('autopilot_gaps_over_tolerance'), 'd')} | "
             f"{_fmt(r.get('late_ticks'), 'd')} | {_fmt(r['radio_packets_lost'], 'd')} | "

@@ -6,9 +6,9 @@ One module: the table, the reading and the pictures are drawn from the same per-
 Numbers come from the mock's judgement with TRUE positions (results.json)
 and from guidance (the certificate, W(t0) at the first traced instant).
 summary.md's reading says what the certificate is, why runs escape when eps
-is below it, and which certified runs are not within it (TRUE miss >
-certificate + (v_i + v_r) x setpoint period, with the kinematic certificate)
-and why. Pictures are drawn in the site's local metric
+is below it, and which certified runs are not within it (:func:`run_certificate`,
+:func:`within_certificate`: TRUE miss > the dynamic certificate from the run's
+state at t0 + (v_i + v_r) x setpoint period) and why. Pictures are drawn in the site's local metric
 frame: the map, per run the whole site (water, S with P1/P2, scale bar, north
 arrow, tracks, crossing point, nearest boat) beside a panel along S (arc
 length across, distance off S up, stretched so the tracks show), and the
@@ -28,7 +28,7 @@ import numpy as np
 from .plots import boat_colours         # one palette for every figure of the lab
 
 __all__ = ["summarise_run", "one_line", "write_report", "summary_md", "default_t_max_s", "draw_site", "reading",
-           "within_certificate", "certificate_tolerance_m", "hull_accel_m_s2", "hull_faults", "hull_fault_text", "along_s", "figures",
+           "within_certificate", "run_certificate", "formation_error_m", "certificate_tolerance_m", "hull_accel_m_s2", "hull_faults", "hull_fault_text", "along_s", "figures",
            "plot_map", "plot_timeline"]
 
 
@@ -45,8 +45,47 @@ def certificate_tolerance_m(team_cfg) -> float:
     return (team_cfg.threat.v_i_m_s + team_cfg.team.v_r_m_s) / team_cfg.team.setpoint_rate_hz
 
 
+def formation_error_m(site, gain: float, c, x) -> float:
+    """max_i |c_i - c_i*| of boats at arc lengths ``c`` (any order; ranked along S) against the tuned
+    formation c_i* = k' a(x) + (1 - k') b_i for an intruder at ``x`` (DESIGN sec. 3 "Sensing"), m."""
+    from guidance.certified import formation_targets, threat_point
+
+    c = np.sort(np.asarray(c, dtype=float).reshape(-1))
+    a = float(np.asarray(threat_point(site.region, np.asarray(x, dtype=float).reshape(1, 2))).reshape(-1)[0])
+    target = np.asarray(formation_targets(site.boundary.length_m, c.size, float(gain), a), dtype=float).reshape(-1)
+    return float(np.max(np.abs(c - target)))
+
+
+def run_certificate(team_cfg, law: str, c0=None, x0=None, *, intruders: int = 1) -> dict:
+    """The bound that applies to one run, from its state when the intruder set off (issue 15).
+
+    ``certificate_dynamic_m`` = the team's in-formation dynamic certificate
+    (``mav_bridge.config.team_certificate``: worst hull, threat, tuned gain k') plus the formation
+    error max_i |c_i - c_i*| the boats carried at t0 (boats at ``c0``, intruder at ``x0``; None: no
+    state known, the error is left out and ``formation_error_t0_m`` is None);
+    ``certificate_tolerance_m`` = (v_i + v_r) x the setpoint period. For a law without a certificate
+    (the paper's), or a run with several intruders (the certificate is for one), both are None.
+    ``certificate_kinematic_m`` and ``gain`` are the team's whatever the law.
+    """
+    from mav_bridge.config import team_certificate
+
+    d = team_certificate(team_cfg)
+    out = {"certificate_dynamic_m": None, "certificate_kinematic_m": float(d.kinematic_m), "gain": float(d.gain),
+           "formation_error_t0_m": None, "certificate_tolerance_m": None}
+    if law != "certified" or intruders > 1:
+        return out
+    err = None
+    if c0 is not None and x0 is not None and len(c0) == team_cfg.n:
+        err = formation_error_m(team_cfg.site, d.gain, c0, x0)
+    out.update(certificate_dynamic_m=float(d.value_m) + (err or 0.0), formation_error_t0_m=err,
+               certificate_tolerance_m=certificate_tolerance_m(team_cfg))
+    return out
+
+
 def within_certificate(miss_m, certificate_m, tolerance_m) -> bool | None:
-    """TRUE miss <= certificate + tolerance; None when either is unknown.
+    """The one definition of "within the certificate" (issue 15): TRUE miss <= certificate + tolerance,
+    with the run's ``certificate_dynamic_m`` and ``certificate_tolerance_m`` (:func:`run_certificate`);
+    None when any is unknown (the paper law: no certificate).
 
     >>> within_certificate(64.0, 62.2, 2.5), within_certificate(65.0, 62.2, 2.5), within_certificate(None, 62.2, 2.5)
     (True, False, None)
@@ -114,7 +153,7 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
     v_r, v_i = team_cfg.team.v_r_m_s, team_cfg.threat.v_i_m_s
     n = len(team_cfg.boats)
     cert_m = float(certificate(site.region, n, v_r, v_i))
-    margin_t0_m = None
+    margin_t0_m = c0 = x0 = None
     if trace:
         first = next((r for r in trace if r.get("intruders") and r.get("boats")
                       and (t_go_s is None or r["t_s"] >= t_go_s)), None)
@@ -122,7 +161,10 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
             boats = _local(site, [b[:2] for b in first["boats"].values()])
             c0 = np.sort(site.boundary.arclength_of(boats))
             x0 = _local(site, [next(iter(first["intruders"].values()))[:2]])[0]
-            margin_t0_m = float(escape_margin(site.region, c0, x0, v_r, v_i)[0])
+            if len(first["boats"]) != n:
+                c0 = None                   # a boat missing at t0: no formation error to state
+            margin_t0_m = float(escape_margin(site.region, np.sort(site.boundary.arclength_of(boats)), x0,
+                                              v_r, v_i)[0])
     radio = results.get("radio", {}) or {}
     lost = _sum_key(radio, ("lost_uplink",))
     if lost is not None:
@@ -154,7 +196,7 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
     # the certificate is proven for one intruder: a run with several is not judged against it
     certified = law == "certified" and len(intruders) <= 1
     lag_m = _formation_lag_at_crossing(team_cfg, trace, main) if certified else None
-    tol_m = certificate_tolerance_m(team_cfg) if certified else None
+    rc = run_certificate(team_cfg, law, c0, x0, intruders=len(intruders))
     return {
         "attack": attack,
         "law": law,
@@ -163,9 +205,14 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
         "eps_m": team_cfg.threat.eps_m,
         "certificate_m": cert_m,                  # kinematic, in formation (DESIGN sec. 3)
         "certificate_kind": "kinematic",
-        # 'within the certificate', with the kinematic certificate; null for the paper law
-        "certificate_tolerance_m": tol_m,
-        "within_certificate": within_certificate(main.get("miss_m"), cert_m, tol_m) if certified else None,
+        # the bound for this run (run_certificate): dynamic, from the state at t0; null for the paper law
+        "certificate_dynamic_m": rc["certificate_dynamic_m"],
+        "certificate_kinematic_m": rc["certificate_kinematic_m"],
+        "gain": rc["gain"],
+        "formation_error_t0_m": rc["formation_error_t0_m"],
+        "certificate_tolerance_m": rc["certificate_tolerance_m"],
+        "within_certificate": within_certificate(main.get("miss_m"), rc["certificate_dynamic_m"],
+                                                 rc["certificate_tolerance_m"]),
         # |c_j - c_j*| of the boat nearest the crossing, at the crossing (the certificate assumes 0)
         "formation_lag_at_crossing_m": lag_m,
         "margin_t0_m": margin_t0_m,
@@ -191,13 +238,12 @@ def summarise_run(team_cfg, attack: str, law: str, results: dict, trace: list[di
 
 
 def _formation_lag_at_crossing(team_cfg, trace, rec) -> float | None:
-    """How far the boat nearest the crossing was from its place in the certified formation
-    c_j* = k a(x) + (1 - k) b_j (rank j along S) when the intruder crossed, m.
+    """How far the boat nearest the crossing was from its place in the tuned certified formation
+    c_j* = k' a(x) + (1 - k') b_j (rank j along S, k' the team's gain) when the intruder crossed, m.
 
-    The kinematic certificate assumes every boat holds its place; a hull that cannot keep up
-    (acceleration, turns) shows here. None without a crossing or a trace record at it.
+    The dynamic certificate bounds this for the team file's hull; a hull that cannot keep up shows here. None without a crossing or a trace record at it.
     """
-    from guidance.certified import certified_targets
+    from guidance.certified import formation_targets, threat_point
 
     nb, t_cross = rec.get("nearest_boat"), rec.get("t_cross_s")
     if nb is None or t_cross is None or not trace:
@@ -212,7 +258,10 @@ def _formation_lag_at_crossing(team_cfg, trace, rec) -> float | None:
     c = site.boundary.arclength_of(_local(site, [b[:2] for b in r["boats"].values()]))
     iid = str(rec.get("mmsi")) if str(rec.get("mmsi")) in r["intruders"] else next(iter(r["intruders"]))
     x = _local(site, [r["intruders"][iid][:2]])[0]
-    target = certified_targets(site.region, n, x, team_cfg.team.v_r_m_s, team_cfg.threat.v_i_m_s)
+    from mav_bridge.config import team_certificate
+
+    a = float(np.asarray(threat_point(site.region, x.reshape(1, 2))).reshape(-1)[0])
+    target = np.asarray(formation_targets(site.boundary.length_m, n, team_certificate(team_cfg).gain, a)).reshape(-1)
     rank = int(np.argsort(np.argsort(c))[ids.index(nb)])
     return float(abs(c[ids.index(nb)] - target[rank]))
 
@@ -240,29 +289,37 @@ def _fmt(v, spec=".1f", none="-"):
 
 
 def one_line(row: dict) -> str:
+    dyn = row.get("certificate_dynamic_m")
+    cert = (f"certificate {_fmt(dyn)} m dynamic, {_fmt(row['certificate_m'])} m kinematic" if dyn is not None
+            else f"no certificate; kinematic {_fmt(row['certificate_m'])} m")
     return (f"{row['attack']:>9} / {row['law']:<9}: {row['outcome'] or '?':<11} "
-            f"miss {_fmt(row['miss_m'])} m (certificate {_fmt(row['certificate_m'])} m, "
+            f"miss {_fmt(row['miss_m'])} m ({cert}, "
             f"eps {_fmt(row['eps_m'])} m, W(t0) {_fmt(row['margin_t0_m'])} m), "
             f"crossed at s = {_fmt(row['s_cross_m'], '.0f')} m, t = {_fmt(row['t_cross_s'])} s")
 
 
 # -- the reading ------------------------------------------------------------------
 
-def _why_outside(row, cert_m, tol_m, accel_m_s2, v_r) -> str:
-    """Why a certified run's TRUE miss is above certificate + tolerance: what the kinematic
-    in-formation certificate leaves out, measured in this run (the nearest boat's lag behind its
-    place in the formation) and its size from the hull (v_r^2 / (2a))."""
+def _why_outside(row, tol_m, accel_m_s2, v_r) -> str:
+    """Why a certified run's TRUE miss is above its certificate + tolerance: what the report measures
+    in the run (the nearest boat's distance from its place in the tuned formation at the crossing,
+    setpoint gaps, radio loss) and the hull's own scale (v_r^2 / (2a))."""
+    cert_m = row["certificate_dynamic_m"]
     excess = row["miss_m"] - cert_m - tol_m
     parts = []
     lag = row.get("formation_lag_at_crossing_m")
     if lag is not None and lag > tol_m:
         parts.append(f"at the crossing the boat nearest it ({row.get('nearest_boat')}) was {lag:.1f} m from its "
-                     "place in the certified formation, which the kinematic certificate assumes it holds")
+                     "place in the certified formation")
     if accel_m_s2:
         slide = v_r ** 2 / (2 * accel_m_s2)
-        parts.append(f"the hulls accelerate at {accel_m_s2:g} m/s^2, not instantly: a boat whose place starts "
-                     f"moving along S at v_r falls v_r^2 / (2a) = {slide:.0f} m behind before it matches the speed "
-                     f"(2 v_r^2 / a = {4 * slide:.0f} m if the place reverses)")
+        parts.append(f"the hulls accelerate at {accel_m_s2:g} m/s^2: a boat whose place starts moving along S at "
+                     f"v_r falls v_r^2 / (2a) = {slide:.0f} m behind before it matches the speed "
+                     f"(2 v_r^2 / a = {4 * slide:.0f} m if the place reverses), which the dynamic certificate "
+                     "bounds only for the hull the team file states")
+    if row.get("hull_fault"):
+        parts.append("the mock's hulls were worse than the team file states (hull fault: "
+                     + hull_fault_text(row.get("hull_faults") or {}) + ")")
     trouble = [f"{v} {k}" for k, v in (("setpoint gaps beyond tolerance", row.get("missed_periods")),
                                         ("radio packets lost", row.get("radio_packets_lost"))) if v]
     if trouble:
@@ -275,41 +332,47 @@ def _why_outside(row, cert_m, tol_m, accel_m_s2, v_r) -> str:
 def reading(team_cfg, rows, *, notes=()) -> list[str]:
     """The paragraph of summary.md that makes the table read on its own (Markdown lines).
 
-    What the certificate is, why runs 'escape' when eps is below it, and which certified runs
-    are not within it (TRUE miss > certificate + (v_i + v_r) x setpoint period) and why.
+    What the certificates are (the kinematic eps* and the dynamic one for the team's hull and
+    threat), why runs 'escape' when eps is below it, and which certified runs are not within it
+    (:func:`within_certificate`) and why.
     """
-    from guidance.certified import team_size_certified
+    from mav_bridge.config import team_certificate, team_hull, team_size_dynamic, team_threat
 
     site = team_cfg.site
     n = len(team_cfg.boats)
     v_r, v_i, eps = team_cfg.team.v_r_m_s, team_cfg.threat.v_i_m_s, team_cfg.threat.eps_m
     k = min(v_r / v_i, 1.0)
     L = site.boundary.length_m
-    cert_m = rows[0]["certificate_m"] if rows else None
-    if cert_m is None:
-        from guidance import certificate
-
-        cert_m = float(certificate(site.region, n, v_r, v_i))
+    d = team_certificate(team_cfg)
+    cert_m, dyn_m = float(d.kinematic_m), float(d.value_m)
+    hull, threat = team_hull(team_cfg), team_threat(team_cfg)
     tol_m = certificate_tolerance_m(team_cfg)
+    lim = ", ".join(f"{name} {v:g}" for name, v in (("lateral", threat.lat_accel_m_s2),
+                                                    ("speed change", threat.accel_m_s2)) if math.isfinite(v))
     out = [
         "## Reading",
         "",
-        f"**The certificate** eps* = (1 - k) L / (2n) = (1 - {k:.3f}) x {L:.0f} m / (2 x {n}) = {cert_m:.1f} m "
-        f"(k = v_r / v_i{'' if site.boundary.is_straight else ', plus the term for a bent S'}; DESIGN sec. 3) "
-        "is what the certified law guarantees: once the boats are in formation, no intruder motion gets a "
-        "miss above it, and on a straight S no strategy guarantees less. It holds in formation (a run that "
-        "starts out of formation carries that error on top) and it is kinematic: it assumes boats change "
-        "speed instantly; the hulls' acceleration, turn rate and latency are not in it.",
+        f"**The certificates.** The kinematic eps* = (1 - k) L / (2n) = (1 - {k:.3f}) x {L:.0f} m / (2 x {n}) = "
+        f"{cert_m:.1f} m (k = v_r / v_i{'' if site.boundary.is_straight else ', plus the term for a bent S'}; "
+        "DESIGN sec. 3) is what the certified law guarantees to boats that change speed instantly: once they "
+        "are in formation no intruder motion gets a miss above it, and on a straight S no strategy guarantees "
+        f"less. The team's hulls are not instant (worst boat: {hull.accel_m_s2:g} m/s^2, brake "
+        f"{hull.brake_m_s2:g} m/s^2, turn {hull.turn_rate_deg_s:g} deg/s, latency {hull.latency_s:g} s; the "
+        f"intruder {'kinematic' if threat.kinematic else 'limited to ' + lim + ' m/s^2'}): the **dynamic "
+        f"certificate** for them is {dyn_m:.1f} m with the gain k' = {d.gain:.3f} (coverage "
+        f"{d.coverage_m:.1f} + curvature {d.curvature_m:.1f} + tracking lag {d.lag_m:.1f} + latency "
+        f"{d.latency_m:.1f} m; `guidance.certified.dynamic_certificate`). It too holds in formation: a run "
+        "that starts out of formation carries that error on top, and each run's bound below includes it.",
         "",
     ]
-    if eps < cert_m:
-        need = team_size_certified(site.region, eps, v_r, v_i)
+    if eps < dyn_m:
+        need = team_size_dynamic(team_cfg)
         out += [
             f"**Why the runs 'escape'.** eps = {eps:g} m is the operator's tolerance from the team file "
             f"(`threat.eps_m`), not what the law can do: it is below the certificate, so an intruder can "
             f"always pass more than eps from every boat, and 'escaped' at eps is the expected outcome. The "
             f"number to read is the TRUE miss against the certificate"
-            + (f"; {need} boats would guarantee eps (`usv-intercept site show`)." if need else "."),
+            + (f"; {need} boats would guarantee eps with these hulls (`usv-intercept site show`)." if need else "."),
             "",
         ]
     else:
@@ -318,9 +381,11 @@ def reading(team_cfg, rows, *, notes=()) -> list[str]:
     several = [r for r in rows if len(r.get("intruders") or []) > 1]
     certified = [r for r in rows if r.get("within_certificate") is not None]
     outside = [r for r in certified if r.get("within_certificate") is False]
-    rule = (f"A certified run is *within the certificate* when its TRUE miss <= certificate + (v_i + v_r) x "
-            f"setpoint period = {cert_m:.1f} + {tol_m:.1f} m (boat and intruder close {tol_m:.1f} m in one "
-            f"setpoint period). The paper's law has no certificate: its runs are for comparison.")
+    rule = (f"A certified run is *within the certificate* when its TRUE miss <= its certificate + (v_i + v_r) x "
+            f"setpoint period, its certificate being the dynamic one ({dyn_m:.1f} m) plus the formation error "
+            f"max_i |c_i - c_i*| the boats carried when the intruder set off (c_i* = k' a + (1 - k') b_i), and "
+            f"{tol_m:.1f} m what boat and intruder close in one setpoint period. The paper's law has no "
+            "certificate: its runs are for comparison.")
     if several:
         out += [f"This site sends {max(len(r['intruders']) for r in several)} intruders at once. The certificate "
                 "is proven for one intruder, so these runs are not judged against it (within certificate: -); "
@@ -333,7 +398,7 @@ def reading(team_cfg, rows, *, notes=()) -> list[str]:
                 f"({', '.join(r['attack'] for r in certified)}) is within it.", ""]
     else:
         out += [rule + f" **Not within the certificate** ({len(outside)} of {len(certified)}):", ""]
-        out += [f"- {_why_outside(r, cert_m, tol_m, hull_accel_m_s2(team_cfg), v_r)}" for r in outside]
+        out += [f"- {_why_outside(r, tol_m, hull_accel_m_s2(team_cfg), v_r)}" for r in outside]
         out += [""]
     faulted = [r for r in rows if r.get("hull_fault")]
     if faulted:
@@ -559,7 +624,8 @@ def plot_timeline(ax, team_cfg, row, trace, *, legend: bool = True) -> None:
     _end_ticks(ax.yaxis, L)
     ax.set_ylabel("arc length along S (m)")
     ax.set_title(f"{row['attack']} vs {row['law']} law: TRUE miss {_fmt(row['miss_m'])} m, "
-                 f"certificate {_fmt(row['certificate_m'])} m, eps {_fmt(row['eps_m'], 'g')} m", fontsize=9)
+                 f"certificate {_fmt(row.get('certificate_dynamic_m'))} m (kinematic {_fmt(row['certificate_m'])} m), "
+                 f"eps {_fmt(row['eps_m'], 'g')} m", fontsize=9)
     ax.grid(True, color="0.9", lw=0.5)
     if legend:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
@@ -631,7 +697,7 @@ def summary_md(team_cfg, site_name: str, speedup: float, wall_s: float, rows, *,
         f"eps = {team_cfg.threat.eps_m:g} m. Mock and daemons ran at {speedup:g}x; {wall_s:.1f} s wall.",
         "Misses are measured by the mock from TRUE boat positions.",
         "",
-        "| attack | law | outcome | TRUE miss (m) | certificate (m) | within certificate | W(t0) (m) "
+        "| attack | law | outcome | TRUE miss (m) | certificate (m), dynamic / kinematic | within certificate | W(t0) (m) "
         "| t cross (s) | s cross (m) | crossing lon, lat | setpoints sent | radio lost |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -641,7 +707,8 @@ def summary_md(team_cfg, site_name: str, speedup: float, wall_s: float, rows, *,
         within = {True: "yes", False: "**NO**", None: "-"}[r.get("within_certificate")]
         lines.append(
             f"| {r['attack']} | {r['law']} | {r['outcome']} | {_fmt(r['miss_m'], '.2f')} | "
-            f"{_fmt(r['certificate_m'], '.2f')} | {within} | {_fmt(r['margin_t0_m'], '.2f')} | "
+            f"{_fmt(r.get('certificate_dynamic_m'), '.2f')} / {_fmt(r['certificate_m'], '.2f')} | {within} | "
+            f"{_fmt(r['margin_t0_m'], '.2f')} | "
             f"{_fmt(r['t_cross_s'])} | {_fmt(r['s_cross_m'], '.0f')} | {ll} | "
             f"{_fmt(r['setpoints_sent'], 'd')} | {_fmt(r['radio_packets_lost'], 'd')} |")
     lines += ["", *reading(team_cfg, rows, notes=notes),

@@ -65,8 +65,17 @@ def _run(cfg, attack, law, miss_m, *, t_go_s=2.0):
     return row, trace
 
 
+def _bound(cfg):
+    """The certificate of a synthetic run (:func:`_run`): the team's dynamic certificate plus the
+    formation error at t0."""
+    return _run(cfg, "greedy", "certified", 0.0)[0]["certificate_dynamic_m"]
+
+
 def test_within_certificate_is_miss_against_certificate_plus_one_setpoint_period(cfg):
-    cert = report.summarise_run(cfg, "greedy", "certified", {"intruders": []}, [])["certificate_m"]
+    from mav_bridge.config import team_certificate
+
+    cert = _bound(cfg)
+    d = team_certificate(cfg)
     tol = report.certificate_tolerance_m(cfg)
     assert tol == pytest.approx((4.2 + 3.0) / 10.0)            # (v_i + v_r) x 0.1 s
     inside, _ = _run(cfg, "greedy", "certified", cert + 0.9 * tol)
@@ -75,16 +84,28 @@ def test_within_certificate_is_miss_against_certificate_plus_one_setpoint_period
     assert inside["within_certificate"] is True and inside["certificate_tolerance_m"] == pytest.approx(tol)
     assert outside["within_certificate"] is False
     assert paper["within_certificate"] is None and paper["certificate_tolerance_m"] is None
+    assert paper["certificate_dynamic_m"] is None
+    # the run's bound: the dynamic certificate plus the formation error at t0 (here the boats sit on the
+    # static barrier, so the error is k' |a(x0) - L/2|-ish and positive)
+    assert inside["formation_error_t0_m"] > 0.0
+    assert cert == pytest.approx(d.value_m + inside["formation_error_t0_m"])
+    assert inside["certificate_kinematic_m"] == pytest.approx(d.kinematic_m) == pytest.approx(inside["certificate_m"])
+    assert inside["gain"] == pytest.approx(d.gain)
     assert inside["certificate_kind"] == "kinematic"
     assert inside["formation_lag_at_crossing_m"] > 0.0 and paper["formation_lag_at_crossing_m"] is None
     json.dumps(inside)                                           # JSON-ready
 
 
 def test_reading_says_what_the_certificate_is_and_why_runs_escape(cfg):
-    cert = report.summarise_run(cfg, "greedy", "certified", {"intruders": []}, [])["certificate_m"]
+    from mav_bridge.config import team_certificate
+
+    cert = _bound(cfg)
+    d = team_certificate(cfg)
     rows = [_run(cfg, "greedy", "certified", cert)[0], _run(cfg, "greedy", "paper", cert + 3)[0]]
     text = "\n".join(report.reading(cfg, rows))
-    for phrase in ("eps* = (1 - k) L / (2n)", f"= {cert:.1f} m", "in formation", "kinematic", "acceleration, turn rate and latency are not in it",
+    for phrase in ("eps* = (1 - k) L / (2n)", f"= {d.kinematic_m:.1f} m", "in formation", "kinematic",
+                   f"**dynamic certificate** for them is {d.value_m:.1f} m", f"k' = {d.gain:.3f}",
+                   "1 m/s^2", "latency 0.3 s", "formation error",
                    "Why the runs 'escape'", "eps = 5 m is the operator's tolerance", "below the certificate",
                    "within the certificate", "is within it", "no certificate"):
         assert phrase in text, phrase
@@ -92,7 +113,7 @@ def test_reading_says_what_the_certificate_is_and_why_runs_escape(cfg):
 
 
 def test_reading_flags_a_run_outside_the_certificate_and_says_why(cfg):
-    cert = report.summarise_run(cfg, "greedy", "certified", {"intruders": []}, [])["certificate_m"]
+    cert = _bound(cfg)
     bad, _ = _run(cfg, "slide", "certified", cert + 12.0)
     good, _ = _run(cfg, "greedy", "certified", cert - 1.0)
     lines = report.reading(cfg, [good, bad], notes=["comparison with the paper law skipped: refused"])
@@ -106,7 +127,7 @@ def test_reading_flags_a_run_outside_the_certificate_and_says_why(cfg):
 
 
 def test_report_files_and_summary_paragraph(cfg, tmp_path):
-    cert = report.summarise_run(cfg, "greedy", "certified", {"intruders": []}, [])["certificate_m"]
+    cert = _bound(cfg)
     runs = [_run(cfg, "slide", "certified", cert + 10.0)]
     summary = report.write_report(tmp_path, cfg, SITE, 4.0, 12.3, runs, notes=["x skipped: why"])
     for name in ("summary.json", "summary.md", "map.png", "timeline.png"):

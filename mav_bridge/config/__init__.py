@@ -29,8 +29,8 @@ Modules: ``schema`` (the table reader, value checks, connection strings),
 ``guidance.hull`` values the guidance takes).
 """
 
-from .hull import (DEFAULT_ACCEL_M_S2, DEFAULT_LATENCY_S, HULL_KEYS, boat_hull, team_hull,
-                   team_threat)
+from .hull import (DEFAULT_ACCEL_M_S2, DEFAULT_LATENCY_S, HULL_KEYS, boat_hull, team_certificate, team_hull,
+                   team_size_dynamic, team_threat)
 from .schema import ENGAGE_MODES, FENCE_ACTIONS, FLAVOURS, LAWS, validate_connection
 from .site import CONVEX_TOLERANCE_M, MAX_SCALE_ERROR, SNAP_TOLERANCE_M, Site, load_site
 from .team import (DEFAULT_TURN_RATE_DEG_S, REPO_CONFIGS, Boat, FenceConfig, Team, TeamConfig, Threat,
@@ -40,5 +40,5 @@ __all__ = [
     "TeamConfig", "Site", "Threat", "Team", "Boat", "FenceConfig", "effective_standoff_m", "default_standoff_m", "DEFAULT_TURN_RATE_DEG_S",
     "load_site", "load_team", "resolve_site", "validate_connection",
     "SNAP_TOLERANCE_M", "CONVEX_TOLERANCE_M", "MAX_SCALE_ERROR", "LAWS", "FLAVOURS", "ENGAGE_MODES", "FENCE_ACTIONS",
-    "REPO_CONFIGS", "team_hull", "boat_hull", "team_threat", "HULL_KEYS", "DEFAULT_ACCEL_M_S2", "DEFAULT_LATENCY_S",
+    "REPO_CONFIGS", "team_hull", "boat_hull", "team_threat", "team_certificate", "team_size_dynamic", "HULL_KEYS", "DEFAULT_ACCEL_M_S2", "DEFAULT_LATENCY_S",
 ]

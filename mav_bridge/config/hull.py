@@ -23,7 +23,7 @@ from guidance.hull import Hull, Threat, worst_hull
 
 __all__ = ["DEFAULT_ACCEL_M_S2", "DEFAULT_TURN_RATE_DEG_S", "DEFAULT_LATENCY_S", "HULL_KEYS", "MAX_ACCEL_M_S2",
            "MAX_TURN_RATE_DEG_S", "MAX_LATENCY_S", "check_accel", "check_turn_rate", "check_latency",
-           "team_hull", "boat_hull", "team_threat"]
+           "team_hull", "boat_hull", "team_threat", "team_certificate", "team_size_dynamic"]
 
 #: the hull a team file gets when it names none: the mock's boat (1 m/s^2 both ways, 45 deg/s) and
 #: 0.3 s from an intruder report to the hull answering (radio, decision, setpoint stream, autopilot)
@@ -98,3 +98,45 @@ def team_threat(cfg) -> Threat:
     return Threat(v_i_m_s=th.v_i_m_s,
                   lat_accel_m_s2=math.inf if th.lat_accel_m_s2 is None else th.lat_accel_m_s2,
                   accel_m_s2=math.inf if th.accel_m_s2 is None else th.accel_m_s2)
+
+
+#: team_certificate / team_size_dynamic results by value (site file and frame, speeds, hull, threat):
+#: a site's certificate costs about a second and its team size several, and the lab asks for them per run
+_CACHE: dict = {}
+
+
+def _cached(key, compute):
+    if key not in _CACHE:
+        if len(_CACHE) > 256:
+            _CACHE.clear()
+        _CACHE[key] = compute()
+    return _CACHE[key]
+
+
+def _key(cfg, *rest):
+    site = cfg.site
+    return (str(site.geojson_path), site.frame.description, float(site.length_m), float(cfg.team.v_r_m_s),
+            float(cfg.threat.v_i_m_s), team_hull(cfg), team_threat(cfg), *rest)
+
+
+def team_certificate(cfg, n: int | None = None):
+    """The team's dynamic certificate on its site (``guidance.certified.dynamic_certificate``): the
+    worst boat's hull (:func:`team_hull`), the threat (:func:`team_threat`), the gain k' chosen for them
+    (``.gain``), for ``n`` boats (default: the team file's). Open water off S is assumed for a U-turn
+    (``room_m`` inf). The one call the lab's printing and judging use, so that they agree on k'."""
+    from guidance.certified import dynamic_certificate
+
+    n = cfg.n if n is None else int(n)
+    return _cached(_key(cfg, "certificate", n), lambda: dynamic_certificate(
+        cfg.site.region, n, cfg.team.v_r_m_s, cfg.threat.v_i_m_s, team_hull(cfg), team_threat(cfg)))
+
+
+def team_size_dynamic(cfg, eps_m: float | None = None) -> int | None:
+    """The fewest boats whose dynamic certificate (:func:`team_certificate`'s hull and threat) is at most
+    ``eps_m`` (default the team file's ``threat.eps_m``); None if no team up to 1000 boats reaches it
+    (``guidance.certified.team_size_certified_dynamic``)."""
+    from guidance.certified import team_size_certified_dynamic
+
+    eps = float(cfg.threat.eps_m if eps_m is None else eps_m)
+    return _cached(_key(cfg, "size", eps), lambda: team_size_certified_dynamic(
+        cfg.site.region, eps, cfg.team.v_r_m_s, cfg.threat.v_i_m_s, team_hull(cfg), team_threat(cfg)))
