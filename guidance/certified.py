@@ -70,6 +70,7 @@ __all__ = [
     "dynamic_certificate",
     "tracking_lag",
     "team_size_certified_dynamic",
+    "gains_by_team_size",
 ]
 
 
@@ -343,7 +344,7 @@ def team_size_certified(region, eps_m, v_r, v_i, *, n_max=100_000):
 #: the step of the certificate's tracking computation (s)
 LAG_DT_S = 0.02
 #: gains tried when k' is chosen (the grid over [0, k]; the best is then refined)
-GAIN_GRID = 41
+GAIN_GRID = 121
 
 
 class DynamicCertificate(NamedTuple):
@@ -492,32 +493,63 @@ def _dynamic_terms(region, n, v_r, v_i, hull, threat, gains, room_m, jinks):
     return coverage + curvature + lag + latency, lag, latency, coverage, curvature
 
 
+@functools.lru_cache(maxsize=64)
+def _lag_table(region, v_r, v_i, hull, threat, room_m):
+    """(gains, lag + latency) over a grid of k' in [0, k], from the start / stop / reversal family."""
+    k = _k(v_r, v_i)
+    grid = np.linspace(0.0, k, GAIN_GRID)
+    _, lag, latency, _, _ = _dynamic_terms(region, 1, v_r, v_i, hull, threat, grid, room_m, False)
+    grid.flags.writeable = False
+    cost = lag + latency
+    cost.flags.writeable = False
+    return grid, cost
+
+
+def _best_gain(region, n, v_r, v_i, hull, threat, room_m) -> float:
+    """The k' that minimises coverage + curvature + lag + latency for n boats (on the table's grid)."""
+    grid, cost = _lag_table(region, v_r, v_i, hull, threat, room_m)
+    L = region.boundary.length_m
+    value = (1.0 - grid) * L / (2.0 * n) + grid * curvature_term(region, 1.0) + cost
+    return float(grid[int(np.argmin(value))])
+
+
 @functools.lru_cache(maxsize=256)
 def _dynamic_cached(region, n, v_r, v_i, hull, threat, gain, room_m):
     k = _k(v_r, v_i)
     kin = certificate(region, n, v_r, v_i)
+    L = region.boundary.length_m
     if hull.kinematic and (gain is None or gain == k):
-        return DynamicCertificate(kin, kin, k, 0.0, 0.0, (1.0 - k) * region.boundary.length_m / (2.0 * n),
-                                  curvature_term(region, k))
-    if gain is None:
-        grid = np.linspace(0.0, k, GAIN_GRID)
-        val = _dynamic_terms(region, n, v_r, v_i, hull, threat, grid, room_m, False)[0]
-        i = int(np.argmin(val))
-        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-        fine = np.linspace(lo, hi, 21)
-        val_f = _dynamic_terms(region, n, v_r, v_i, hull, threat, fine, room_m, False)[0]
-        # the chosen gain is checked against the full reference family (with jinks) and
-        # against the static barrier (k' = 0 has no lag: L / (2n), always available)
-        cands = np.unique(np.concatenate([fine[np.argsort(val_f)[:3]], [0.0]]))
-        full = _dynamic_terms(region, n, v_r, v_i, hull, threat, cands, room_m, True)
-        j = int(np.argmin(full[0]))
-        g = float(cands[j])
-        terms = [float(t[j]) for t in full]
-    else:
-        g = _gain(v_r, v_i, gain)
+        return DynamicCertificate(kin, kin, k, 0.0, 0.0, (1.0 - k) * L / (2.0 * n), curvature_term(region, k))
+    g = _best_gain(region, n, v_r, v_i, hull, threat, room_m) if gain is None else _gain(v_r, v_i, gain)
+    # the value at the chosen gain is the worst over the full reference family (jinks included)
+    terms = [float(t[0]) for t in _dynamic_terms(region, n, v_r, v_i, hull, threat, [g], room_m, True)]
+    if gain is None and terms[0] > L / (2.0 * n):
+        # the static barrier (k' = 0: no motion, no lag) is always available
+        g = 0.0
         terms = [float(t[0]) for t in _dynamic_terms(region, n, v_r, v_i, hull, threat, [g], room_m, True)]
     value, lag, latency, coverage, curvature = terms
     return DynamicCertificate(value, kin, g, lag, latency, coverage, curvature)
+
+
+def gains_by_team_size(region, n_max, v_r, v_i, hull=None, threat=None, *, room_m=math.inf):
+    """k' for every team size 1..n_max (index n - 1), as :func:`dynamic_certificate` chooses it.
+
+    One tabulation of the lag over the gains serves every n (the lag does not
+    depend on n), so a daemon can hold the gain for whatever number of boats
+    is live without computing anything in its loop.
+    """
+    from .hull import KINEMATIC
+
+    hull = KINEMATIC if hull is None else hull
+    return np.array([dynamic_certificate(region, n, v_r, v_i, hull, threat, room_m=room_m).gain
+                     if n == n_max else _gain_only(region, n, float(v_r), float(v_i), hull, threat, room_m)
+                     for n in range(1, _n(n_max) + 1)])
+
+
+def _gain_only(region, n, v_r, v_i, hull, threat, room_m) -> float:
+    if hull.kinematic:
+        return _k(v_r, v_i)
+    return _best_gain(region, n, v_r, v_i, hull, threat, room_m)
 
 
 def dynamic_certificate(region, n, v_r, v_i, hull=None, threat=None, *, gain=None, room_m=math.inf):
@@ -593,14 +625,7 @@ def team_size_certified_dynamic(region, eps_m, v_r, v_i, hull=None, threat=None,
     if hull.kinematic:
         return team_size_certified(region, eps_m, v_r, v_i, n_max=n_max)
     eps_m = float(eps_m)
-    k = _k(v_r, v_i)
-    L = region.boundary.length_m
-    # the lag does not depend on n: tabulate it once over the gains, then scan n
-    grid = np.linspace(0.0, k, 4 * GAIN_GRID + 1)
-    _, lag, latency, _, curvature = _dynamic_terms(region, 1, v_r, v_i, hull, threat, grid, room_m, False)
     for n in range(1, n_max + 1):
-        best = np.min((1.0 - grid) * L / (2.0 * n) + curvature + lag + latency)
-        if best <= eps_m + 1e-9 and dynamic_certificate(region, n, v_r, v_i, hull, threat,
-                                                        room_m=room_m).value_m <= eps_m + 1e-9:
+        if dynamic_certificate(region, n, v_r, v_i, hull, threat, room_m=room_m).value_m <= eps_m + 1e-9:
             return n
     return None

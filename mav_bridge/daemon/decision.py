@@ -55,6 +55,8 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
+from guidance.hull import track_speed
+
 from .gate import GateVerdict, TrackGate, gate_track
 from .model import (Command, Decision, DecisionConfig, DecisionState, Event, Fix, GateConfig, HullConfig,
                     Inputs, LawConfig, MarginFn, MarginsConfig, PatrolFn, SpeedsFn, TargetsFn, TeamFn,
@@ -334,8 +336,9 @@ def patrol_speed(cfg: DecisionConfig, c: np.ndarray, rank: int):
 def track_target(cfg: DecisionConfig, s_m: float, target_s_m: float, feedforward_m_s: float = 0.0):
     """Step 5: the along-track speed that brings a boat at ``s_m`` to a (moving) target on S without overshoot.
 
-    u = clip(u_ff + sign(e) min(|e| / tau, sqrt(2 a |e|)), -v_r, v_r), e = target - s:
-    feed-forward of the target's own speed, a proportional term with the
+    u = clip(u_ff + sign(e) min(|e| / tau, sqrt(2 a |e|)), -v_r, v_r), e = target - s
+    (``guidance.hull.track_speed``, the rule the simulators and the dynamic certificate
+    assume): feed-forward of the target's own speed, a proportional term with the
     tracking response time tau, limited by the braking profile of a hull that
     decelerates at ``hull.brake_accel_m_s2`` (so it stops at the target instead of
     overshooting by v^2 / 2a and turning round).
@@ -347,8 +350,7 @@ def track_target(cfg: DecisionConfig, s_m: float, target_s_m: float, feedforward
         ``law.hold_band_m`` of a target that moves slower than ``law.hold_speed_m_s``).
     """
     e = float(target_s_m) - float(s_m)
-    fb = math.copysign(min(abs(e) / cfg.law.tau_s, math.sqrt(2.0 * cfg.hull.brake_accel_m_s2 * abs(e))), e)
-    u = float(np.clip(feedforward_m_s + fb, -cfg.v_r_m_s, cfg.v_r_m_s))
+    u = float(track_speed(e, feedforward_m_s, cfg.v_r_m_s, cfg.hull.brake_accel_m_s2, cfg.law.tau_s))
     if abs(e) < cfg.law.hold_band_m and abs(feedforward_m_s) < cfg.law.hold_speed_m_s * 4:
         return u, float(target_s_m)
     return u, None
@@ -429,16 +431,20 @@ class LawFunctions(NamedTuple):
 
 
 def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m: float = 0.0,
-                  min_spacing_m: float = 0.0, dt_s: float = 0.1):
+                  min_spacing_m: float = 0.0, dt_s: float = 0.1, hull=None, threat=None, n_max: int = 1):
     """(speeds_fn, patrol_fn, margin_fn) for the law named in the team file.
 
     ``paper``: eq. 7/17 with the boundary layer ``delta_m``; patrol at the static
     barrier c_i = (2i - 1) L / (2n) (sec. 4.3). ``certified``: DESIGN sec. 3,
-    ``dt_s`` its control step; patrol in the formation about L/2,
-    c_i* = k L/2 + (1 - k) b_i, k = min(v_r / v_i, 1). The margin is the escape
-    margin W (eq. 10) and its worst point. Several intruders: guidance.assign,
-    ``assign_paper22`` (eq. 21-22) for the paper law, ``assign_ours`` (with its
-    hysteresis on the previous plan) for the certified law.
+    ``dt_s`` its control step, tuned to the hull: c_i* = k' a(x) + (1 - k') b_i with
+    k' the gain the dynamic certificate chooses for ``hull`` and ``threat``
+    (``guidance.certified.gains_by_team_size``, for every team size up to ``n_max``,
+    so a team that loses a boat keeps the gain for the boats left; a kinematic hull
+    gives k' = k = min(v_r / v_i, 1), the untuned law); patrol in the formation about
+    L/2, c_i* = k' L/2 + (1 - k') b_i. The margin is the escape margin W (eq. 10)
+    and its worst point. Several intruders: guidance.assign, ``assign_paper22``
+    (eq. 21-22) for the paper law, ``assign_ours`` (with its hysteresis on the
+    previous plan) for the certified law.
 
     Returns
     -------
@@ -465,16 +471,22 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
 
         targets_fn = None
     elif kind == "certified":
-        from guidance.certified import certified_law, certified_patrol_targets, certified_targets
+        from guidance.certified import (certified_law, certified_patrol_targets, certified_targets,
+                                        gains_by_team_size)
+
+        gains = gains_by_team_size(region, max(int(n_max), 1), v_r_m_s, v_i_m_s, hull, threat)
+
+        def gain_for(n):
+            return float(gains[min(max(int(n), 1), gains.size) - 1])
 
         def speeds_fn(c, x):
             return certified_law(region, c, x, v_r_m_s, v_i_m_s, dt=dt_s)
 
         def patrol_fn(n):
-            return certified_patrol_targets(region, n, v_r_m_s, v_i_m_s)
+            return certified_patrol_targets(region, n, v_r_m_s, v_i_m_s, gain=gain_for(n))
 
         def targets_fn(c, x):
-            return certified_targets(region, len(c), x, v_r_m_s, v_i_m_s)
+            return certified_targets(region, len(c), x, v_r_m_s, v_i_m_s, gain=gain_for(len(c)))
     else:
         raise ValueError(f"team.law: unknown law {kind!r} (certified | paper)")
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config.team import DEFAULT_TURN_RATE_DEG_S, effective_standoff_m
+from ..config.hull import boat_hull, team_hull, team_threat
+from ..config.team import effective_standoff_m
 from .decision import DecisionConfig, HullConfig, LawConfig, MarginsConfig, TimingConfig, law_functions
 
 __all__ = ["DaemonSettings", "settings_from_team", "decision_config", "LAW_TAU_S"]
@@ -55,14 +56,19 @@ def decision_config(team, boat) -> DecisionConfig:
     """The decision step's configuration from a loaded team file (``mav_bridge.config``)."""
     t, th, site = team.team, team.threat, team.site
     v_r, v_i = float(t.v_r_m_s), float(th.v_i_m_s)
+    # the law is tuned to the team's envelope (the worst boat's: every boat holds the same
+    # formation), the boat's own hull shapes its turns, braking and dead-man bound
+    own = boat_hull(team, boat.id)
     fns = law_functions(t.law, site.region, v_r, v_i, delta_m=float(t.delta_m),
-                        min_spacing_m=float(t.min_spacing_m), dt_s=LAW_TAU_S)
+                        min_spacing_m=float(t.min_spacing_m), dt_s=LAW_TAU_S, hull=team_hull(team),
+                        threat=team_threat(team), n_max=len(team.boats))
     standoff = effective_standoff_m(t)
     return DecisionConfig(
         region=site.region, frame=site.frame, own_sysid=int(boat.sysid), v_r_m_s=v_r, v_i_m_s=v_i,
         law=LawConfig(**fns._asdict(), name=t.law, tau_s=LAW_TAU_S,
                       cross_track_gain_per_s=float(t.cross_track_gain_per_s)),
-        hull=HullConfig(turn_rate_deg_s=DEFAULT_TURN_RATE_DEG_S, hold_with_position=(boat.flavour != "px4")),
+        hull=HullConfig(brake_accel_m_s2=float(own.brake_m_s2), turn_rate_deg_s=float(own.turn_rate_deg_s),
+                        hold_with_position=(boat.flavour != "px4")),
         margins=MarginsConfig(standoff_m=float(standoff), shore_clearance_m=float(t.shore_clearance_m),
                               position_error_m=float(t.position_error_m)),
         timing=TimingConfig(period_s=1.0 / float(t.setpoint_rate_hz), own_timeout_s=float(t.own_timeout_s),
