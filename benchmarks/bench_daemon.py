@@ -44,6 +44,8 @@ import psutil
 from pymavlink.dialects.v20 import common as mav2
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:        # the scale runs' in-process mock world: this tree's, like the daemons'
+    sys.path.insert(0, str(ROOT))
 LON0, LAT0 = 151.20, -33.90
 
 
@@ -225,6 +227,10 @@ SCALE_SITE = ROOT / "configs" / "sydney-heads"
 #: the autopilots' setpoint delay grew by at most this much, and the world's clock lost at most this much
 HARNESS_DELAY_LIMIT_S = 0.25
 HARNESS_CLOCK_LAG_LIMIT_S = 1.0
+#: the mock radio gathers the datagrams for one boat during this many wall seconds into one
+#: (sitl_mock.radio.RadioHub.coalesce_s; ``--coalesce-ms``, 0 = off): n (n - 1) sends a publish round
+#: otherwise, 17,000 a second at 50 boats
+RADIO_COALESCE_S = 0.01
 
 #: a bare asyncio 10 Hz ticker, run beside the daemons as a control: how often the machine itself
 #: stalls a sleeping process by more than half a period (other users' load, VM scheduling)
@@ -281,7 +287,9 @@ def _mock_world(team: pathlib.Path, log_path: pathlib.Path):
     log.propagate = False
     log.setLevel(logging.INFO)
     log.addHandler(logging.FileHandler(log_path))
-    return BackgroundWorld(config, log=log)
+    bw = BackgroundWorld(config, log=log)
+    bw.world.hub.coalesce_s = RADIO_COALESCE_S
+    return bw
 
 
 def _window_start(world) -> dict:
@@ -427,14 +435,20 @@ def main(argv=None) -> int:
     ap.add_argument("--boats", type=_boat_list, default=SCALE_BOATS, metavar="N,N,...",
                     help="team sizes of the scale runs (default: %(default)s)")
     ap.add_argument("--only", choices=("latency", "scale"), default=None)
+    ap.add_argument("--coalesce-ms", type=float, default=1e3 * RADIO_COALESCE_S, metavar="MS",
+                    help="scale runs: the mock radio gathers each boat's datagrams this long into one "
+                         "(0 = off; default %(default)g)")
     ap.add_argument("--json", type=pathlib.Path, default=None, metavar="FILE", help="write every run's figures here")
     ap.add_argument("--nice", type=int, default=0,
                     help="niceness for the daemons (negative = higher priority; needs root)")
     args = ap.parse_args(argv)
     if not args.seconds > 0:
         ap.error(f"--seconds must be > 0 (got {args.seconds})")
-    global NICE
+    if not 0 <= args.coalesce_ms <= 100:
+        ap.error(f"--coalesce-ms must be in [0, 100] (got {args.coalesce_ms})")
+    global NICE, RADIO_COALESCE_S
     NICE = args.nice
+    RADIO_COALESCE_S = args.coalesce_ms / 1e3
     print(f"machine: {os.cpu_count()} CPUs, load average {' '.join(f'{v:.2f}' for v in os.getloadavg())} at start; "
           f"processes under test at nice {NICE}")
     out = {}
@@ -454,7 +468,8 @@ def main(argv=None) -> int:
     if args.only in (None, "scale"):
         print(f"boats in real time on {SCALE_SITE.name} (one mock world + one daemon process per boat, 1x, "
               f"{args.seconds:g} s window once every boat is engaged; real time = no setpoint gap beyond 0.5 s at "
-              "the daemons and at the autopilots, harness held, >= 95 % of the 10 Hz periods):")
+              "the daemons and at the autopilots, harness held, >= 95 % of the 10 Hz periods; radio coalescing "
+              f"{1e3 * RADIO_COALESCE_S:g} ms):")
         rs = out["scale"] = bench_scale(args.seconds, args.boats)
         good = [r["n"] for r in rs if r["ok"]]
         print(f"largest N in real time: {max(good) if good else 0}")

@@ -20,11 +20,58 @@ from __future__ import annotations
 import asyncio
 import errno
 
-__all__ = ["LinkRouter", "UdpLinks", "TcpListener", "MAX_UDP_PEERS", "TCP_WRITE_BUFFER_MAX"]
+__all__ = ["LinkRouter", "UdpLinks", "TcpListener", "MAX_UDP_PEERS", "TCP_WRITE_BUFFER_MAX", "DATAGRAM_MAX_BYTES",
+           "pack_datagrams", "split_frames"]
 
 MAX_UDP_PEERS = 8
+#: the packets of one step for one link share datagrams of at most this many bytes (a lone larger
+#: packet goes alone); every UDP client's receive buffer holds that
+DATAGRAM_MAX_BYTES = 1024
 #: a TCP client that stops reading loses what would go beyond this many queued bytes
 TCP_WRITE_BUFFER_MAX = 1 << 20
+
+
+def pack_datagrams(packets: list[bytes]) -> list[list[bytes]]:
+    """``packets`` in order, grouped into datagrams of at most ``DATAGRAM_MAX_BYTES``.
+
+    >>> [len(g) for g in pack_datagrams([b"x" * 600, b"y" * 400, b"z" * 100, b"w" * 2000])]
+    [2, 1, 1]
+    """
+    groups: list[list[bytes]] = []
+    size = DATAGRAM_MAX_BYTES + 1
+    for p in packets:
+        if size + len(p) > DATAGRAM_MAX_BYTES:
+            groups.append([p])
+            size = len(p)
+        else:
+            groups[-1].append(p)
+            size += len(p)
+    return groups
+
+
+def split_frames(data: bytes) -> list[bytes]:
+    """A datagram's MAVLink 1 / 2 packets, by their headers (signed ones with their signature);
+    bytes that are not a whole frame stay together as the last piece.
+
+    >>> [len(p) for p in split_frames(bytes([0xFE, 1, 0, 1, 1, 0, 7, 0, 0]) * 2 + b"junk")]
+    [9, 9, 4]
+    """
+    out = []
+    i, n = 0, len(data)
+    while i < n:
+        if data[i] == 0xFD and i + 3 <= n:
+            size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        elif data[i] == 0xFE and i + 2 <= n:
+            size = 8 + data[i + 1]
+        else:
+            break
+        if i + size > n:
+            break
+        out.append(data[i:i + size])
+        i += size
+    if i < n:
+        out.append(data[i:])
+    return out
 
 
 class LinkRouter:
@@ -37,26 +84,37 @@ class LinkRouter:
         self.udp: UdpLinks | None = None
 
     def deliver(self, out) -> None:
+        """Hand one step's output to the transports: the packets for one link go out together, as
+        few datagrams of at most ``DATAGRAM_MAX_BYTES`` as hold them (ArduPilot's UDP link packs
+        what is queued the same way); the tlog keeps one record per packet."""
         if not out:
             return
         udp_up = self.udp is None or self.udp.up()
         t = self.autopilot.clock.now_s()
+        batches: dict[object, list[bytes]] = {}
         for key, data in out:
-            is_udp = isinstance(key, tuple) and key[0] == "udp"
-            if is_udp and not udp_up:
+            if not udp_up and isinstance(key, tuple) and key[0] == "udp":
                 self.udp.dropped_link_cut += 1
                 continue
+            batches.setdefault(key, []).append(data)
+        for key, packets in batches.items():
             w = self.writers.get(key)
             if w is None:
                 continue
-            if w(data) and is_udp and self.tlog is not None:
-                self.tlog.write(t, data)
+            is_udp = isinstance(key, tuple) and key[0] == "udp"
+            for group in pack_datagrams(packets):
+                if w(group[0] if len(group) == 1 else b"".join(group)) and is_udp and self.tlog is not None:
+                    for data in group:
+                        self.tlog.write(t, data)
 
     def handle(self, data: bytes, key, *, stream: bool = False) -> None:
         """Hand bytes from a link to the autopilot, deliver what it answers. The tlog is the log of
-        the autopilot's UDP link (one packet per record); ground-station TCP traffic is not in it."""
+        the autopilot's UDP link (one packet per record: a datagram holding several is split by the
+        frames' headers); ground-station TCP traffic is not in it."""
         if self.tlog is not None and not stream:
-            self.tlog.write(self.autopilot.clock.now_s(), data)
+            t = self.autopilot.clock.now_s()
+            for packet in split_frames(data):
+                self.tlog.write(t, packet)
         self.deliver(self.autopilot.handle(data, key, stream=stream))
 
 

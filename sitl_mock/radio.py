@@ -19,6 +19,13 @@ relative stays open.
 
 ``RadioRouter`` is the sans-IO decision core (tested directly);
 ``RadioHub`` binds it to asyncio UDP endpoints on the world's clock.
+
+Cost: every datagram is forwarded to every other link, n (n - 1) sends for n boats each
+publishing once. With ``RadioHub.coalesce_s`` > 0 the datagrams due for one UDP link within
+that many wall seconds leave together, concatenated (MAVLink packets are self-delimiting; a
+real radio frames several packets together too), at most ``sitl_mock.links.DATAGRAM_MAX_BYTES``
+per datagram: the hub's sends, and the receivers' reads, drop by the number of datagrams per
+window, at up to ``coalesce_s`` more latency. Off by default (0: each datagram alone, at once).
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .links import pack_datagrams
 
 __all__ = ["AfterGo", "LinkFaults", "Partition", "RadioRouter", "RadioHub", "parse_bound", "resolve_bound",
            "in_window", "window_ok"]
@@ -294,6 +303,10 @@ class RadioHub:
     host : str
         Address the link ports bind to (loopback).
 
+    coalesce_s : float
+        Wall seconds during which datagrams for one UDP link are gathered into one (0: off; see the
+        module docstring). May be set before the first datagram.
+
     ``await open_link(name, port)`` binds a UDP port for a link whose peer
     is learnt from the last datagram received (a daemon's ``udpout``);
     ``await open_link(name, 0, peer=(host, port))`` binds an ephemeral port
@@ -302,10 +315,16 @@ class RadioHub:
     (``callback(data)`` receives, ``submit(name, data)`` sends).
     """
 
-    def __init__(self, router: RadioRouter, clock, *, host: str = "127.0.0.1"):
+    def __init__(self, router: RadioRouter, clock, *, host: str = "127.0.0.1", coalesce_s: float = 0.0):
+        if not (math.isfinite(coalesce_s) and coalesce_s >= 0):
+            raise ValueError(f"radio coalesce_s must be >= 0 wall seconds (got {coalesce_s!r})")
         self.router = router
         self.clock = clock
         self.host = host
+        self.coalesce_s = float(coalesce_s)
+        self._pending: dict[str, list[bytes]] = {}      # coalescing: datagrams waiting per link
+        self._flush_handle: asyncio.TimerHandle | None = None
+        self.sends = 0                                  # datagrams actually sent (after coalescing)
         self.peers: dict[str, tuple] = {}
         self.fixed_peers: dict[str, tuple | None] = {}
         self._protocols: dict[str, _LinkProtocol] = {}
@@ -364,11 +383,35 @@ class RadioHub:
         peer = self.peers.get(dst)
         if proto is None or proto.transport is None or peer is None:
             return
-        proto.transport.sendto(data, peer)
         self.router.stats[dst].delivered += 1
+        if self.coalesce_s <= 0:
+            proto.transport.sendto(data, peer)
+            self.sends += 1
+            return
+        self._pending.setdefault(dst, []).append(data)
+        if self._flush_handle is None:
+            self._flush_handle = asyncio.get_running_loop().call_later(self.coalesce_s, self._flush)
+
+    def _flush(self) -> None:
+        """Send what each UDP link gathered (coalescing), in arrival order."""
+        self._flush_handle = None
+        pending, self._pending = self._pending, {}
+        if self._closed:
+            return
+        for dst, datas in pending.items():
+            proto, peer = self._protocols.get(dst), self.peers.get(dst)
+            if proto is None or proto.transport is None or peer is None:
+                continue
+            for group in pack_datagrams(datas):
+                proto.transport.sendto(group[0] if len(group) == 1 else b"".join(group), peer)
+                self.sends += 1
 
     def close(self) -> None:
         self._closed = True
+        if self._flush_handle is not None:
+            self._flush_handle.cancel()
+            self._flush_handle = None
+        self._pending.clear()
         for h in self._timers.values():
             h.cancel()
         self._timers.clear()

@@ -55,7 +55,7 @@ from .clock import Clock
 from .decision import Command, DecisionConfig, DecisionState, Fix, Inputs, Track, TrackGate, decide, gate_track
 from .engage import (ARDUPILOT_GUIDED, ARDUPILOT_HOLD, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN,
                      Engagement, Heartbeat)
-from .links import LinkMaker, MavLink, make_link, mavlink2
+from .links import AUTOPILOT_UNUSED_MSGIDS, TEAM_LINK_MSGIDS, LinkMaker, MavLink, make_link, mavlink2
 from .reporting import EventFormatter, Stats
 from .settings import DaemonSettings, decision_config, settings_from_team
 from .stamps import BacklogMeter
@@ -608,10 +608,9 @@ class Daemon:
     def _telemetry(self, cmd: Command) -> None:
         ms = self._boot_ms()
         values = ((b"margin", cmd.margin_m), (b"s_m", cmd.s_m), (b"rank", float(cmd.rank)))
-        for link in (self.ap, self.team):
-            for name, v in values:
-                link.send(link.mav.named_value_float_encode(ms, name, float(v)))
-            link.send(link.mav.named_value_int_encode(ms, b"target_id", int(cmd.target_mmsi or 0) & 0x7FFFFFFF))
+        for link in (self.ap, self.team):          # one datagram per link (the radio carries every boat's)
+            link.send_many([link.mav.named_value_float_encode(ms, name, float(v)) for name, v in values]
+                           + [link.mav.named_value_int_encode(ms, b"target_id", int(cmd.target_mmsi or 0) & 0x7FFFFFFF)])
 
     async def _stop_task(self) -> None:
         await self._stop_event.wait()
@@ -642,6 +641,8 @@ class Daemon:
                                   src_component=COMP_ONBOARD, name="autopilot", on_message=self._on_autopilot)
         self.team = self._make_link(self.s.team_link, key="boat.team_link", src_system=self.s.sysid,
                                     src_component=COMP_ONBOARD, name="team", on_message=self._on_team)
+        self.team.filter_msgids(keep=TEAM_LINK_MSGIDS)          # what _on_team reads; the rest unparsed
+        self.ap.filter_msgids(drop=AUTOPILOT_UNUSED_MSGIDS)
         if self.s.signing_key is not None:
             # Everything signed on both links, RADIO_STATUS excepted (a SiK radio injects it). The
             # AIS gateway of the team signs its AIS_VESSEL with the team key, unless told otherwise.

@@ -18,6 +18,12 @@ Connection strings (the forms pymavlink users know):
 A :class:`MavLink` feeds every received byte to the parser with
 ``robust_parsing`` on and counts what it could not decode: a bad byte stream
 never raises into the caller (the setpoint stream must not stop).
+
+Cost per message (a team radio carries every team-mate's traffic: at 50 boats a daemon
+hears about 500 datagrams a second): on an unsigned link the frames of message ids the
+daemon never reads (:meth:`MavLink.filter_msgids`) are skipped by their header, before the
+pure-Python parser decodes them, and :meth:`MavLink.send_many` puts several messages into
+one datagram (a UDP datagram may hold several whole packets; every MAVLink parser reads them).
 """
 
 from __future__ import annotations
@@ -37,9 +43,19 @@ from pymavlink.dialects.v20 import common as mavlink2
 from ..errors import ConfigError
 
 __all__ = ["Endpoint", "parse_connection", "MavLink", "LinkMaker", "make_link", "open_link", "mavlink2",
-           "signing_timestamp"]
+           "signing_timestamp", "TEAM_LINK_MSGIDS", "AUTOPILOT_UNUSED_MSGIDS"]
 
 log = logging.getLogger("mav_bridge.daemon.links")
+
+#: what the daemon reads on the team radio (``Daemon._on_team``): team-mates' positions and AIS tracks;
+#: the rest (team-mates' HEARTBEAT and NAMED_VALUE telemetry, for a ground station) is skipped unparsed
+TEAM_LINK_MSGIDS = frozenset({mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink2.MAVLINK_MSG_ID_AIS_VESSEL})
+#: the autopilot's telemetry streams the daemon never reads (``Daemon._on_autopilot`` and the mission
+#: client read the rest): skipped unparsed on its link
+AUTOPILOT_UNUSED_MSGIDS = frozenset({
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_SYS_STATUS, mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT,
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink2.MAVLINK_MSG_ID_VFR_HUD,
+    mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, mavlink2.MAVLINK_MSG_ID_FENCE_STATUS})
 
 #: MAVLink signing epoch: 2015-01-01 00:00:00 UTC; the timestamp unit is 10 us
 _SIGNING_EPOCH_S = 1420070400
@@ -164,6 +180,50 @@ class MavLink:
         self._closed = False
         self._reconnect_task: asyncio.Task | None = None
         self.connected = False
+        self._keep_msgids: frozenset | None = None
+        self._drop_msgids: frozenset = frozenset()
+        self.skipped = 0               # frames skipped unparsed by their message id (filter_msgids)
+
+    # -- what is read ---------------------------------------------------------------
+    def filter_msgids(self, *, keep=None, drop=()) -> None:
+        """Skip, unparsed, the frames of message ids this link's reader never uses: every id not in
+        ``keep`` (None: keep all) and every id in ``drop``. Only on datagram links without signing
+        (a signed link checks every frame's signature, so that refusals are counted); a skipped frame
+        is counted in ``skipped``, not decoded, and not CRC-checked (a corrupt one is not a parse
+        error). Frames are told apart by their MAVLink 1 / 2 headers; bytes that are not a whole
+        frame go to the parser as they are."""
+        self._keep_msgids = None if keep is None else frozenset(int(i) for i in keep)
+        self._drop_msgids = frozenset(int(i) for i in drop)
+
+    def _wanted_frames(self, data: bytes) -> bytes:
+        """``data`` (one datagram) less the whole frames of skipped message ids."""
+        keep, drop = self._keep_msgids, self._drop_msgids
+        n = len(data)
+        i = 0
+        parts = []
+        start = 0                      # first byte not yet decided on
+        while i < n:
+            magic = data[i]
+            if magic == 0xFD and i + 10 <= n:
+                size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+                msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            elif magic == 0xFE and i + 6 <= n:
+                size = 8 + data[i + 1]
+                msgid = data[i + 5]
+            else:
+                break                  # not a frame start: the parser gets the rest
+            if i + size > n:
+                break                  # truncated: the parser counts it
+            if (keep is not None and msgid not in keep) or msgid in drop:
+                if start < i:
+                    parts.append(data[start:i])
+                start = i + size
+                self.skipped += 1
+            i += size
+        if start == 0:
+            return data
+        parts.append(data[start:])
+        return b"".join(parts)
 
     # -- signing -----------------------------------------------------------------
     def setup_signing(self, key: bytes, *, link_id: int = 0, accept_unsigned=None) -> None:
@@ -230,6 +290,10 @@ class MavLink:
         if datagram and self.mav.buf_len():
             self.parse_errors += 1
             self._reset_parser()
+        if datagram and (self._keep_msgids is not None or self._drop_msgids) and self.mav.signing.secret_key is None:
+            data = self._wanted_frames(data)
+            if not data:
+                return []
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:        # noqa: BLE001 - a parser fault must not stop the daemon
@@ -265,7 +329,24 @@ class MavLink:
         self.mav.seq = (self.mav.seq + 1) % 256
         return self.send_bytes(buf)
 
-    def send_bytes(self, buf: bytes) -> bool:
+    def send_many(self, msgs) -> bool:
+        """Encode ``msgs`` and send them as one datagram (one write on a stream). False when dropped
+        (an encoding error drops that message only)."""
+        bufs = []
+        for msg in msgs:
+            try:
+                bufs.append(bytes(msg.pack(self.mav)))
+            except Exception:        # noqa: BLE001
+                self.write_errors += 1
+                log.exception("%s: cannot encode %s", self.name, msg.get_type())
+                continue
+            self.mav.seq = (self.mav.seq + 1) % 256
+        if not bufs:
+            return False
+        return self.send_bytes(b"".join(bufs), messages=len(bufs))
+
+    def send_bytes(self, buf: bytes, *, messages: int = 1) -> bool:
+        """Send encoded bytes (``messages`` packets, for the counters). False when dropped."""
         if self._closed:
             self.write_errors += 1
             return False
@@ -288,7 +369,7 @@ class MavLink:
             self.write_errors += 1
             return False
         self.bytes_out += len(buf)
-        self.messages_out += 1
+        self.messages_out += messages
         return True
 
     # -- lifecycle ----------------------------------------------------------------
