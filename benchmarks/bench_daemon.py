@@ -430,6 +430,7 @@ def _boat_list(text: str) -> tuple[int, ...]:
 
 
 def main(argv=None) -> int:
+    global NICE, RADIO_COALESCE_S
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="measurement window per run (wall s)")
     ap.add_argument("--boats", type=_boat_list, default=SCALE_BOATS, metavar="N,N,...",
@@ -446,7 +447,6 @@ def main(argv=None) -> int:
         ap.error(f"--seconds must be > 0 (got {args.seconds})")
     if not 0 <= args.coalesce_ms <= 100:
         ap.error(f"--coalesce-ms must be in [0, 100] (got {args.coalesce_ms})")
-    global NICE, RADIO_COALESCE_S
     NICE = args.nice
     RADIO_COALESCE_S = args.coalesce_ms / 1e3
     print(f"machine: {os.cpu_count()} CPUs, load average {' '.join(f'{v:.2f}' for v in os.getloadavg())} at start; "
