@@ -3,7 +3,7 @@
 from .errors import GuidanceError
 from .geometry import Boundary, Region
 from .margin import (
-    DEFAULT_DENSE_SAMPLES,
+    PIECE_SLACK,
     escape_margin,
     escape_margin_batch,
     margin_error_bound_m,
@@ -23,7 +23,7 @@ __all__ = [
     "side_maxima_batch",
     "escape_margin_batch",
     "margin_error_bound_m",
-    "DEFAULT_DENSE_SAMPLES",
+    "PIECE_SLACK",
     # paper law (eq. 7 / 17); the static barrier and the tie tolerance (guidance.team)
     "paper_law",
     "paper_law_batch",

@@ -36,13 +36,38 @@ k > 1, convex R (alpha is the straight-line distance, eq. 11).
     edge, or an edge end (a vertex of S), or a side end. We evaluate all three
     kinds of candidate, each in the side it falls in: the result is exact (no
     sampling), to floating-point rounding.
-k > 1, non-convex R (geodesic alpha, no closed form here).
-    We evaluate g densely: on ``dense_samples`` equally spaced arc lengths plus
-    every vertex of S and every side end. g is (1 + k)-Lipschitz along S and
-    every side's ends are evaluated, so the value returned is a true value of
-    g (a lower bound) and under-estimates the maximum by at most
+Non-convex R (geodesic alpha): visibility pieces, exact.
+    The last leg of a shortest path from x to F(s) is straight, from x itself
+    or from a reflex vertex p of R reached at path length d_p, so
 
-        (1 + k) * L / (2 * (dense_samples - 1))     (see ``margin_error_bound_m``).
+        alpha(s) = min over viewpoints p that see F(s) of d_p + |p - F(s)|,
+        g(s) = max over those p of  +-(s - c_i) - k (d_p + |p - F(s)|).
+
+    Where p sees S is a union of closed intervals, one edge of S each (its
+    pieces: ``guidance._kernels.s_pieces``, the same visibility predicate as
+    ``Region.path_lengths``). On a piece the term of p is the convex-R case
+    shifted by d_p: concave in s for k > 1, with its maximum over piece
+    intersected with side at the stationary point s0 -+ h / sqrt(k^2 - 1) (foot
+    s0 and height h of p over the edge) clipped to that interval. Such a
+    clipped point is a side end or the stationary point clipped to the piece.
+    So the side ends (valued with the exact alpha, the min over the pieces
+    that hold them) and, for k > 1, every piece's two stationary points
+    clipped to the piece, each valued in the side it falls in, give every M
+    exactly. The cost does not depend on L or on any sampling: one
+    ``Region.segments_inside`` call of at most m + (W + 1) E segments per
+    scenario (m reflex vertices, W vertices of R's rings as grown by its
+    tolerance, E edges of S; the nodes' own pieces are computed once per
+    region) and numpy on (pieces x side ends) arrays
+    (``guidance._kernels.piece_work``). Stated error, against g computed with
+    ``Region.alpha`` point by point: never below it anywhere, and above its
+    maximum by at most ``margin_error_bound_m`` = 2 k (PIECE_SLACK L + delta).
+    The pieces are closed and reach ``PIECE_SLACK`` L beyond their ends (a side
+    end exactly at a shadow boundary is not lost to rounding), and at a shadow
+    boundary the straight leg is taken where ``Region.alpha`` may already go
+    round the corner: its segments are tested in R grown by its tolerance, so
+    it jumps there by up to 2 delta, delta = ``guidance._kernels.cover_offset_m``
+    (0.032 m on harbour-breakwater). Between those ends the worst point's
+    danger is W to rounding.
 
 One kernel
 ----------
@@ -50,11 +75,12 @@ Every caller (``side_maxima``, ``escape_margin``, their ``*_batch`` forms, the
 paper law through ``side_maxima_with_team``, and the attackers' aim through
 ``escape_margin_batch``) runs the same kernel on B rows (B = 1 for a single
 scenario): side ends for every k, and for k > 1 the vertices of S plus the
-stationary points strictly inside their edge (convex R) or the dense samples
-(non-convex R). On a convex R a call is O(K + n) numpy work per row (K
-vertices of S, n boats), with no Python loop over boats, vertices or rows;
-large batches run in row chunks that fit the cache. Timings:
-``benchmarks/bench_core.py``.
+stationary points strictly inside their edge (convex R) or the pieces'
+clipped stationary points (non-convex R). On a convex R a call is O(K + n)
+numpy work per row (K vertices of S, n boats), with no Python loop over
+boats, vertices or rows; large batches run in row chunks that fit the cache.
+Timings: ``benchmarks/bench_core.py``; the daemon's step on the shipped
+sites: ``benchmarks/bench_decide.py``.
 
 Validation: ``c`` must be finite, sorted, of length >= 1 and inside [0, L]
 (values within 1e-9 L of the ends are clamped); ``x`` finite of shape (2,);
@@ -68,6 +94,7 @@ import weakref
 
 import numpy as np
 
+from ._kernels import PIECE_SLACK, Pieces, alpha_pieces, cover_offset_m, piece_work, s_pieces
 from .errors import GuidanceError, speed_ratio
 from .geometry import Region
 
@@ -78,11 +105,8 @@ __all__ = [
     "side_maxima_batch",
     "escape_margin_batch",
     "margin_error_bound_m",
-    "DEFAULT_DENSE_SAMPLES",
+    "PIECE_SLACK",
 ]
-
-#: samples of S used for a non-convex R when k > 1 (see ``margin_error_bound_m``)
-DEFAULT_DENSE_SAMPLES = 20001
 
 
 # -- validation ---------------------------------------------------------------
@@ -154,12 +178,6 @@ def _intruder(x, *, batch: bool, rows: int | None = None) -> np.ndarray:
         b = int(np.argwhere(~np.isfinite(arr))[0][0])
         raise GuidanceError(f"intruder: position{_row(b, batch)} is not finite: {arr[b].tolist()}")
     return arr
-
-
-def _dense_samples(n) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-        raise GuidanceError(f"dense_samples must be an integer >= 2, got {n!r}")
-    return int(n)
 
 
 # -- the kernel -----------------------------------------------------------------
@@ -241,14 +259,7 @@ def _range_layout(lead: tuple, n: int, stride: int):
     return got
 
 
-def _path(region: Region, x: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """alpha from x (2,) or each row of x (B, 2) to points (K, 2) or (B, K, 2): (K,) or (B, K)."""
-    if x.ndim == 1:
-        return region.path_length(x, points)
-    return region.path_lengths(x, np.broadcast_to(points, x.shape[:1] + points.shape[-2:]))
-
-
-def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int, want_worst: bool):
+def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, want_worst: bool):
     """Side maxima of one scenario, c (n,) and x (2,), or of a batch, c (B, n) and x (B, 2).
 
     The one kernel. Returns (m_minus (..., n), m_plus (..., n), w (...),
@@ -256,14 +267,15 @@ def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
     bp = 0, c1, m1, c2, ..., m_{n-1}, cn, L; even j are minus sides, odd j plus
     sides, of boat j // 2.
 
-    Every side is valued at its two ends. For k > 1 also at candidate points
-    shared by all sides: on a convex R the vertices of S plus the stationary
+    Every side is valued at its two ends (alpha straight on a convex R, from the
+    visibility pieces on a non-convex one). For k > 1 also at candidate points:
+    on a convex R the vertices of S, shared by all sides (a side's maximum over
+    them is one range maximum, ``maximum.reduceat``), plus the stationary
     points s0 -+ h / sqrt(k^2 - 1) that fall strictly inside their edge (a
     stationary point clipped to its edge is a vertex, so this is the exact
-    candidate set of the module notes); on a non-convex R the dense samples.
-    A side's maximum over the shared candidates is one range maximum
-    (``maximum.reduceat``) over the candidates inside it. One scenario runs on
-    1-D arrays, a batch on rows; the arithmetic is the same, element by element.
+    candidate set of the module notes); on a non-convex R each piece's two
+    stationary points clipped to the piece. One scenario runs on 1-D arrays, a
+    batch on rows; the arithmetic is the same, element by element.
     """
     boundary = region.boundary
     vx, vy, ux, uy, lengths, vs0, vs, vxa, vya = _edges(boundary)
@@ -293,7 +305,8 @@ def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
         px += py
         k_a = np.sqrt(px, out=px)
     else:
-        k_a = _path(region, x, boundary.point_at(bp))
+        pieces = s_pieces(region, x)                   # (B, P) rows; B = 1 for one scenario
+        k_a = alpha_pieces(region, pieces, bp.reshape(-1, bp.shape[-1])).reshape(bp.shape)
     k_a *= k
     sgn = _side_signs(n)
     cj = c.repeat(2, axis=-1)
@@ -305,28 +318,21 @@ def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
     g_end -= k_a[..., 1:]
     best = np.maximum(g_start, g_end)
     table = inner = None
-    if k > 1.0 and k * k - 1.0 > 0.0:
-        # shared candidates s_t, k alpha there (then a 0 pad), q = sign * s - k alpha
-        if convex:
-            s_t = vs
-            n_t = s_t.size
-            dx = x0 - vxa
-            dy = x1 - vya
-            ka_t = np.empty(lead + (n_t + 1,))
-            kv = ka_t[..., :n_t]
-            np.multiply(dx, dx, out=kv)
-            kv += dy * dy
-            np.sqrt(kv, out=kv)
-            signed = _signed_vertex_s(boundary)
-            hi = e_right[..., 1:]
-        else:
-            s_t = np.union1d(np.linspace(0.0, boundary.length_m, samples), vs)
-            n_t = s_t.size
-            ka_t = np.empty(lead + (n_t + 1,))
-            kv = ka_t[..., :n_t]
-            kv[...] = _path(region, x, boundary.point_at(s_t))
-            signed = _signed(s_t)
-            hi = s_t.searchsorted(bp[..., 1:], side="right")
+    if k > 1.0 and k * k - 1.0 > 0.0 and not convex:
+        inner = _piece_stationary(region, pieces, bp, cj, sgn, k, best)
+    elif k > 1.0 and k * k - 1.0 > 0.0:
+        # shared candidates s_t (the vertices of S), k alpha there (then a 0 pad), q = sign * s - k alpha
+        s_t = vs
+        n_t = s_t.size
+        dx = x0 - vxa
+        dy = x1 - vya
+        ka_t = np.empty(lead + (n_t + 1,))
+        kv = ka_t[..., :n_t]
+        np.multiply(dx, dx, out=kv)
+        kv += dy * dy
+        np.sqrt(kv, out=kv)
+        signed = _signed_vertex_s(boundary)
+        hi = e_right[..., 1:]
         kv *= k
         ka_t[..., n_t] = 0.0
         q = np.subtract(signed, ka_t[..., None, :])   # (..., 2, n_t + 1)
@@ -340,8 +346,7 @@ def _sides(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
         seg -= sgn * cj
         np.maximum(best, seg, out=best)
         table = (s_t, q, lo, hi)
-        if convex:
-            inner = _inner_stationary(bp, cj, sgn, dx[..., :-1], dy[..., :-1], ux, uy, lengths, vs0, k, best)
+        inner = _inner_stationary(bp, cj, sgn, dx[..., :-1], dy[..., :-1], ux, uy, lengths, vs0, k, best)
     j = best.argmax(axis=-1)                          # first side (in s order) reaching w
     if lead:
         w = best[np.arange(j.size), j]
@@ -394,6 +399,46 @@ def _inner_stationary(bp, cj, sgn, dxe, dye, ux, uy, lengths, vs0, k, best):
     return r_c, side, s_c, g_c
 
 
+def _piece_stationary(region: Region, pieces: Pieces, bp, cj, sgn, k, best):
+    """Raise ``best`` to the danger at each piece's two stationary points clipped to the piece.
+
+    On a piece of edge e seen from p (foot s0 of p on the edge's line, height h)
+    the term +-(s - c_i) - k (d_p + |p - F(s)|) is concave with its maximum at
+    s0 -+ h / sqrt(k^2 - 1); clipped to the piece that point is a candidate of
+    the module notes, valued in the side it falls in with p's own path length
+    (a true path, so never above g there). Returns (row or None for one
+    scenario, side, s, g) of the candidates, as ``_inner_stationary`` does.
+    """
+    vx, vy, ux, uy, _, vs0, _, _, _ = _edges(region.boundary)
+    e = pieces.edge
+    rx = pieces.px - vx[e]
+    ry = pieces.py - vy[e]
+    ex, ey = ux[e], uy[e]
+    s0 = vs0[e] + (rx * ex + ry * ey)
+    off = np.abs(rx * ey - ry * ex) * (1.0 / math.sqrt(k * k - 1.0))
+    s_c = np.stack([s0 - off, s0 + off], axis=-1)                      # (B, P, 2)
+    np.clip(s_c, pieces.lo_m[..., None], pieces.hi_m[..., None], out=s_c)
+    fx = vx[e][..., None] + (s_c - vs0[e][..., None]) * ex[..., None]
+    fy = vy[e][..., None] + (s_c - vs0[e][..., None]) * ey[..., None]
+    alpha_c = np.hypot(fx - pieces.px[..., None], fy - pieces.py[..., None]) + pieces.d_m[..., None]
+    ok = (pieces.lo_m <= pieces.hi_m) & np.isfinite(pieces.d_m)
+    r_c, p_c = np.nonzero(ok)
+    r_c, p_c = np.repeat(r_c, 2), np.repeat(p_c, 2)
+    f_c = np.tile([0, 1], r_c.size // 2)
+    s_c = s_c[r_c, p_c, f_c]
+    a_c = alpha_c[r_c, p_c, f_c]
+    n_sides = cj.shape[-1]
+    bpr = bp.reshape(-1, bp.shape[-1])
+    side = np.count_nonzero(bpr[r_c] <= s_c[:, None], axis=1) - 1
+    np.clip(side, 0, n_sides - 1, out=side)
+    at = side + r_c * n_sides
+    g_c = s_c - cj.reshape(-1)[at]
+    g_c *= sgn[side]
+    g_c -= k * a_c
+    np.maximum.at(best.reshape(-1), at, g_c)
+    return (None if bp.ndim == 1 else r_c), side, s_c, g_c
+
+
 def _worst_point_one(j, w, bp, g_start, cj, sgn, table, inner) -> float:
     """Smallest arc length where the danger equals w, in side j, the first reaching w (one scenario).
 
@@ -436,15 +481,16 @@ def _worst_point(j, w, bp, g_start, cj, sgn, table, inner) -> np.ndarray:
 _CHUNK_ELEMENTS = 1 << 17      # batch rows are processed in chunks of about this many candidates
 
 
-def _sides_chunked(region: Region, c: np.ndarray, x: np.ndarray, k: float, samples: int,
-                   want_worst: bool):
+def _sides_chunked(region: Region, c: np.ndarray, x: np.ndarray, k: float, want_worst: bool):
     """``_sides`` over row chunks small enough for the temporaries to stay in cache."""
     rows = c.shape[0]
     per_row = 2 * region.boundary.vertex_s_m.size + 2 * c.shape[1] + 2
+    if not region.is_convex:                          # (pieces x side ends) temporaries
+        per_row += piece_work(region)["pieces"] * (2 * c.shape[1] + 3)
     chunk = max(1, _CHUNK_ELEMENTS // per_row)
     if rows <= chunk:
-        return _sides(region, c, x, k, samples, want_worst)
-    parts = [_sides(region, c[i : i + chunk], x[i : i + chunk], k, samples, want_worst)
+        return _sides(region, c, x, k, want_worst)
+    parts = [_sides(region, c[i : i + chunk], x[i : i + chunk], k, want_worst)
              for i in range(0, rows, chunk)]
     mm = np.concatenate([p[0] for p in parts])
     mp = np.concatenate([p[1] for p in parts])
@@ -453,17 +499,17 @@ def _sides_chunked(region: Region, c: np.ndarray, x: np.ndarray, k: float, sampl
     return mm, mp, w, s_worst
 
 
-def _validated(region, c, x, v_r, v_i, dense_samples, *, batch: bool):
-    """(c (B, n) clamped to [0, L], x (B, 2), k, samples) after the module's validation."""
+def _validated(region, c, x, v_r, v_i, *, batch: bool):
+    """(c (B, n) clamped to [0, L], x (B, 2), k) after the module's validation."""
     _check_region(region)
     k = speed_ratio(v_r, v_i)
     cc = _team(region, c, batch=batch)
     xx = _intruder(x, batch=batch, rows=cc.shape[0] if batch else None)
-    return cc, xx, k, _dense_samples(dense_samples)
+    return cc, xx, k
 
 
 # -- public API -----------------------------------------------------------------
-def side_maxima(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
+def side_maxima(region, c, x, v_r, v_i):
     """M_i^- and M_i^+ of eq. 6: the largest danger on each side of each boat.
 
     Parameters
@@ -476,8 +522,6 @@ def side_maxima(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SA
         Intruder position, metres, in the local frame of ``region``.
     v_r, v_i : float
         Maximum speeds (m/s) of our boats and of the intruder; k = v_r / v_i.
-    dense_samples : int, keyword-only
-        Only for a non-convex R with k > 1: samples of S (see the module notes).
 
     Returns
     -------
@@ -488,10 +532,11 @@ def side_maxima(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SA
 
     Notes
     -----
-    Exact for k <= 1 on any R, and for k > 1 on a convex R (closed-form
-    interior candidates s0 -+ h / sqrt(k^2 - 1) per edge, DESIGN sec. 2). For
-    k > 1 on a non-convex R the result under-estimates by at most
-    ``margin_error_bound_m(region, v_r, v_i)``. Where two boats coincide, the
+    Exact for k <= 1 on any R (eq. 16), and for k > 1 (closed-form interior
+    candidates s0 -+ h / sqrt(k^2 - 1) per edge of S, DESIGN sec. 2; on a
+    non-convex R per visibility piece, see the module notes). On a non-convex
+    R the result may be high by at most ``margin_error_bound_m(region, v_r,
+    v_i)``, the pieces' slack. Where two boats coincide, the
     side between them is the single point c_i and its value is -k alpha(c_i).
 
     Examples
@@ -504,11 +549,11 @@ def side_maxima(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SA
     >>> m_minus.tolist(), m_plus.round(4).tolist()
     ([-2.0], [4.6148])
     """
-    _, m_minus, m_plus = side_maxima_with_team(region, c, x, v_r, v_i, dense_samples=dense_samples)
+    _, m_minus, m_plus = side_maxima_with_team(region, c, x, v_r, v_i)
     return m_minus, m_plus
 
 
-def side_maxima_with_team(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
+def side_maxima_with_team(region, c, x, v_r, v_i):
     """``side_maxima`` that also returns the validated team: (c, m_minus, m_plus).
 
     ``c`` is the input as a float array of shape (n,), clamped to [0, L]
@@ -520,12 +565,12 @@ def side_maxima_with_team(region, c, x, v_r, v_i, *, dense_samples: int = DEFAUL
     >>> side_maxima_with_team(r, [-1e-12], [0.0, 4.0], 2.0, 4.0)[0].tolist()
     [0.0]
     """
-    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=False)
-    mm, mp, _, _ = _sides(region, cc[0], xx[0], k, samples, False)
+    cc, xx, k = _validated(region, c, x, v_r, v_i, batch=False)
+    mm, mp, _, _ = _sides(region, cc[0], xx[0], k, False)
     return cc[0], mm, mp
 
 
-def escape_margin(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
+def escape_margin(region, c, x, v_r, v_i):
     """The escape margin W of eq. 10 and its worst point.
 
     W = max over P in S of beta(P) - k alpha(x, P). If W > eps the intruder
@@ -554,49 +599,53 @@ def escape_margin(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_
     >>> round(w, 2), s
     (-0.51, 0.0)
     """
-    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=False)
-    _, _, w, s = _sides(region, cc[0], xx[0], k, samples, True)
+    cc, xx, k = _validated(region, c, x, v_r, v_i, batch=False)
+    _, _, w, s = _sides(region, cc[0], xx[0], k, True)
     return float(w), s
 
 
-def side_maxima_batch(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
+def side_maxima_batch(region, c, x, v_r, v_i):
     """``side_maxima`` for B scenarios at once: c (B, n), x (B, 2) -> two (B, n) arrays.
 
     Same kernel and semantics, row by row. Vectorised over the rows; on a
-    non-convex R the shortest paths through R dominate the cost.
+    non-convex R the visibility tests of each row's pieces dominate the cost.
     """
-    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=True)
-    mm, mp, _, _ = _sides_chunked(region, cc, xx, k, samples, False)
+    cc, xx, k = _validated(region, c, x, v_r, v_i, batch=True)
+    mm, mp, _, _ = _sides_chunked(region, cc, xx, k, False)
     return mm, mp
 
 
-def escape_margin_batch(region, c, x, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES):
+def escape_margin_batch(region, c, x, v_r, v_i):
     """``escape_margin`` for B scenarios at once: c (B, n), x (B, 2) -> (w (B,), s_worst (B,)).
 
     Same kernel and semantics (ties: the smallest s), row by row. Vectorised
-    over the rows; on a non-convex R the shortest paths through R dominate the cost.
+    over the rows; on a non-convex R the visibility tests of each row's pieces dominate the cost.
     """
-    cc, xx, k, samples = _validated(region, c, x, v_r, v_i, dense_samples, batch=True)
-    _, _, w, s = _sides_chunked(region, cc, xx, k, samples, True)
+    cc, xx, k = _validated(region, c, x, v_r, v_i, batch=True)
+    _, _, w, s = _sides_chunked(region, cc, xx, k, True)
     return w, s
 
 
-def margin_error_bound_m(region, v_r, v_i, *, dense_samples: int = DEFAULT_DENSE_SAMPLES) -> float:
-    """Largest amount by which ``side_maxima`` / ``escape_margin`` can under-estimate.
+def margin_error_bound_m(region, v_r, v_i) -> float:
+    """Largest amount (m) by which ``side_maxima`` / ``escape_margin`` can exceed g evaluated point by point.
 
-    0.0 when the computation is exact (k <= 1, or a convex R); otherwise, for
-    a non-convex R with k > 1, (1 + k) L / (2 (dense_samples - 1)): g is
-    (1 + k)-Lipschitz along S and evaluated points are at most
-    L / (dense_samples - 1) apart on every side, side ends included.
+    0.0 on a convex R (closed forms). On a non-convex R, 2 k (PIECE_SLACK L +
+    delta), delta = ``guidance._kernels.cover_offset_m(region)``: the pieces are
+    closed and reach PIECE_SLACK L beyond their ends, and at a shadow boundary
+    ``Region.alpha`` (segments tested in R grown by its tolerance) jumps by up
+    to 2 delta (module notes). Never below: every value is the danger along a
+    true path of the grown region.
 
     >>> from guidance import Region
     >>> r = Region([[0, 0], [10, 0], [10, 10], [0, 10]], [[0, 0], [10, 0]])
     >>> margin_error_bound_m(r, 6.0, 4.0)
     0.0
+    >>> l_shape = Region([[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]], [[0, 0], [10, 0]])
+    >>> f"{margin_error_bound_m(l_shape, 6.0, 4.0):.2g}"      # k 1.5, L 10 m, delta 2e-4 m
+    '0.0006'
     """
     _check_region(region)
     k = speed_ratio(v_r, v_i)
-    samples = _dense_samples(dense_samples)
-    if k <= 1.0 or region.is_convex:
+    if region.is_convex:
         return 0.0
-    return (1.0 + k) * region.boundary.length_m / (2.0 * (samples - 1))
+    return 2.0 * k * (PIECE_SLACK * region.boundary.length_m + cover_offset_m(region))

@@ -30,14 +30,13 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import check_nonneg
-from .margin import DEFAULT_DENSE_SAMPLES, side_maxima_batch, side_maxima_with_team
+from .margin import side_maxima_batch, side_maxima_with_team
 from .team import TIE_TOL_M, order_constraint, sign_rule, static_barrier
 
 __all__ = ["paper_law", "paper_law_batch", "static_barrier", "TIE_TOL_M"]
 
 
-def paper_law(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: float = 0.0,
-              dense_samples: int = DEFAULT_DENSE_SAMPLES):
+def paper_law(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: float = 0.0):
     """Each boat's along-S speed command u_i (m/s, + toward P2) by eq. 7.
 
     Parameters
@@ -54,8 +53,6 @@ def paper_law(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: fl
         Boundary layer width (m); 0 is the paper's sign law.
     min_spacing_m : float, keyword-only
         A boat this close (or closer) to a neighbour does not move toward it.
-    dense_samples : int, keyword-only
-        Passed to ``side_maxima`` (non-convex R with k > 1 only).
 
     Returns
     -------
@@ -76,17 +73,16 @@ def paper_law(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: fl
     """
     delta = check_nonneg(delta_m, "delta_m", "paper_law")
     spacing = check_nonneg(min_spacing_m, "min_spacing_m", "paper_law")
-    cc, m_minus, m_plus = side_maxima_with_team(region, c, x, v_r, v_i, dense_samples=dense_samples)
+    cc, m_minus, m_plus = side_maxima_with_team(region, c, x, v_r, v_i)
     return order_constraint(cc, sign_rule(m_minus, m_plus, float(v_r), delta), spacing,
                             region.boundary.length_m)
 
 
-def paper_law_batch(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: float = 0.0,
-                    dense_samples: int = DEFAULT_DENSE_SAMPLES):
+def paper_law_batch(region, c, x, v_r, v_i, *, delta_m: float = 0.0, min_spacing_m: float = 0.0):
     """``paper_law`` for B scenarios at once: c (B, n), x (B, 2) -> u (B, n). Same semantics."""
     delta = check_nonneg(delta_m, "delta_m", "paper_law")
     spacing = check_nonneg(min_spacing_m, "min_spacing_m", "paper_law")
-    m_minus, m_plus = side_maxima_batch(region, c, x, v_r, v_i, dense_samples=dense_samples)
+    m_minus, m_plus = side_maxima_batch(region, c, x, v_r, v_i)
     cc = np.clip(np.asarray(c, dtype=float), 0.0, region.boundary.length_m)
     return order_constraint(cc, sign_rule(m_minus, m_plus, float(v_r), delta), spacing,
                             region.boundary.length_m)

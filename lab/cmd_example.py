@@ -151,7 +151,7 @@ def run(args) -> int:
         "",
         f"escape margin W = {out['escape_margin_m']:+.3f} m (eq. 10, "
         + ("exact)" if out["margin_error_bound_m"] == 0 else
-           f"dense, may be up to {out['margin_error_bound_m']:.3g} m low)"),
+           f"at most {out['margin_error_bound_m']:.3g} m high: the region's tolerance)"),
         f"  worst point: s = {out['worst_point']['s_m']:.3f} m, at "
         f"({out['worst_point']['xy_m'][0]:.3f}, {out['worst_point']['xy_m'][1]:.3f}) m",
     ]
