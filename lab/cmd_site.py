@@ -8,9 +8,11 @@ SITE is a site folder (``site.geojson`` and, if present, ``team.toml``), a
 Printed: the length L of S (frame and geodesic), R's area, convex or not and
 why, the frame, how far S was snapped onto R's boundary; with a team file also
 the certified law's guarantee eps* (DESIGN sec. 3), the static barrier's miss
-L / (2n), and the team sizes for the team's eps: static barrier, certified
-law, and the paper's eq. 20 claim (a claim, not a guarantee) for an intruder
-detected at the mock's start.
+L / (2n), the dynamic certificate for the team file's hulls and threat (worst
+boat; with its tuned gain k') beside the kinematic eps*, and the team sizes
+for the team's eps: static barrier, certified law with these hulls (the
+dynamic certificate; the kinematic count beside it), and the paper's eq. 20
+claim (a claim, not a guarantee) for an intruder detected at the mock's start.
 """
 
 from __future__ import annotations
@@ -89,7 +91,10 @@ def summarise(site: Site, cfg: TeamConfig | None) -> dict:
         n = cfg.n
         v_r, v_i, eps = cfg.team.v_r_m_s, cfg.threat.v_i_m_s, cfg.threat.eps_m
         L = b.length_m
+        from mav_bridge.config import team_certificate, team_hull, team_size_dynamic, team_threat
+
         cert = float(certificate(site.region, n, v_r, v_i))
+        dyn = team_certificate(cfg)
         ix, iy = site.to_local(*load_mock(cfg).intruder_start[0])
         d_m = float(shapely.distance(b.line, Point(float(ix), float(iy))))
         out["team"] = {
@@ -105,10 +110,23 @@ def summarise(site: Site, cfg: TeamConfig | None) -> dict:
             "static_barrier_miss_m": L / (2 * n),
             "team_size_static": team_size_static(L, eps),
             "team_size_certified": team_size_certified(site.region, eps, v_r, v_i),
+            # issue 15: the bound with the team file's hulls (worst boat) and threat, and the sizing from it
+            "hull": team_hull(cfg).as_dict(),
+            "threat_limits": team_threat(cfg).as_dict(),
+            "certificate_dynamic_m": float(dyn.value_m),
+            "certificate_dynamic_ok": float(dyn.value_m) <= eps,
+            "gain": float(dyn.gain),
+            "certificate_terms_m": {"coverage": float(dyn.coverage_m), "curvature": float(dyn.curvature_m),
+                                    "lag": float(dyn.lag_m), "latency": float(dyn.latency_m)},
+            "team_size_certified_dynamic": team_size_dynamic(cfg),
             "paper_claim_d_m": d_m,
             "team_size_paper_claim": team_size_paper_claim(L, eps, d_m, v_r, v_i),
         }
     return out
+
+
+def _lim(v) -> str:
+    return "no limit" if v is None else f"{v:g}"
 
 
 def _fmt_n(n) -> str:
@@ -138,14 +156,21 @@ def _text(s: dict) -> str:
     ]
     t = s.get("team")
     if t:
+        h, th = t["hull"], t["threat_limits"]
         lines += [
             f"  team: {t['n']} boats ({', '.join(t['boats'])}), V_R {t['v_r_m_s']:g} m/s, "
             f"V_I {t['v_i_m_s']:g} m/s (k = {t['k']:.3f}), eps {t['eps_m']:g} m, law {t['law']}",
-            f"  certified law guarantees a miss <= eps* = {t['certificate_m']:.2f} m "
-            f"({'within' if t['certificate_ok'] else 'ABOVE'} eps {t['eps_m']:g} m); "
+            f"  hulls (worst boat): accel {_lim(h['accel_m_s2'])} m/s^2, brake {_lim(h['brake_m_s2'])} m/s^2, "
+            f"turn {_lim(h['turn_rate_deg_s'])} deg/s, latency {h['latency_s']:g} s; intruder: "
+            + ("kinematic (no turn or speed-change limit)" if th["lat_accel_m_s2"] is None and th["accel_m_s2"] is None
+               else f"lateral {_lim(th['lat_accel_m_s2'])} m/s^2, speed change {_lim(th['accel_m_s2'])} m/s^2"),
+            f"  certified law guarantees a miss <= {t['certificate_dynamic_m']:.2f} m with these hulls (dynamic "
+            f"certificate, gain k' = {t['gain']:.3f}; {'within' if t['certificate_dynamic_ok'] else 'ABOVE'} eps "
+            f"{t['eps_m']:g} m); kinematic eps* = {t['certificate_m']:.2f} m; "
             f"static barrier L/(2n) = {t['static_barrier_miss_m']:.2f} m",
             f"  team size for eps {t['eps_m']:g} m: static barrier {_fmt_n(t['team_size_static'])}, "
-            f"certified {_fmt_n(t['team_size_certified'])}, paper's claim (eq. 20, not a guarantee; "
+            f"certified {_fmt_n(t['team_size_certified_dynamic'])} with these hulls (kinematic "
+            f"{_fmt_n(t['team_size_certified'])}), paper's claim (eq. 20, not a guarantee; "
             f"intruder detected {t['paper_claim_d_m']:.0f} m from S) {_fmt_n(t['team_size_paper_claim'])}",
         ]
     return "\n".join(lines)

@@ -73,7 +73,16 @@ def test_show_sydney_text(capsys):
     assert "convex" in out and "non-convex" not in out
     assert "azimuthal equidistant" in out
     assert "eps* = 62.22 m" in out                   # (1 - 10/15) * 1866.7 / (2 * 5)
-    assert "static barrier 47" in out and "certified 16" in out
+    # issue 15: the dynamic certificate for the team file's hulls first, the kinematic one beside it,
+    # and the team sized from the dynamic one
+    from mav_bridge.config import load_team, team_certificate, team_size_dynamic
+
+    cfg = load_team(ROOT / "configs" / "sydney-heads")
+    d = team_certificate(cfg)
+    assert f"miss <= {d.value_m:.2f} m with these hulls (dynamic certificate, gain k' = {d.gain:.3f}" in out
+    assert "accel 1 m/s^2, brake 1 m/s^2, turn 45 deg/s, latency 0.3 s; intruder: kinematic" in out
+    assert "static barrier 47" in out
+    assert f"certified {team_size_dynamic(cfg)} with these hulls (kinematic 16)" in out
 
 
 def test_show_json_harbour(capsys):
@@ -87,6 +96,15 @@ def test_show_json_harbour(capsys):
     k = 8.0 / 12.0
     assert t["certificate_m"] == pytest.approx((1 - k) * s["length_m"] / 6, rel=1e-9)
     assert t["static_barrier_miss_m"] == pytest.approx(s["length_m"] / 6)
+    # issue 15 keys, beside today's
+    from mav_bridge.config import load_team, team_certificate, team_size_dynamic
+
+    cfg = load_team(ROOT / "configs" / "harbour-breakwater")
+    d = team_certificate(cfg)
+    assert t["certificate_dynamic_m"] == pytest.approx(d.value_m) and t["gain"] == pytest.approx(d.gain)
+    assert t["certificate_m"] <= t["certificate_dynamic_m"] <= t["static_barrier_miss_m"] + 1e-9
+    assert t["team_size_certified_dynamic"] == team_size_dynamic(cfg) >= t["team_size_certified"]
+    assert t["hull"] == {"accel_m_s2": 1.0, "brake_m_s2": 1.0, "turn_rate_deg_s": 45.0, "latency_s": 0.3}
 
 
 def test_show_geojson_without_team(capsys):

@@ -96,6 +96,13 @@ def test_demo_runs_end_to_end_and_leaves_nothing_behind(tmp_path):
     cfg = load_team(SITE / "team.toml")
     cert = certificate(cfg.site.region, 3, cfg.team.v_r_m_s, cfg.threat.v_i_m_s)
     assert run["certificate_m"] == pytest.approx(cert, rel=1e-9)
+    # issue 15: the run's own bound (dynamic certificate + formation error at t0) and its verdict
+    from mav_bridge.config import team_certificate
+
+    assert run["certificate_dynamic_m"] >= team_certificate(cfg).value_m - 1e-9
+    assert run["certificate_tolerance_m"] == pytest.approx((cfg.threat.v_i_m_s + cfg.team.v_r_m_s) / 10.0)
+    assert run["within_certificate"] == (run["miss_m"] <= run["certificate_dynamic_m"] + run["certificate_tolerance_m"])
+    assert run["hull_fault"] is False
     assert isinstance(run["margin_t0_m"], float)
     assert run["setpoints_sent"] is None or run["setpoints_sent"] > 0
     assert -34 < run["cross_lat_deg"] < -33.8 and 151.29 < run["cross_lon_deg"] < 151.31

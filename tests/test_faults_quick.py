@@ -32,6 +32,9 @@ def test_quick_campaign_is_safe_throughout(tmp_path):
         print(c["cell"], c["outcome"], c["miss_m"], c["checks"], c["detail"])
         assert c["unhandled_exceptions"] == 0, c["cell"]
         assert c["outcome"] in ("intercepted", "escaped"), c["cell"]
+        # issue 15: each run's bound and verdict (the certified law: all three set)
+        assert c["certificate_dynamic_m"] > 0 and c["certificate_tolerance_m"] > 0, c["cell"]
+        assert c["within_certificate"] in (True, False) and c["hull_fault"] is False, c["cell"]
         assert c["safe"], (c["cell"], c["checks"], c["detail"])
         # the result was measured with a harness that kept up (a slow CI host re-runs a cell slower)
         assert c["harness_ok"] and c["speedup"] <= 4, (c["cell"], c["harness"], c.get("overloaded_runs"))
