@@ -3,8 +3,11 @@
 check
     The escape margin W(t0) of the scenario's start (eq. 10) and its worst
     point; whether the paper's condition W(t0) <= eps holds (necessary, NOT
-    sufficient: DESIGN sec. 3); the certified law's certificate and the static
-    barrier's L / (2n); team sizes for the scenario's eps.
+    sufficient: DESIGN sec. 3); the certified law's dynamic certificate for the
+    scenario's hull and threat (``guidance.certified.dynamic_certificate``, with
+    its gain k'; equal to the kinematic eps* when the scenario names no limits)
+    beside the kinematic one, and the static barrier's L / (2n); team sizes for
+    the scenario's eps.
 simulate
     One run of the kinematic simulator (``guidance.simulate``), or with
     ``--seeds N`` a Monte Carlo batch over seeds seed .. seed + N - 1
@@ -23,8 +26,8 @@ import time
 import numpy as np
 
 from guidance.attackers import ATTACKERS
-from guidance.certified import (certificate, team_size_certified, team_size_paper_claim,
-                                team_size_static)
+from guidance.certified import (certificate, dynamic_certificate, team_size_certified,
+                                team_size_certified_dynamic, team_size_paper_claim, team_size_static)
 from guidance.sim import LAWS, initial_boats, simulate, simulate_batch
 
 from mav_bridge.errors import UsageError
@@ -93,16 +96,24 @@ def check_report(sc) -> dict:
     c0 = _start_c(sc)
     w, s_w = escape_margin(region, c0, sc.intruder_start, sc.v_r, sc.v_i)
     d = float(region.boundary.project(sc.intruder_start[None])[1][0])
+    dyn = dynamic_certificate(region, sc.n, sc.v_r, sc.v_i, sc.hull, sc.threat)
     return {
         "margin_m": float(w),
         "worst_s_m": float(s_w),
         "paper_condition_holds": bool(w <= sc.eps_m),
         "certified_eps_m": float(certificate(region, sc.n, sc.v_r, sc.v_i)),
         "static_eps_m": L / (2.0 * sc.n),
+        # issue 15: the bound for the scenario's hull and threat, its gain k', and the kinematic eps* beside it
+        "certificate_dynamic_m": float(dyn.value_m),
+        "certificate_kinematic_m": float(dyn.kinematic_m),
+        "gain": float(dyn.gain),
+        "hull": None if sc.hull is None else sc.hull.as_dict(),
+        "threat": None if sc.threat is None else sc.threat.as_dict(),
         "team_size": {
             "static": team_size_static(L, sc.eps_m),
             "paper_claim": team_size_paper_claim(L, sc.eps_m, d, sc.v_r, sc.v_i),
             "certified": team_size_certified(region, sc.eps_m, sc.v_r, sc.v_i),
+            "certified_dynamic": team_size_certified_dynamic(region, sc.eps_m, sc.v_r, sc.v_i, sc.hull, sc.threat),
         },
     }
 
@@ -142,17 +153,35 @@ def _check_text(sc, rep) -> str:
     lines += [
         "",
         "guarantees (any intruder motion, once the boats are in formation):",
-        f"  certified law:  miss <= {rep['certified_eps_m']:.3f} m  (certificate eps*)",
+        f"  certified law:  miss <= {rep['certificate_dynamic_m']:.3f} m  (dynamic certificate, gain k' = "
+        f"{rep['gain']:.4f}, for {_limits_text(sc)}); kinematic eps* = {rep['certified_eps_m']:.3f} m",
         f"  static barrier: miss <= {rep['static_eps_m']:.3f} m  (L / 2n)",
         "  paper law:      none",
         "",
         f"team size for eps = {sc.eps_m:g} m:",
-        f"  certified law (guaranteed):  {size(ts['certified'], 'no team size reaches this eps')}",
+        f"  certified law (guaranteed):  {size(ts['certified_dynamic'], 'no team size reaches this eps')}"
+        + ("" if sc.hull is None and sc.threat is None else
+           f" with this hull (kinematic: {size(ts['certified'], 'no team size reaches this eps')})"),
         f"  static barrier (guaranteed): {size(ts['static'], 'eps must be > 0')}",
         f"  paper's eq. 20 for d = {d:.3f} m: {size(ts['paper_claim'], 'eps + d k <= 0')}"
         "  (the paper's CLAIM, not a guarantee)",
     ]
     return "\n".join(lines)
+
+
+def _limits_text(sc) -> str:
+    """What the scenario says of the hull and the threat, in words."""
+    if sc.hull is None and sc.threat is None:
+        return "a kinematic hull and threat: no limits named"
+    parts = []
+    if sc.hull is not None:
+        h = sc.hull.as_dict()
+        parts.append("hull " + ", ".join(f"{k} {v:g}" for k, v in h.items() if v not in (None, 0.0)))
+    if sc.threat is not None:
+        t = sc.threat.as_dict()
+        parts.append("intruder " + ", ".join(f"{k} {t[k]:g}" for k in ("lat_accel_m_s2", "accel_m_s2")
+                                             if t[k] is not None))
+    return "; ".join(parts)
 
 
 def _fmt_list(c) -> str:
@@ -211,7 +240,8 @@ def _sim_text(out) -> str:
             f"miss: {f(out['miss_m'], 'm')} at s = {f(out['s_cross_m'], 'm')}, t = {f(out['t_cross_s'], 's')}",
             f"W(t0) = {f(out['margin_t0_m'], 'm')}",
         ]
-    lines.append(f"certificate eps* = {f(out['certificate_m'], 'm')} (certified law, from formation); "
+    lines.append(f"certificate {f(out.get('certificate_dynamic_m'), 'm')} dynamic (the scenario's hull and threat), "
+                 f"eps* = {f(out['certificate_m'], 'm')} kinematic (certified law, from formation); "
                  f"bound for this law and start: {f(out['bound_m'], 'm') if out['bound_m'] is not None else 'none'}")
     return "\n".join(lines)
 

@@ -83,3 +83,17 @@ def test_a_hull_reaches_the_simulator(tmp_path, capsys):
     assert out["miss_m"] != 2.8682845774325756
     assert out["certificate_m"] == pytest.approx(2.8571428571428568)
     assert out["certificate_dynamic_m"] > out["certificate_m"]
+
+
+def test_check_json_adds_the_dynamic_certificate(tmp_path, capsys):
+    assert main(["check", str(STRAIGHT), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    # kinematic scenario: the dynamic certificate is today's, at the full gain k
+    assert rep["certificate_dynamic_m"] == rep["certificate_kinematic_m"] == rep["certified_eps_m"]
+    assert rep["gain"] == pytest.approx(3.0 / 4.2) and rep["hull"] is None and rep["threat"] is None
+    assert rep["team_size"]["certified_dynamic"] == rep["team_size"]["certified"]
+    p = _with(tmp_path, team="accel_m_s2 = 0.5\n")
+    assert main(["check", str(p)]) == 0
+    text = capsys.readouterr().out
+    assert "(dynamic certificate, gain k' = " in text and "hull accel_m_s2 0.5" in text
+    assert "kinematic eps* = 2.857 m" in text
