@@ -119,6 +119,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._kernels import alpha_along_s
 from .certified import curvature_term, formation_targets, threat_point
 from .errors import GuidanceError, check_positive, check_speeds, speed_ratio
 from .geometry import Region
@@ -719,16 +720,37 @@ def _hysteresis(region, n, k, hysteresis_m):
     return h
 
 
+def _plan_gain(v_r, v_i, gain) -> float:
+    """The groups' gain: k' in [0, k] (the dynamic certificate's, ``guidance.certified``), or k."""
+    k = _k(v_r, v_i)
+    if gain is None:
+        return k
+    g = float(gain)
+    if not (0.0 <= g <= k + 1e-12):
+        raise GuidanceError(f"gain: must lie in [0, k = {k:.6g}] (got {gain!r})")
+    return min(g, k)
+
+
+def _with_lag(out: Assignment, lag_m) -> Assignment:
+    """Each group's certificate B_j plus the hull's tracking lag (a constant: it does not size groups)."""
+    lag_m = float(lag_m)
+    if not (math.isfinite(lag_m) and lag_m >= 0):
+        raise GuidanceError(f"lag_m: must be finite and >= 0 (got {lag_m!r})")
+    if lag_m:
+        out.bound_m[...] = out.bound_m + lag_m
+    return out
+
+
 def assign_ours_batch(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
                       previous=None, hysteresis_m=None, lookahead=True,
-                      splits="proportional") -> Assignment:
+                      splits="proportional", gain=None, lag_m=0.0) -> Assignment:
     """``assign_ours`` for B scenarios: c (B, n), intruder_xy (B, m, 2), live (B, m)."""
-    k = _k(v_r, v_i)
+    k = _plan_gain(v_r, v_i, gain)
     _check_splits(splits)
     C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=True)
     h = _hysteresis(region, C.shape[1], k, hysteresis_m)
-    return _ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h, lookahead,
-                      splits)
+    return _with_lag(_ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h, lookahead,
+                                splits), lag_m)
 
 
 def _check_splits(splits):
@@ -738,7 +760,7 @@ def _check_splits(splits):
 
 def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
                 previous=None, hysteresis_m=None, lookahead=True,
-                splits="proportional") -> Assignment:
+                splits="proportional", gain=None, lag_m=0.0) -> Assignment:
     """Our assignment: contiguous groups on threat-point stretches (module notes).
 
     Parameters
@@ -767,6 +789,12 @@ def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
     splits : {"proportional", "voronoi", "best"}
         Split-point family the plan may use (module notes). Default
         "proportional": it keeps the stretches still (module notes).
+    gain : float, optional
+        k' of the tuned family for every group (``guidance.certified.
+        gains_by_team_size``: the hull's dynamic certificate); None: k.
+    lag_m : float
+        The hull's tracking lag and latency at that gain, added to every B_j:
+        a constant, so it does not change the plan, only its certificate.
 
     Returns
     -------
@@ -784,12 +812,12 @@ def assign_ours(region, c, intruder_xy, v_r, v_i, *, live=None, ids=None,
     >>> a.target_s_m.tolist(), a.intruder.tolist()
     ([30.0, 40.0, 50.0, 60.0, 70.0], [0, 0, 0, 0, 0])
     """
-    k = _k(v_r, v_i)
+    k = _plan_gain(v_r, v_i, gain)
     C, X, LV, I = _inputs(region, c, intruder_xy, live, ids, batch=False)
     h = _hysteresis(region, C.shape[1], k, hysteresis_m)
     _check_splits(splits)
-    return _ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h,
-                      lookahead, splits).row(0)
+    return _with_lag(_ours_core(region, C, X, LV, I, k, curvature_term(region, k), previous, h,
+                                lookahead, splits), lag_m).row(0)
 
 
 # -- velocities ---------------------------------------------------------------------------
@@ -815,9 +843,7 @@ def _group_sides(region, C, X, intr, k):
     if region.is_convex:
         al = np.hypot(pts[..., 0] - xj[:, :, None, 0], pts[..., 1] - xj[:, :, None, 1])
     else:
-        al = np.stack([
-            np.stack([region.path_length(xj[b, i], pts[b, i]) for i in range(n)]) for b in range(B)
-        ])
+        al = alpha_along_s(region, xj.reshape(-1, 2), np.stack([lo, hi], axis=-1).reshape(-1, 2)).reshape(B, n, 2)
     h_minus = (C - lo) - k * al[..., 0]
     h_plus = (hi - C) - k * al[..., 1]
     return h_minus, h_plus

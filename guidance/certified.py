@@ -71,6 +71,7 @@ __all__ = [
     "tracking_lag",
     "team_size_certified_dynamic",
     "gains_by_team_size",
+    "tabulated_lag_m",
 ]
 
 
@@ -544,6 +545,23 @@ def gains_by_team_size(region, n_max, v_r, v_i, hull=None, threat=None, *, room_
     return np.array([dynamic_certificate(region, n, v_r, v_i, hull, threat, room_m=room_m).gain
                      if n == n_max else _gain_only(region, n, float(v_r), float(v_i), hull, threat, room_m)
                      for n in range(1, _n(n_max) + 1)])
+
+
+def tabulated_lag_m(region, v_r, v_i, hull=None, threat=None, gain=None, *, room_m=math.inf) -> float:
+    """lag + latency at ``gain`` from the gain table (start / stop / reversal family, no jinks).
+
+    What a several-intruder plan adds to each group's bound (``guidance.assign.assign_ours``,
+    ``lag_m``) without computing anything per tick; 0 for a kinematic hull. The single-intruder
+    certificate (``dynamic_certificate``) also checks the jinks at its gain.
+    """
+    from .hull import KINEMATIC
+
+    hull = KINEMATIC if hull is None else hull
+    if hull.kinematic:
+        return 0.0
+    g = _gain(v_r, v_i, gain)
+    grid, cost = _lag_table(region, float(v_r), float(v_i), hull, threat, float(room_m))
+    return float(np.interp(g, grid, cost))
 
 
 def _gain_only(region, n, v_r, v_i, hull, threat, room_m) -> float:

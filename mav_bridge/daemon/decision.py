@@ -22,7 +22,9 @@ It takes these steps (DESIGN sec. 2-4), each a function of its own:
    neighbours = the adjacent fresh boats.
 4. :func:`fresh_tracks`: an intruder track is predicted at constant velocity for
    at most :func:`track_fresh_s` after its last report, then dropped
-   (``track_lost``). Tracks reach the step through the AIS plausibility gate
+   (``track_lost``). :func:`most_threatening`: of more than ``MAX_ANSWERED_TRACKS``
+   (3), the 3 nearest S are answered, and :func:`capped_events` says so
+   (``tracks_capped``), so a step's cost stays bounded. Tracks reach the step through the AIS plausibility gate
    (:func:`mav_bridge.daemon.gate.gate_track`; the daemon calls it on arrival).
 5. Guidance. :func:`intercept_speed`: with one fresh intruder track the law gives
    the along-track speed u_i of every ranked boat; with several, the assignment
@@ -67,6 +69,7 @@ from .setpoint import (DEFAULT_TURN_RATE_DEG_S, aim_point, default_standoff_m, i
 __all__ = [
     # the step and its steps
     "decide", "own_position", "mate_positions", "rank_boats", "rank_events", "fresh_tracks", "PlacedTrack",
+    "most_threatening", "capped_events", "MAX_ANSWERED_TRACKS",
     "intercept_speed", "Answer", "patrol_speed", "track_target", "grid_setpoint", "target_events",
     "true_command", "track_fresh_s",
     # the law as callables
@@ -89,7 +92,8 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     order, c, rank = rank_boats(cfg.region.boundary, cfg.own_sysid, positions)
     events += rank_events(prev.ranked, order, rank)
     s_m = float(c[rank])
-    tracks = fresh_tracks(cfg, inputs)
+    tracks, left_out = most_threatening(cfg, fresh_tracks(cfg, inputs))
+    events += capped_events(prev.left_out, left_out, tracks)
     margin_m = worst_s = math.nan
     if tracks:
         answer = intercept_speed(cfg, c, rank, tracks, prev.plan)
@@ -105,7 +109,7 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
                   n_boats=len(order), neighbours=_neighbours(order, rank), target_mmsi=target,
                   margin_m=margin_m, worst_s_m=worst_s)
     state = DecisionState(own_fresh=True, posture=posture, target_mmsi=target, ranked=order, rank=rank + 1,
-                          plan=plan)
+                          plan=plan, left_out=left_out)
     return Decision(cmd, state, tuple(events))
 
 
@@ -274,6 +278,46 @@ def fresh_tracks(cfg: DecisionConfig, inputs: Inputs) -> list:
             if xy is not None:
                 out.append(PlacedTrack(mmsi, t, xy))
     return out
+
+
+#: the daemon answers at most this many intruder tracks (the cost bound of a decide call, issue 17)
+MAX_ANSWERED_TRACKS = 3
+
+
+def most_threatening(cfg: DecisionConfig, tracks: list, limit: int = MAX_ANSWERED_TRACKS):
+    """Step 4: at most ``limit`` of the fresh tracks, the nearest S (straight line; ties by MMSI), by MMSI.
+
+    What a decide call costs grows with the tracks it answers (the several-intruder plan prices
+    every split of the team among them), so the step answers the most threatening few and says
+    which it leaves out; every boat, given the same tracks, keeps the same ones.
+
+    Returns
+    -------
+    (kept : list of PlacedTrack, by MMSI; left_out : tuple of int, the MMSIs not answered, ascending)
+    """
+    if len(tracks) <= limit:
+        return tracks, ()
+    dist = cfg.region.boundary.project(np.array([t.xy for t in tracks]))[1]
+    order = sorted(range(len(tracks)), key=lambda j: (float(dist[j]), tracks[j].mmsi))
+    keep = sorted(order[:limit])
+    return [tracks[j] for j in keep], tuple(sorted(tracks[j].mmsi for j in order[limit:]))
+
+
+def capped_events(prev_left_out: tuple, left_out: tuple, kept: list) -> list:
+    """Step 4: a ``tracks_capped`` WARNING when the set of tracks left out changes (and when none is any more).
+
+    >>> capped_events((), (7,), [])[0].text
+    'more than 3 intruder tracks: answering the 3 nearest S (), not 7'
+    >>> capped_events((7,), (7,), [])
+    []
+    """
+    if left_out == prev_left_out:
+        return []
+    if not left_out:
+        return [Event("tracks_capped", "every intruder track answered again")]
+    answered = ",".join(str(t.mmsi) for t in kept)
+    return [Event("tracks_capped", f"more than {MAX_ANSWERED_TRACKS} intruder tracks: answering the "
+                  f"{MAX_ANSWERED_TRACKS} nearest S ({answered}), not {','.join(map(str, left_out))}", 4)]
 
 
 # -- 5. guidance ---------------------------------------------------------------------------
@@ -472,9 +516,10 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
         targets_fn = None
     elif kind == "certified":
         from guidance.certified import (certified_law, certified_patrol_targets, certified_targets,
-                                        gains_by_team_size)
+                                        gains_by_team_size, tabulated_lag_m)
 
         gains = gains_by_team_size(region, max(int(n_max), 1), v_r_m_s, v_i_m_s, hull, threat)
+        lags = {float(g): tabulated_lag_m(region, v_r_m_s, v_i_m_s, hull, threat, float(g)) for g in np.unique(gains)}
 
         def gain_for(n):
             return float(gains[min(max(int(n), 1), gains.size) - 1])
@@ -495,7 +540,9 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
             plan = _assign.assign_paper22(region, c, xs, ids=ids)
         else:
             prev = previous if getattr(previous, "rule", None) == "ours" else None
-            plan = _assign.assign_ours(region, c, xs, v_r_m_s, v_i_m_s, ids=ids, previous=prev)
+            g = gain_for(len(c))
+            plan = _assign.assign_ours(region, c, xs, v_r_m_s, v_i_m_s, ids=ids, previous=prev, gain=g,
+                                       lag_m=lags[g])
         u = _assign.team_velocity(region, c, xs, v_r_m_s, v_i_m_s, plan, dt=dt_s, delta_m=delta_m,
                                   min_spacing_m=min_spacing_m)
         return u, plan.intruder, plan
