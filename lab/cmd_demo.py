@@ -45,8 +45,10 @@ while a run goes, one status line (on a terminal it is redrawn in place):
     wall, sim       wall-clock and simulated seconds since the run started
     b1:GUIDED*      a boat's id and its autopilot's mode; * = armed (no * = disarmed)
     intruder to S   each intruder's TRUE distance to the guarded line S
-then one result line per run: outcome, TRUE miss, the certified law's certificate, eps,
-W(t0) (the escape margin when the intruder set off), and where and when it crossed S.
+then one result line per run: outcome, TRUE miss, the run's certificate (the dynamic one for the
+team file's hulls and threat, plus the formation error when the intruder set off; the kinematic
+eps* beside it; none for the paper's law), eps, W(t0) (the escape margin when the intruder set
+off), and where and when it crossed S.
 """
 
 

@@ -188,6 +188,35 @@ def _site(spec: str):
         float(cfg.team.v_r_m_s), float(cfg.threat.v_i_m_s)
 
 
+def _site_limits(spec: str):
+    """(hull, threat) of a --sites entry: a team file's (``mav_bridge.config.team_hull`` /
+    ``team_threat``), else (None, None): a built-in site or a scenario file names no limits."""
+    if spec in SITES:
+        return None, None
+    from mav_bridge.config import REPO_CONFIGS, load_team, resolve_site, team_hull, team_threat
+
+    path = Path(spec)
+    if not path.exists() and (REPO_CONFIGS / spec / "team.toml").is_file():
+        path = resolve_site(spec)
+    if path.suffix == ".toml" and "geometry" in _read_toml(path):
+        return None, None
+    cfg = load_team(path / "team.toml" if path.is_dir() else path)
+    return team_hull(cfg), team_threat(cfg)
+
+
+def _certificates(name, region, v_r, v_i, ns, hull, threat) -> dict:
+    """{n: the single-intruder certificates of n boats}: kinematic eps*, and the dynamic one for the
+    site's hulls and threat with its gain k' (equal to eps* for a site that names no limits)."""
+    from guidance.certified import dynamic_certificate
+
+    out = {}
+    for n in ns:
+        d = dynamic_certificate(region, n, v_r, v_i, hull, threat)
+        out[str(n)] = {"certificate_kinematic_m": float(d.kinematic_m), "certificate_dynamic_m": float(d.value_m),
+                       "gain": float(d.gain)}
+    return out
+
+
 def _read_toml(path: Path) -> dict:
     try:
         return tomllib.loads(path.read_text())
@@ -255,6 +284,7 @@ def study_multi(sites, *, seeds=200, ms=(2, 3), ns=(5, 8), attackers=STUDY_ATTAC
     if not (dt_s > 0 and (t_max_s is None or t_max_s > 0)):
         raise UsageError(f"--dt and --t-max must be > 0 (got {dt_s!r}, {t_max_s!r})")
     loaded = [_site(s) for s in sites]
+    certs = {s[0]: _certificates(*s, ns, *_site_limits(spec)) for s, spec in zip(loaded, sites)}
     seed_arr = np.arange(1, int(seeds) + 1)
     rows = []
     total = len(loaded) * len(ms) * len(ns) * len(attackers) * len(rules)
@@ -301,7 +331,10 @@ def study_multi(sites, *, seeds=200, ms=(2, 3), ns=(5, 8), attackers=STUDY_ATTAC
                         "timeouts": sum(r["timeouts"] for r in rr)}
     return {"seeds": int(seeds), "m": list(ms), "n": list(ns), "attackers": list(attackers),
             "rules": list(rules), "eps": eps, "dt_s": dt_s, "t_max_s": horizons,
-            "boats_start": boats_start, "sites": [s[0] for s in loaded], "rows": rows, "totals": totals}
+            "boats_start": boats_start, "sites": [s[0] for s in loaded], "rows": rows, "totals": totals,
+            # the single-intruder certificates per site and n (the study's boats are kinematic: eps 'auto'
+            # and the runs use the kinematic model; the dynamic bound is what the site's hulls would get)
+            "certificates": certs}
 
 
 def _fmt(v, spec=".2f"):
@@ -338,6 +371,10 @@ def _table(rep) -> str:
         lines.append(f"total {rule:<8} capture {_fmt(t['capture_rate'], '.3f')} "
                      f"({t['intercepted']}/{t['intruders']}), worst miss {_fmt(t['worst_miss_m'])} m, "
                      f"mean of mean misses {_fmt(t['mean_of_mean_miss_m'])} m, timeouts {t['timeouts']}")
+    for site, per_n in rep.get("certificates", {}).items():
+        lines.append(f"certificates of {site} (one intruder, in formation): " + "; ".join(
+            f"n = {n}: {c['certificate_dynamic_m']:.2f} m dynamic (k' = {c['gain']:.3f}), "
+            f"{c['certificate_kinematic_m']:.2f} m kinematic" for n, c in per_n.items()))
     lines.append(f"seeds {rep['seeds']} per configuration; eps {rep['eps']} "
                  f"(auto = certificate(n) + (V_I + V_R) dt); dt {rep['dt_s']} s; boats start: {rep['boats_start']}; "
                  "hopeless = intruders with W(t0) > eps (no law stops them if they go straight)")

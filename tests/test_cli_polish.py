@@ -182,7 +182,7 @@ def test_demo_help_names_units_defaults_and_the_status_line(capsys):
     assert exc.value.code == 0
     text = capsys.readouterr().out
     for phrase in ("--speedup X", "--t-max S", "--out DIR", "--no-compare",
-                   "{straight,greedy,slide,feint,random}", "(default certified)", "(default sydney-heads)",
+                   "{straight,greedy,slide,feint,random,reverse,jink,turn-slide}", "(default certified)", "(default sydney-heads)",
                    "* = armed", "intruder to S", "wall, sim"):
         assert phrase in text, phrase
     assert "--only" not in text and "SPEEDUP" not in text and "T_MAX" not in text

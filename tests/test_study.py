@@ -76,9 +76,16 @@ def test_cli_study_multi_json_table_and_plot(tmp_path):
         assert r["worst_miss_m"] >= r["mean_miss_m"] >= 0.0
     assert out.stat().st_size > 10_000
     assert "4/4" in p.stderr                             # the progress bar reached the end
+    # issue 15: the single-intruder certificates per site and n, dynamic beside kinematic (the built-in
+    # sites name no hull limits: the two agree)
+    for site, per_n in rep["certificates"].items():
+        c = per_n["5"]
+        assert c["certificate_kinematic_m"] > 0
+        assert c["certificate_dynamic_m"] == pytest.approx(c["certificate_kinematic_m"])
     t = _cli("study", "multi", "--seeds", "4", "--m", "2", "--n", "5", "--attackers", "straight")
     assert t.returncode == 0, t.stderr
     assert "paper22 capture" in t.stdout and "total ours" in t.stdout
+    assert "certificates of" in t.stdout and "m dynamic (k' = " in t.stdout and "m kinematic" in t.stdout
 
 
 def test_cli_study_errors_are_one_line(tmp_path):
