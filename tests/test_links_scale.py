@@ -152,3 +152,34 @@ def test_radio_hub_coalescing_delivers_every_packet_in_fewer_datagrams():
         assert [m.time_boot_ms for m in got if m.get_srcSystem() == sysid] == list(range(30))
     assert len(datagrams) < 60 and len(got) == 60
     print(f"60 packets to c in {len(datagrams)} datagrams; hub sends {sends} (120 without coalescing)")
+
+
+def test_mate_positions_project_every_mate_at_once_exactly_as_one_by_one():
+    """decision.mate_positions projects all team-mates' fixes in one call (49 calls a tick at 50
+    boats before): the same local positions as placing each on its own, and a fix that cannot be
+    placed is still left out alone."""
+    import numpy as np
+
+    from mav_bridge.config import load_team
+    from mav_bridge.daemon import decision as dec
+    from mav_bridge.daemon.decision import Fix, Inputs
+    from mav_bridge.daemon.settings import decision_config
+
+    team = load_team("sydney-heads")
+    cfg = decision_config(team, team.boats[0])
+    rng = np.random.default_rng(3)
+    now = 50.0
+    mates = {k: Fix(151.285 + 0.01 * rng.random(), -33.83 + 0.01 * rng.random(), 3 * rng.standard_normal(),
+                    3 * rng.standard_normal(), now - 0.3 * rng.random(), transit_s=0.05) for k in range(2, 40)}
+    mates[40] = Fix(151.29, 95.0, 0.0, 0.0, now)            # latitude out of range: cannot be placed
+    mates[41] = Fix(151.29, -33.83, 0.0, 0.0, now - 60.0)   # silent beyond the mate timeout
+    one_by_one = {k: dec._try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s + m.transit_s, cfg,
+                                          dec._input_age_horizon(cfg)) for k, m in mates.items() if k <= 40}
+    assert one_by_one[40] is None
+    good = {k: m for k, m in mates.items() if k != 40}
+    assert dec._project_all(cfg, list(good.items())) is not None          # one projection for all of them
+    for given in (good, mates):                                           # the batch, and its fallback
+        got = dec.mate_positions(cfg, Inputs(now, None, given, {}))
+        assert set(got) == set(range(2, 40))
+        for k, xy in got.items():
+            np.testing.assert_array_equal(xy, one_by_one[k])

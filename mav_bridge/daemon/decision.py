@@ -146,14 +146,28 @@ def mate_positions(cfg: DecisionConfig, inputs: Inputs) -> dict:
     """Step 2: local (x, y) of every team-mate heard within ``timing.mate_timeout_s`` (silence counts
     from arrival), dead-reckoned over arrival age + transit; mates that cannot be placed are left out."""
     now = inputs.now_s
+    live = [(sysid, m) for sysid, m in inputs.mates.items()
+            if sysid != cfg.own_sysid and now - m.t_s <= cfg.timing.mate_timeout_s]
+    xy0 = _project_all(cfg, live)
     out = {}
-    for sysid, m in inputs.mates.items():
-        if sysid != cfg.own_sysid and now - m.t_s <= cfg.timing.mate_timeout_s:
-            xy = _try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s + m.transit_s, cfg,
-                                  _input_age_horizon(cfg))
-            if xy is not None:
-                out[sysid] = xy
+    for k, (sysid, m) in enumerate(live):
+        xy = _try_dead_reckon(m.lon_deg, m.lat_deg, m.vn_m_s, m.ve_m_s, now - m.t_s + m.transit_s, cfg,
+                              _input_age_horizon(cfg), xy0=None if xy0 is None else xy0[k])
+        if xy is not None:
+            out[sysid] = xy
     return out
+
+
+def _project_all(cfg: DecisionConfig, live: list):
+    """Local (x, y) (k, 2) of the fixes of ``live`` in one projection (the per-boat cost of a big
+    team), or None when one cannot be placed (each is then placed, or left out, on its own)."""
+    if len(live) < 2:
+        return None
+    try:
+        x, y = cfg.frame.to_local([m.lon_deg for _, m in live], [m.lat_deg for _, m in live])
+    except (ValueError, RuntimeError, ArithmeticError):    # pyproj ProjError is a RuntimeError
+        return None
+    return np.column_stack([x, y])
 
 
 def _input_age_horizon(cfg: DecisionConfig):
@@ -161,10 +175,11 @@ def _input_age_horizon(cfg: DecisionConfig):
     return None if cfg.timing.predict_input_age else 0.0
 
 
-def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s: float | None = None) -> np.ndarray:
+def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s: float | None = None,
+                 xy0=None) -> np.ndarray:
     """Local (x, y) of a report moved on by its own velocity for min(age, horizon)
-    (default horizon: ``timing.max_extrapolation_s``)."""
-    xy = np.asarray(cfg.frame.to_local(lon_deg, lat_deg), dtype=float).reshape(2)
+    (default horizon: ``timing.max_extrapolation_s``); ``xy0``: the report's local (x, y), if known."""
+    xy = np.asarray(cfg.frame.to_local(lon_deg, lat_deg) if xy0 is None else xy0, dtype=float).reshape(2)
     dt = min(max(age_s, 0.0), cfg.timing.max_extrapolation_s if horizon_s is None else horizon_s)
     if dt > 0 and (vn or ve):
         ve_g, vn_g = cfg.frame.true_to_grid_cell(lon_deg, lat_deg, vn, ve)
@@ -172,10 +187,11 @@ def _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s
     return xy
 
 
-def _try_dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s: float | None = None):
+def _try_dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg: DecisionConfig, horizon_s: float | None = None,
+                     xy0=None):
     """``_dead_reckon``, or None when the report cannot be placed in the frame (out of range)."""
     try:
-        xy = _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg, horizon_s)
+        xy = _dead_reckon(lon_deg, lat_deg, vn, ve, age_s, cfg, horizon_s, xy0)
     except (ValueError, RuntimeError, ArithmeticError):    # pyproj ProjError is a RuntimeError
         return None
     return xy if bool(np.all(np.isfinite(xy))) else None
