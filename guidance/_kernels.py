@@ -217,16 +217,16 @@ def piece_work(region) -> dict:
 
     ``segments``: segments tested in R (x to each node, plus one per sub-interval of x's own
     pieces: every ray through a vertex of the grown region may cut every edge of S);
-    ``pieces``: the most pieces a row can have (the nodes' pieces plus x's sub-intervals).
-    0 and 0 for a convex R, which needs no pieces.
+    ``pieces``: the most pieces a row can have (the nodes' pieces plus x's sub-intervals);
+    ``nodes``: R's reflex vertices m. All 0 for a convex R, which needs no pieces.
     """
     if region.is_convex:
-        return {"segments": 0, "pieces": 0}
+        return {"segments": 0, "pieces": 0, "nodes": 0}
     E = region.boundary.edge_lengths_m.size
     W = _ray_vertices(region).shape[0]
     m = region._nodes.shape[0]
     n_node_pieces = _node_pieces(region)[0].size
-    return {"segments": m + (W + 1) * E, "pieces": n_node_pieces + (W + 1) * E}
+    return {"segments": m + (W + 1) * E, "pieces": n_node_pieces + (W + 1) * E, "nodes": m}
 
 
 def s_pieces(region, X) -> Pieces:

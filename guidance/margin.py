@@ -105,6 +105,7 @@ __all__ = [
     "side_maxima_batch",
     "escape_margin_batch",
     "margin_error_bound_m",
+    "piece_work",
     "PIECE_SLACK",
 ]
 
