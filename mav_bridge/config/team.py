@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..errors import ConfigError, UsageError
 from .params import load_autopilot_params
+from .realtime import check_realtime
 from .hull import DEFAULT_ACCEL_M_S2, DEFAULT_LATENCY_S, DEFAULT_TURN_RATE_DEG_S
 from .schema import TABLES, TOP_LEVEL, did_you_mean, read_table, read_toml, validate_connection
 from .site import Site, load_site_files
@@ -198,6 +199,7 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
     gj = gj if gj.is_absolute() else path.parent / gj
     site = load_site_files(gj.parent, gj, path, crs if crs is not None else frame_t["crs"])
     _check_team_on_site(team, len(boats), site, path)
+    check_realtime(team, len(boats), site, path)         # issue 17: every decide call within its cost bound
     fence = None
     if "fence" in doc:
         fence = FenceConfig(**read_table(doc["fence"], TABLES["fence"], file=path, where="fence"))

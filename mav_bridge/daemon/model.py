@@ -235,6 +235,7 @@ class DecisionState:
     ranked: tuple = ()                  # sysids in arc-length order
     rank: int = 0
     plan: Any = field(default=None, compare=False)   # the last several-intruder plan (hysteresis)
+    left_out: tuple = ()                # MMSIs of fresh tracks beyond the answered cap (decision.most_threatening)
 
 
 @dataclass(frozen=True)
