@@ -17,7 +17,8 @@ tick; every tenth call asks for the telemetry margin (``want_margin``, 1 Hz), as
 loop does. Figures are milliseconds per call: process CPU time (``time.process_time``: time
 spent descheduled on a shared machine is not counted) at p50 / p99 / max, and the wall-clock
 max (``time.perf_counter``) beside it. The goal of issue 17: p99 <= 5 ms, max <= 20 ms.
-``--quick`` (CI, tests/test_benchmarks_run.py) runs a few ticks of a few cases.
+``--quick`` (CI, tests/test_benchmarks_run.py) runs 10 ticks of the two non-convex v_r > v_i cases.
+``--site``, ``--n`` and ``--law`` pick parts of the matrix.
 """
 
 from __future__ import annotations
@@ -113,10 +114,11 @@ def run_case(team, ticks: int, tracks: int, seed: int = 0):
 
 def cases(sites, quick: bool, ns=None, laws=None):
     ns = ns or ((5,) if quick else (5, 20, 50))
-    track_counts = (1, 3) if quick else (1, 3, 5)
+    track_counts = (3,) if quick else (1, 3, 5)
     for site in sites:
         src = load_team(ROOT / "configs" / site)
-        for speeds, v_r in (("below", src.team.v_r_m_s), ("above", K_ABOVE * src.threat.v_i_m_s)):
+        speed_cases = (("below", src.team.v_r_m_s), ("above", K_ABOVE * src.threat.v_i_m_s))
+        for speeds, v_r in speed_cases[1:] if quick else speed_cases:
             for law in laws or ("certified", "paper"):
                 for n in ns:
                     for m in track_counts:
@@ -126,7 +128,8 @@ def cases(sites, quick: bool, ns=None, laws=None):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=200, help="decide calls per case (default 200)")
-    ap.add_argument("--quick", action="store_true", help="CI: 10 ticks, n = 5, 1 and 3 tracks")
+    ap.add_argument("--quick", action="store_true",
+                    help="CI: 10 ticks of harbour-breakwater, v_r above v_i, both laws, n = 5, 3 tracks")
     ap.add_argument("--site", action="append", choices=SITES, help="only this shipped site (repeatable)")
     ap.add_argument("--n", action="append", type=int, help="only this many boats (repeatable; default 5, 20, 50)")
     ap.add_argument("--law", action="append", choices=("certified", "paper"), help="only this law (repeatable)")
@@ -141,7 +144,8 @@ def main(argv=None) -> int:
           f"{'wall max':>8}")
     worst = (0.0, 0.0)
     with tempfile.TemporaryDirectory(prefix="bench_decide_") as tmp:
-        for site, speeds, v_r, law, n, m in cases(args.site or SITES, args.quick, args.n, args.law):
+        sites = args.site or (("harbour-breakwater",) if args.quick else SITES)
+        for site, speeds, v_r, law, n, m in cases(sites, args.quick, args.n, args.law):
             path = Path(tmp) / f"{site}-{speeds}-{law}-{n}.toml"
             path.write_text(team_text(site, v_r, law, n))
             label = f"{site:<19} {speeds} {v_r:<6.3g} {law:<9} {n:>3} {m:>6}"

@@ -23,3 +23,13 @@ def test_benchmark_parses_and_answers_help(path):
                           cwd=BENCH.parent)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "usage" in proc.stdout.lower()
+
+
+def test_bench_decide_quick_mode_runs():
+    """bench_decide --quick: the two non-convex v_r > v_i cases (both laws), 10 decide calls each, one row each."""
+    proc = subprocess.run([sys.executable, str(BENCH / "bench_decide.py"), "--quick"], capture_output=True, text=True,
+                          timeout=300, cwd=BENCH.parent)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = [ln for ln in proc.stdout.splitlines() if ln.startswith("harbour-breakwater")]
+    assert len(rows) == 2 and not any("refused" in r for r in rows), proc.stdout
+    assert "worst over the cases timed" in proc.stdout
