@@ -55,7 +55,7 @@ class Mock:
     intruder_start: tuple[tuple[float, float], ...] = ()   #: default: see ``load_mock``
     intruder_mmsi: int = 503000001      #: first MMSI; further intruders count up
     ground_station: str = ""            #: optional connection string for a GCS on the radio
-    boat_start: tuple[tuple[float, float], ...] = ()       #: default: static-barrier points of S
+    boat_start: tuple[tuple[float, float], ...] = ()       #: default: the law's patrol posture on S
     faults: Path | None = None          #: the mock's faults file (absolute; given relative to the team file)
 
 
@@ -85,7 +85,7 @@ def load_mock(team: TeamConfig) -> Mock:
     else:
         intr = _pairs(raw["intruder_start"], file=path, key="mock.intruder_start")
     if raw["boat_start"] is None:
-        bstart = tuple((float(a), float(b)) for a, b in site.static_barrier_lonlat(n))
+        bstart = _patrol_lonlat(team)
     else:
         bstart = _pairs(raw["boat_start"], file=path, key="mock.boat_start")
         if len(bstart) != n:
@@ -101,6 +101,30 @@ def load_mock(team: TeamConfig) -> Mock:
     raw["intruder_start"] = intr
     raw["boat_start"] = bstart
     return Mock(**raw)
+
+
+def _patrol_lonlat(team) -> tuple[tuple[float, float], ...]:
+    """Where the boats wait by default: the patrol posture of the team file's law (DESIGN sec. 3).
+
+    The certified law patrols in its formation about L / 2 with the tuned gain k' of the team's
+    dynamic certificate (``mav_bridge.config.team_certificate``), the paper's law at the static
+    barrier. A run whose intruder sets off once the boats are engaged then starts from the posture
+    the boats would hold anyway, and its certificate's formation error is the one the law itself
+    leaves (k' |a(x0) - L / 2|), not the distance from wherever the boats were put in the water.
+    """
+    from guidance.certified import certified_patrol_targets
+
+    from mav_bridge.config import team_certificate
+
+    site, n = team.site, team.n
+    if team.team.law != "certified":
+        pts = site.static_barrier_lonlat(n)
+    else:
+        arcs = certified_patrol_targets(site.region, n, team.team.v_r_m_s, team.threat.v_i_m_s,
+                                        gain=team_certificate(team).gain)
+        lon, lat = site.lonlat_at(np.asarray(arcs, dtype=float))
+        pts = np.column_stack([lon, lat])
+    return tuple((float(a), float(b)) for a, b in pts)
 
 
 def _pairs(value, *, file: Path, key: str) -> tuple[tuple[float, float], ...]:
