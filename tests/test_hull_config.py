@@ -186,3 +186,17 @@ def test_mock_brake_limit_apart_from_acceleration():
         assert -3.0 * 0.05 - 1e-9 <= d <= 1e-9
         prev = s.speed_m_s
     assert s.speed_m_s == pytest.approx(-(2.0 - 0.95) * 1.0, abs=1e-9)
+
+
+def test_team_size_dynamic_is_guidance_s_team_size():
+    """The bisection in mav_bridge.config finds the number guidance's scan finds (demo test site)."""
+    from pathlib import Path
+
+    from guidance.certified import team_size_certified_dynamic
+    from mav_bridge.config import team_certificate, team_size_dynamic
+
+    cfg = load_team(Path(__file__).resolve().parent / "data" / "demo-site" / "team.toml")
+    n = team_size_dynamic(cfg)
+    assert n == team_size_certified_dynamic(cfg.site.region, cfg.threat.eps_m, cfg.team.v_r_m_s,
+                                            cfg.threat.v_i_m_s, team_hull(cfg), team_threat(cfg))
+    assert team_certificate(cfg, n).value_m <= cfg.threat.eps_m < team_certificate(cfg, n - 1).value_m
