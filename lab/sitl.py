@@ -7,7 +7,7 @@ counterpart of ``lab.loopback.run_world``, same return value):
 
 - one SITL per boat, instance N (ports 5760 + 10 N, 5762 + 10 N, 5763 + 10 N; N chosen so that all
   three are free), system id from the team file, home at the boat's start point (the mock's
-  ``boat_start``: the static-barrier points of S) heading along S, in its own scratch folder (it writes
+  ``boat_start``, so both backends start the boats alike) heading along S, in its own scratch folder (it writes
   eeprom.bin and logs there) and its own session, so it is stopped by its own process group;
 - one daemon per boat (``python -m mav_bridge daemon``), its autopilot link ``tcp:127.0.0.1:5760+10N``,
   SITL's first port, exactly as a companion computer connects to a serial port (SITL waits for this
@@ -155,8 +155,8 @@ def sitl_argv(build: SitlBuild, *, instance: int, sysid: int, lat_deg: float, lo
 
 
 def boat_homes(team_cfg, mock) -> list[tuple[float, float, float]]:
-    """(lat_deg, lon_deg, heading_deg) per boat: its start point (``[mock] boat_start``, by default its
-    static-barrier point of S), heading along S (true bearing of S's tangent there)."""
+    """(lat_deg, lon_deg, heading_deg) per boat: its start point (``[mock] boat_start``; its default is the
+    world's, ``sitl_mock.teamfile.load_mock``), heading along S (true bearing of S's tangent there)."""
     site = team_cfg.site
     out = []
     for lon, lat in mock.boat_start:
@@ -427,7 +427,8 @@ class SitlTruth:
         """Heartbeat, stream requests, parameters until echoed, the firmware version, TIMESYNC: 1 Hz."""
         m = self._m
         while not stop.is_set():
-            self._send(m.MAVLink_heartbeat_message(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE, 3))
+            self._send(m.MAVLink_heartbeat_message(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                   m.MAV_STATE_ACTIVE, 3))
             if self.counters["sim_state"] == 0:
                 self._command(m.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_SIM_STATE, 1e6 / TRUTH_RATE_HZ)
                 self._command(m.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_GLOBAL_POSITION_INT, 1e6 / TRUTH_RATE_HZ)
@@ -534,7 +535,8 @@ class SitlTruth:
             if math.isclose(msg.param_value, float(self.params[name]), rel_tol=1e-5, abs_tol=1e-6):
                 self.params_confirmed[name] = float(msg.param_value)
                 if len(self.params_confirmed) == len(self.params):
-                    self._on_event("parameters set: " + ", ".join(f"{k} {v:g}" for k, v in self.params_confirmed.items()))
+                    self._on_event("parameters set: " + ", ".join(f"{k} {v:g}"
+                                                                  for k, v in self.params_confirmed.items()))
 
     def _on_AUTOPILOT_VERSION(self, msg, wall) -> None:
         if self.firmware is None:
@@ -724,7 +726,10 @@ def run_world(spec, team_cfg, base: dict, speedup: float, t_max_s: float, status
     team_path = write_team(base, spec, team_cfg.site.geojson_path, ports, speedup, team_overrides)
     instances = pick_instances(n, first=first_instance)
     _sitl_team(team_path, instances)
-    homes = boat_homes(team_cfg, load_mock(team_cfg))
+    from mav_bridge.config import load_team
+
+    run_team = load_team(team_path)          # the run's law decides the patrol posture the boats start in
+    homes = boat_homes(run_team, load_mock(run_team))
     params = autopilot_params(team_cfg)
     results_path = spec.folder / "results.json"
     trace_path = spec.folder / "trace.jsonl"

@@ -212,7 +212,8 @@ def test_two_boats_on_the_standin(tmp_path, monkeypatch):
     from lab.loopback import RunSpec
     from mav_bridge.config import load_team
 
-    tree = _fake_tree(tmp_path / "ardupilot", f"#!/bin/sh\nexec {sys.executable} {ROOT / 'tests' / 'sitl_standin.py'} \"$@\"\n")
+    standin = ROOT / "tests" / "sitl_standin.py"
+    tree = _fake_tree(tmp_path / "ardupilot", f"#!/bin/sh\nexec {sys.executable} {standin} \"$@\"\n")
     mark = tmp_path / "standins.jsonl"
     monkeypatch.setenv("SITL_STANDIN_MARK", str(mark))
     site = tmp_path / "site"
@@ -230,8 +231,8 @@ def test_two_boats_on_the_standin(tmp_path, monkeypatch):
             pass
 
     spec = RunSpec("straight", "certified", tmp_path / "run")
-    raw = sitl.run_world(spec, team, base, 8.0, 60.0, Status(), build=sitl.find_build({"ARDUPILOT_DIR": str(tree)}),
-                         first_instance=310)
+    build = sitl.find_build({"ARDUPILOT_DIR": str(tree)})
+    raw = sitl.run_world(spec, team, base, 8.0, 60.0, Status(), build=build, first_instance=310)
     backend = raw["backend"]
     print(json.dumps(backend, indent=1))
     (intruder,) = raw["results"]["intruders"]
@@ -250,7 +251,8 @@ def test_two_boats_on_the_standin(tmp_path, monkeypatch):
     started = [json.loads(line) for line in mark.read_text().splitlines()]
     assert len(started) == 2
     argv = {tuple(s["argv"][s["argv"].index("-I") + 1:s["argv"].index("-I") + 4]) for s in started}
-    assert argv == {(str(backend["instances"]["b1"]), "--sysid", "1"), (str(backend["instances"]["b2"]), "--sysid", "2")}
+    inst = backend["instances"]
+    assert argv == {(str(inst["b1"]), "--sysid", "1"), (str(inst["b2"]), "--sysid", "2")}
     assert backend["truth_source"] == ["GLOBAL_POSITION_INT"] and backend["firmware"] == ["4.7.0-dev"]
     log = (spec.folder / "mock.log").read_text()
     assert log.count("parameters set: WP_SPEED 3, SIM_WAVE_ENABLE 0, SIM_WIND_SPD 0") == 2, log
