@@ -367,7 +367,7 @@ def _run_cell_kept_up(cell: Cell, team_cfg, base: dict, out: Path, speedup: floa
     speed-up (not below 1x). The discarded runs stay on disk and in the row (``overloaded_runs``)."""
     discarded: list[dict] = []
     while True:
-        row = _run_cell(cell, team_cfg, base, out, speedup, seed, t_max_s, runner)
+        row = _run_cell(cell, team_cfg, base, out, speedup, seed, t_max_s, runner=runner)
         if row["harness_ok"] or speedup <= 1.0:
             break
         h = row["harness"]

@@ -34,7 +34,7 @@ def test_overloaded_cell_is_rerun_slower_and_the_discarded_run_is_kept(tmp_path,
     calls = []
     growth = {16.0: 43.5, 8.0: 0.9, 4.0: 0.1}
 
-    def fake_run_cell(cell, team_cfg, base, out, speedup, seed, t_max_s):
+    def fake_run_cell(cell, team_cfg, base, out, speedup, seed, t_max_s, runner=None):
         calls.append(speedup)
         (out / "baseline-no-fault").mkdir(exist_ok=True)
         (out / "baseline-no-fault" / "mock.log").write_text(f"run at {speedup}\n")
@@ -63,7 +63,7 @@ def test_overloaded_cell_is_rerun_slower_and_the_discarded_run_is_kept(tmp_path,
 
 def test_a_cell_still_overloaded_at_1x_is_reported_not_valid(tmp_path, monkeypatch):
     monkeypatch.setattr(cmd_faults, "_run_cell",
-                        lambda cell, team_cfg, base, out, speedup, seed, t_max_s: _row("c", speedup, 2.0))
+                        lambda cell, team_cfg, base, out, speedup, seed, t_max_s, runner=None: _row("c", speedup, 2.0))
     (tmp_path / "c").mkdir()
     row = cmd_faults._run_cell_kept_up(None, None, {}, tmp_path, 2.0, 1, 200.0, lambda s: None)
     assert row["speedup"] == 1.0 and not row["harness_ok"]
