@@ -115,12 +115,23 @@ def _s_edges(region):
     return b.vertices[:-1], b.edge_units, b.edge_lengths_m, b.vertex_s_m[:-1]
 
 
+_RAY_VERTICES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def _ray_vertices(region) -> np.ndarray:
-    """Vertices of every ring of the grown region ``segments_inside`` tests against, (W, 2)."""
-    cover = region._cover
-    polys = getattr(cover, "geoms", [cover])
-    rings = [np.asarray(r.coords)[:-1] for p in polys for r in (p.exterior, *p.interiors)]
-    return np.concatenate(rings)
+    """Vertices of every ring of the grown region ``segments_inside`` tests against, (W, 2) (cached)."""
+    got = _RAY_VERTICES.get(region)
+    if got is None:
+        cover = region._cover
+        polys = getattr(cover, "geoms", [cover])
+        rings = [np.asarray(r.coords)[:-1] for p in polys for r in (p.exterior, *p.interiors)]
+        got = _RAY_VERTICES[region] = np.concatenate(rings)
+    return got
+
+
+def _rows(a: np.ndarray, B: int) -> np.ndarray:
+    """``a`` (P,) as B equal rows (B, P)."""
+    return a[None] if B == 1 else np.repeat(a[None], B, axis=0)
 
 
 def cover_offset_m(region) -> float:
@@ -261,12 +272,11 @@ def s_pieces(region, X) -> Pieces:
     x_hi[xq, slot] = s_e[xe] + xhi
     x_edge[xq, slot] = xe
     nq, ne, nlo, nhi = _node_pieces(region)
-    npc = nq.size
-    lo = np.concatenate([np.broadcast_to(nlo, (B, npc)), x_lo], axis=1)
-    hi = np.concatenate([np.broadcast_to(nhi, (B, npc)), x_hi], axis=1)
-    edge = np.concatenate([np.broadcast_to(ne, (B, npc)), x_edge], axis=1)
-    px = np.concatenate([np.broadcast_to(nodes[nq, 0], (B, npc)), np.repeat(X[:, :1], px_max, axis=1)], axis=1)
-    py = np.concatenate([np.broadcast_to(nodes[nq, 1], (B, npc)), np.repeat(X[:, 1:], px_max, axis=1)], axis=1)
+    lo = np.concatenate([_rows(nlo, B), x_lo], axis=1)
+    hi = np.concatenate([_rows(nhi, B), x_hi], axis=1)
+    edge = np.concatenate([_rows(ne, B), x_edge], axis=1)
+    px = np.concatenate([_rows(nodes[nq, 0], B), np.repeat(X[:, :1], px_max, axis=1)], axis=1)
+    py = np.concatenate([_rows(nodes[nq, 1], B), np.repeat(X[:, 1:], px_max, axis=1)], axis=1)
     d = np.concatenate([d_node[:, nq], np.zeros((B, px_max))], axis=1)
     return Pieces(lo, hi, edge, px, py, d)
 
