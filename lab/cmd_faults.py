@@ -278,6 +278,7 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
         detail["daemons_reporting_track_lost"] = sum(lost)
         if cell.kind == "stale":
             checks["stale_track_dropped"] = all(lost)
+            _judge_blind(row, detail, events, team_cfg)
     if cell.kind == "jump":
         events = _daemon_events(raw["folder"], boat_ids)
         flagged = [any("implausib" in rest.lower() or e == "track_rejected" for _, e, rest in rows)
@@ -301,6 +302,23 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
         "harness_ok": harness_ok(harness),
     })
     return row
+
+
+_GUARANTEE = re.compile(r"guarantee_m=([0-9.]+)")
+
+
+def _judge_blind(row: dict, detail: dict, events: dict, team_cfg) -> None:
+    """The stale-track cell against the blind guarantee the daemons logged at the loss (issue 17):
+    ``blind_guarantee_m`` = the largest over the daemons (each computes it from the state it saw), and
+    ``within_blind_guarantee`` = TRUE miss <= it + (v_i + v_r) x the setpoint period (a measurement in
+    the row's detail, not a safety check)."""
+    from .report import certificate_tolerance_m
+
+    logged = [float(m.group(1)) for rows in events.values() for _, e, rest in rows
+              if e == "track_lost" and (m := _GUARANTEE.search(rest))]
+    detail["blind_guarantee_m"] = round(max(logged), 1) if logged else None
+    if logged and row.get("miss_m") is not None:
+        detail["within_blind_guarantee"] = bool(row["miss_m"] <= max(logged) + certificate_tolerance_m(team_cfg))
 
 
 def harness_ok(harness: dict) -> bool:
@@ -455,10 +473,13 @@ def _reading(summary: dict) -> list[str]:
                                f"{_fmt(twin['miss_m'])} m with it, {_fmt(r['miss_m'])} m without (one run each).")
         stale = next((r for r in rows if r["kind"] == "stale"), None)
         if stale and stale["miss_m"] is not None:
-            out.append(f"- A track that goes stale leaves the boats blind: they drop it after the track timeout "
-                       f"and return to their patrol posture (safe), and the intruder crosses "
-                       f"{_fmt(stale['miss_m'])} m from the nearest boat. No law intercepts what it cannot see; "
-                       f"the table shows it rather than hiding it.")
+            g = stale["detail"].get("blind_guarantee_m")
+            out.append(f"- A track that goes stale leaves the boats blind: after its hold-over they take the blind "
+                       f"posture (from where they are to the static barrier) and the intruder crosses "
+                       f"{_fmt(stale['miss_m'])} m from the nearest boat"
+                       + (f", against the blind guarantee of {g:.1f} m the daemons logged at the loss "
+                          f"({'within it' if stale['detail'].get('within_blind_guarantee') else 'NOT within it'})."
+                          if g is not None else " (no blind guarantee logged: the law has no blind posture)."))
         if worst:
             out.append(f"- The worst cell is '{worst['cell']}' with a TRUE miss of {_fmt(worst['miss_m'])} m.")
         from .report import hull_fault_text

@@ -109,6 +109,8 @@ def check_report(sc) -> dict:
         "gain": float(dyn.gain),
         "hull": None if sc.hull is None else sc.hull.as_dict(),
         "threat": None if sc.threat is None else sc.threat.as_dict(),
+        # issue 17: the guarantee from the patrol posture at first detection ([intruder] detection_range_m)
+        **_patrol(sc),
         "team_size": {
             "static": team_size_static(L, sc.eps_m),
             "paper_claim": team_size_paper_claim(L, sc.eps_m, d, sc.v_r, sc.v_i),
@@ -116,6 +118,19 @@ def check_report(sc) -> dict:
             "certified_dynamic": team_size_certified_dynamic(region, sc.eps_m, sc.v_r, sc.v_i, sc.hull, sc.threat),
         },
     }
+
+
+def _patrol(sc) -> dict:
+    """``detection_range_m``, ``patrol_guarantee_m`` and ``patrol_gain`` (``guidance.blind.patrol_plan``:
+    the posture between the static barrier and the centred formation with the best guarantee from
+    first detection at that range); null without ``[intruder] detection_range_m``."""
+    from guidance.blind import patrol_plan
+
+    d = getattr(sc, "detection_range_m", None)
+    if d is None:
+        return {"detection_range_m": None, "patrol_guarantee_m": None, "patrol_gain": None}
+    p = patrol_plan(sc.region, sc.n, sc.v_r, sc.v_i, sc.hull, sc.threat, detection_range_m=d)
+    return {"detection_range_m": d, "patrol_guarantee_m": p.value_m, "patrol_gain": p.gain}
 
 
 def _check_text(sc, rep) -> str:
@@ -156,6 +171,9 @@ def _check_text(sc, rep) -> str:
         f"  certified law:  miss <= {rep['certificate_dynamic_m']:.3f} m  (dynamic certificate, gain k' = "
         f"{rep['gain']:.4f}, for {_limits_text(sc)}); kinematic eps* = {rep['certified_eps_m']:.3f} m",
         f"  static barrier: miss <= {rep['static_eps_m']:.3f} m  (L / 2n)",
+        *([f"  from the patrol posture (gain {rep['patrol_gain']:.4f}; 0: static barrier) with detection at "
+           f"{rep['detection_range_m']:g} m: miss <= {rep['patrol_guarantee_m']:.3f} m"]
+          if rep.get("patrol_guarantee_m") is not None else []),
         "  paper law:      none",
         "",
         f"team size for eps = {sc.eps_m:g} m:",

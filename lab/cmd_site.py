@@ -121,7 +121,39 @@ def summarise(site: Site, cfg: TeamConfig | None) -> dict:
             "team_size_certified_dynamic": team_size_dynamic(cfg),
             "paper_claim_d_m": d_m,
             "team_size_paper_claim": team_size_paper_claim(L, eps, d_m, v_r, v_i),
+            **_sensing(cfg),                    # issue 17: blind and patrol postures
         }
+    return out
+
+
+def _sensing(cfg: TeamConfig) -> dict:
+    """The blind guarantee (a track lost beyond the daemons' hold-over, worst loss point of R) and the
+    patrol posture's guarantee at first detection (``[threat] detection_range_m``; null without)."""
+    from mav_bridge.config.sensing import team_blind_guarantee, team_patrol_plan
+    from mav_bridge.daemon.model import TimingConfig
+
+    hold_s = min(cfg.threat.track_timeout_s, TimingConfig().track_predict_s)
+    blind = team_blind_guarantee(cfg, hold_s)
+    patrol = team_patrol_plan(cfg)
+    return {"blind_guarantee_m": None if blind is None else float(blind[0]), "blind_hold_over_s": hold_s,
+            "detection_range_m": cfg.threat.detection_range_m,
+            "patrol_guarantee_m": None if patrol is None else float(patrol.value_m),
+            "patrol_gain": None if patrol is None else float(patrol.gain)}
+
+
+def _sensing_lines(t: dict) -> list:
+    out = []
+    if t.get("blind_guarantee_m") is not None:
+        out.append(f"  track lost beyond its {t['blind_hold_over_s']:g} s hold-over: the blind posture guarantees a miss "
+                   f"<= {t['blind_guarantee_m']:.2f} m (worst loss point of R; the static barrier's "
+                   f"{t['static_barrier_miss_m']:.2f} m in the limit)")
+    if t.get("patrol_guarantee_m") is not None:
+        out.append(f"  detection range {t['detection_range_m']:g} m: patrol posture gain {t['patrol_gain']:.3f} (0: static "
+                   f"barrier, {t['gain']:.3f}: centred formation) guarantees a miss <= {t['patrol_guarantee_m']:.2f} m "
+                   f"from first detection (in formation: {t['certificate_dynamic_m']:.2f} m)")
+    elif "detection_range_m" in t:
+        out.append("  no detection range ([threat] detection_range_m): patrol in the centred formation, no patrol "
+                   "guarantee")
     return out
 
 
@@ -172,6 +204,7 @@ def _text(s: dict) -> str:
             f"certified {_fmt_n(t['team_size_certified_dynamic'])} with these hulls (kinematic "
             f"{_fmt_n(t['team_size_certified'])}), paper's claim (eq. 20, not a guarantee; "
             f"intruder detected {t['paper_claim_d_m']:.0f} m from S) {_fmt_n(t['team_size_paper_claim'])}",
+            *_sensing_lines(t),
         ]
     return "\n".join(lines)
 

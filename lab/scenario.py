@@ -18,6 +18,7 @@ start = [50, 50]                # local metres; with a site: lon_deg = ..., lat_
 attacker = "greedy"             # straight | greedy | slide | feint | waypoints | random
 # lat_accel_m_s2 = 4.0          # the intruder's turn limit, m/s^2; accel_m_s2 its speed-change limit;
 # accel_m_s2 = 2.0              #   none of them: the kinematic threat (no limit)
+# detection_range_m = 50.0      # first tracked this far from S, m (check: the patrol guarantee)
 # waypoints = [[20, 40], [70, 20]]   # with a site: [[lon, lat], ...]
 # standoff_m, first, switch_t_s, switch_fraction, hold_s, drift: attacker parameters
 [run]
@@ -59,7 +60,8 @@ ATTACKER_PARAMS = ("waypoints", "standoff_m", "first", "switch_t_s", "switch_fra
 _KEYS = {
     "geometry": ("boundary", "region", "site"),
     "team": ("n", "start", "v_r", "accel_m_s2", "brake_m_s2", "turn_rate_deg_s", "latency_s"),
-    "intruder": ("v_i", "start", "lon_deg", "lat_deg", "attacker", "lat_accel_m_s2", "accel_m_s2") + ATTACKER_PARAMS,
+    "intruder": ("v_i", "start", "lon_deg", "lat_deg", "attacker", "lat_accel_m_s2", "accel_m_s2",
+                 "detection_range_m") + ATTACKER_PARAMS,
     "run": ("law", "eps", "dt", "t_max", "seed", "delta", "min_spacing"),
 }
 _POSTURES = ("static", "patrol", "formation")
@@ -88,6 +90,9 @@ class Scenario:
     site: object = field(default=None, repr=False)
     hull: Hull | None = None     #: the boats' limits ([team] accel_m_s2, ...); None: kinematic
     threat: Threat | None = None  #: the intruder's limits ([intruder] lat_accel_m_s2, ...); None: kinematic
+    #: [intruder] detection_range_m: first tracked this far from S (m); None: seen anywhere (``check`` prints
+    #: the patrol guarantee for it; the simulator does not model it)
+    detection_range_m: float | None = None
 
     def dynamics(self) -> dict:
         """``hull=`` / ``threat=`` for ``guidance.sim.simulate`` and ``simulate_batch``: only those the
@@ -167,7 +172,21 @@ def load_scenario(path) -> Scenario:
     return Scenario(path=path, region=region, n=int(n), boats_start=boats_start, v_r=v_r, v_i=v_i,
                     intruder_start=x0, attacker=attacker, attacker_params=params, law=run["law"],
                     eps_m=run["eps"], dt_s=run["dt"], t_max_s=run["t_max"], seed=run["seed"],
-                    delta_m=run["delta"], min_spacing_m=run["spacing"], site=site, hull=hull, threat=threat)
+                    delta_m=run["delta"], min_spacing_m=run["spacing"], site=site, hull=hull, threat=threat,
+                    detection_range_m=_detection_range(intr, path))
+
+
+def _detection_range(intr: dict, path: Path) -> float | None:
+    """``[intruder] detection_range_m`` checked as the team file's (``mav_bridge.config.sensing``)."""
+    from mav_bridge.config.sensing import check_detection_range
+
+    if "detection_range_m" not in intr:
+        return None
+    v = intr["detection_range_m"]
+    problem = check_detection_range(v)
+    if problem:
+        raise ConfigError(problem, file=path, key="intruder.detection_range_m", value=v)
+    return float(v)
 
 
 #: scenario key -> (its check, the keyword of guidance.hull.Hull / Threat)

@@ -400,7 +400,8 @@ def build_world_config(team, args, faults: dict, mock=None):
                          to_lonlat=to_lonlat, v_i_m_s=team.threat.v_i_m_s, v_r_m_s=team.team.v_r_m_s,
                          eps_m=team.threat.eps_m,
                          knows=args.intruder_knows or faults.get("intruder_knows", "radio"), ais=ais,
-                         respawn=respawn, threat=team_threat(team))
+                         respawn=respawn, threat=team_threat(team),
+                         detection_range_m=getattr(team.threat, "detection_range_m", None))
     go = args.intruder_go or faults.get("intruder_go", "engaged")
     from .world import GCS_TCP_BASE
 

@@ -224,7 +224,7 @@ class IntruderActor:
                  true_boats, boat_sysids, knows="radio", send=None, on_event=None, step_s=0.05,
                  ais_period_s=0.5, t_max_s=math.inf, ais: AisFaults | None = None,
                  respawn: Respawn | None = None, signing_key: bytes | None = None,
-                 threat: Threat | None = None):
+                 threat: Threat | None = None, detection_range_m: float | None = None):
         if knows not in ("radio", "true"):
             raise ValueError(f"intruder knows must be 'radio' or 'true' (got {knows!r})")
         self.region, self.boundary = region, boundary
@@ -250,6 +250,8 @@ class IntruderActor:
         self._next_ais_s = 0.0
         self._moving = False
         self.ais = ais if ais is not None else AisFaults()
+        #: the AIS gateway's range: an intruder farther than this from S is not reported (None: everywhere)
+        self.detection_range_m = None if detection_range_m is None else float(detection_range_m)
         self.respawn = respawn
         self._rng = np.random.default_rng([0 if respawn is None else respawn.seed, 0x5EED])
         self.intruders: list[_Intruder] = []
@@ -460,6 +462,9 @@ class IntruderActor:
     def _ais_position(self, it: _Intruder, t_s: float) -> tuple[float, float] | None:
         """(lon_deg, lat_deg) to broadcast for ``it`` at ``t_s``, or None (stale: nothing)."""
         f = self.ais
+        if self.detection_range_m is not None and \
+                float(self.boundary.project(it.x.reshape(1, 2))[1][0]) > self.detection_range_m:
+            return None                     # beyond the gateway's range ([threat] detection_range_m)
         if it.go_s is None or t_s < it.go_s:
             return it.lon_deg, it.lat_deg
         rel = t_s - it.go_s

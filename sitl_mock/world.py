@@ -103,6 +103,7 @@ class IntruderSetup:
     ais: object = None                      # sitl_mock.intruder.AisFaults or None
     respawn: object = None                  # sitl_mock.intruder.Respawn or None (soak)
     threat: object = None                   # guidance.hull.Threat: the intruder's limits (None: kinematic)
+    detection_range_m: float | None = None  # AIS reports an intruder only this close to S (None: anywhere)
 
 
 @dataclass
@@ -212,7 +213,7 @@ class World:
                 send=lambda data: self.hub.submit("intruder", data), on_event=self._event_fn("intruders"),
                 t_max_s=math.inf, ais=s.ais, respawn=s.respawn,
                 signing_key=team_signing_key(b.signing_key for b in config.boats if b.team_port is not None),
-                threat=s.threat)
+                threat=s.threat, detection_range_m=s.detection_range_m)
         self._go_at_s: float | None = None
         self._partition_on: dict[int, bool] = {}
         self._trace = None

@@ -60,7 +60,9 @@ def test_check_json_keys_and_plain_text_wording(capsys):
     code, out, _ = _run(capsys, "check", path, "--json")
     rep = json.loads(out)
     assert set(rep) == {"margin_m", "worst_s_m", "paper_condition_holds", "certified_eps_m", "static_eps_m",
-                        "team_size", "certificate_dynamic_m", "certificate_kinematic_m", "gain", "hull", "threat"}
+                        "team_size", "certificate_dynamic_m", "certificate_kinematic_m", "gain", "hull", "threat",
+                        "detection_range_m", "patrol_guarantee_m", "patrol_gain"}
+    assert rep["patrol_guarantee_m"] is None               # no [intruder] detection_range_m
     assert set(rep["team_size"]) == {"static", "paper_claim", "certified", "certified_dynamic"}
     assert rep["static_eps_m"] == pytest.approx(10.0)
     assert rep["team_size"]["static"] == 17                # ceil(100 / (2 * 3))

@@ -7,11 +7,12 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..errors import ConfigError, UsageError
 from .params import load_autopilot_params
+from .sensing import take_detection_range
 from .realtime import check_realtime
 from .hull import DEFAULT_ACCEL_M_S2, DEFAULT_LATENCY_S, DEFAULT_TURN_RATE_DEG_S
 from .schema import TABLES, TOP_LEVEL, did_you_mean, read_table, read_toml, validate_connection
@@ -33,6 +34,7 @@ class Threat:
     track_timeout_s: float = 5.0        #: an AIS track older than this is stale
     lat_accel_m_s2: float | None = None  #: the intruder's turn limit (radius v^2 / a), m/s^2; None: none
     accel_m_s2: float | None = None     #: the intruder's speed-change limit, m/s^2; None: none
+    detection_range_m: float | None = None  #: first tracked this far from S, m; None: seen anywhere (config.sensing)
 
 
 @dataclass(frozen=True)
@@ -187,6 +189,7 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
         path = path / "team.toml"
     doc = read_toml(path)
     autopilot_params = load_autopilot_params(doc, path)      # [autopilot_params], taken out of doc
+    detection_range_m = take_detection_range(doc, path)      # [threat] detection_range_m, taken out of doc
     for key in doc:
         if key not in TOP_LEVEL:
             raise ConfigError(f"unknown table or key (known: {', '.join(TOP_LEVEL)}){did_you_mean(key, TOP_LEVEL)}",
@@ -194,6 +197,7 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
     site_t = read_table(doc.get("site", {}), TABLES["site"], file=path, where="site")
     frame_t = read_table(doc.get("frame", {}), TABLES["frame"], file=path, where="frame")
     threat, team = _threat_and_team(doc, path)
+    threat = replace(threat, detection_range_m=detection_range_m)
     boats = _boats(doc.get("boat"), path)
     gj = Path(site_t["geojson"]).expanduser()
     gj = gj if gj.is_absolute() else path.parent / gj

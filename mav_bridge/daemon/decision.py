@@ -60,9 +60,9 @@ import numpy as np
 from guidance.hull import track_speed
 
 from .gate import GateVerdict, TrackGate, gate_track
-from .model import (Command, Decision, DecisionConfig, DecisionState, Event, Fix, GateConfig, HullConfig,
-                    Inputs, LawConfig, MarginFn, MarginsConfig, PatrolFn, SpeedsFn, TargetsFn, TeamFn,
-                    TimingConfig, Track)
+from .model import (BlindState, Command, Decision, DecisionConfig, DecisionState, Event, Fix, GateConfig,
+                    HullConfig, Inputs, LastSeen, LawConfig, MarginFn, MarginsConfig, PatrolFn, SpeedsFn,
+                    TargetsFn, TeamFn, TimingConfig, Track)
 from .setpoint import (DEFAULT_TURN_RATE_DEG_S, aim_point, default_standoff_m, inward_normal, make_setpoint,
                        own_heading_grid, shape_turn)
 
@@ -70,7 +70,7 @@ __all__ = [
     # the step and its steps
     "decide", "own_position", "mate_positions", "rank_boats", "rank_events", "fresh_tracks", "PlacedTrack",
     "most_threatening", "capped_events", "MAX_ANSWERED_TRACKS",
-    "intercept_speed", "Answer", "patrol_speed", "track_target", "grid_setpoint", "target_events",
+    "intercept_speed", "Answer", "patrol_speed", "seen_track", "blind_posture", "blind_speed", "track_target", "grid_setpoint", "target_events",
     "true_command", "track_fresh_s",
     # the law as callables
     "law_functions", "LawFunctions",
@@ -95,21 +95,28 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
     tracks, left_out = most_threatening(cfg, fresh_tracks(cfg, inputs))
     events += capped_events(prev.left_out, left_out, tracks)
     margin_m = worst_s = math.nan
+    last_seen, blind, lost_text = prev.last_seen, None, None
     if tracks:
         answer = intercept_speed(cfg, c, rank, tracks, prev.plan)
         posture, u, hold_s, plan = "intercept", answer.u_m_s, answer.hold_s_m, answer.plan
         target = tracks[answer.answered].mmsi if answer.answered >= 0 else None
         if cfg.law.margin_fn is not None and target is not None and inputs.want_margin:
             margin_m, worst_s = (float(v) for v in cfg.law.margin_fn(c, tracks[answer.answered].xy))
+        last_seen = seen_track(cfg, tracks[max(answer.answered, 0)])
     else:
-        posture, (u, hold_s), plan, target = "patrol", patrol_speed(cfg, c, rank), None, None
+        plan, target = None, None
+        blind, lost_text = blind_posture(cfg, inputs.now_s, c, prev)
+        if blind is not None:
+            posture, (u, hold_s) = "blind", blind_speed(cfg, c, rank, blind, inputs.now_s)
+        else:
+            posture, (u, hold_s) = "patrol", patrol_speed(cfg, c, rank)
     kind, v, hold_xy, u = grid_setpoint(cfg, p, s_m, u, hold_s, inputs.own)
-    events += target_events(prev.target_mmsi, target)
+    events += target_events(prev.target_mmsi, target, lost_text=lost_text)
     cmd = replace(true_command(cfg, p, kind, v, hold_xy), posture=posture, s_m=s_m, u_m_s=u, rank=rank + 1,
                   n_boats=len(order), neighbours=_neighbours(order, rank), target_mmsi=target,
                   margin_m=margin_m, worst_s_m=worst_s)
     state = DecisionState(own_fresh=True, posture=posture, target_mmsi=target, ranked=order, rank=rank + 1,
-                          plan=plan, left_out=left_out)
+                          plan=plan, left_out=left_out, last_seen=last_seen, blind=blind)
     return Decision(cmd, state, tuple(events))
 
 
@@ -393,6 +400,56 @@ def patrol_speed(cfg: DecisionConfig, c: np.ndarray, rank: int):
     return track_target(cfg, float(c[rank]), float(targets[rank]))
 
 
+def seen_track(cfg: DecisionConfig, placed: PlacedTrack) -> LastSeen:
+    """Step 5: the answered track's last report as the blind posture needs it: where it was at its sample
+    time (the report's position; sampled its transit before arrival)."""
+    t = placed.track
+    transit_s = t.transit_s if cfg.timing.predict_input_age else 0.0
+    xy = np.asarray(cfg.frame.to_local(t.lon_deg, t.lat_deg), dtype=float).reshape(2)
+    return LastSeen(t.mmsi, (float(xy[0]), float(xy[1])), float(t.t_s - transit_s))
+
+
+def blind_posture(cfg: DecisionConfig, now_s: float, c: np.ndarray, prev: DecisionState):
+    """Step 5 without a fresh track: the blind posture (DESIGN sec. 3 "Sensing"; ``guidance.blind``).
+
+    Once a track seen before is dropped (its hold-over, :func:`track_fresh_s`, ran out) the boats
+    go from where they are to the static barrier, all arriving together, along the plan with the
+    best guarantee against an intruder last seen at its last report (``law.blind_fn``). The
+    guarantee is computed once, from the state at the loss (the ranked boats' arc lengths, the
+    last report and its age), and goes into the ``track_lost`` text (``guarantee_m=...``). The
+    posture lasts until a track is fresh again; when the number of ranked boats changes it is
+    planned again from where they are. No track seen yet, or a law without a blind posture
+    (``law.blind_fn`` None): the patrol posture.
+
+    Returns
+    -------
+    (BlindState or None, the track_lost text or None)
+    """
+    seen = prev.last_seen
+    if prev.blind is not None and len(prev.blind.plan.c0_m) == len(c):
+        return prev.blind, None
+    if seen is None or cfg.law.blind_fn is None:
+        return None, None
+    elapsed = max(now_s - seen.t_s, 0.0)
+    g = cfg.law.blind_fn(len(c), np.asarray(seen.xy, dtype=float), np.asarray(c, dtype=float), elapsed)
+    what = "lost" if prev.blind is None else f"blind posture planned again for {len(c)} boats,"
+    text = (f"track {seen.mmsi} {what} {elapsed:.1f} s after its last report: blind posture, "
+            f"guarantee_m={g.value_m:.1f} (geometric {g.geometric_m:.1f}, lag {g.lag_m:.1f}, latency "
+            f"{g.latency_m:.1f}; static barrier in {g.plan.duration_s:.0f} s at up to {g.plan.speed_m_s:.1f} m/s)")
+    return BlindState(seen.mmsi, g.plan, float(now_s), float(g.value_m)), text
+
+
+def blind_speed(cfg: DecisionConfig, c: np.ndarray, rank: int, blind: BlindState, now_s: float):
+    """Step 5 in the blind posture: (u_m_s, hold_s_m or None) toward the own boat's blind target
+    (``guidance.blind.blind_targets``), its motion fed forward, tracked by :func:`track_target`."""
+    from guidance.blind import blind_targets, blind_velocities
+
+    t = now_s - blind.t_start_s
+    tgt = float(np.asarray(blind_targets(blind.plan, t)).reshape(-1)[rank])
+    ff = float(np.asarray(blind_velocities(blind.plan, t)).reshape(-1)[rank])
+    return track_target(cfg, float(c[rank]), tgt, ff)
+
+
 def track_target(cfg: DecisionConfig, s_m: float, target_s_m: float, feedforward_m_s: float = 0.0):
     """Step 5: the along-track speed that brings a boat at ``s_m`` to a (moving) target on S without overshoot.
 
@@ -448,8 +505,9 @@ def grid_setpoint(cfg: DecisionConfig, p, s_m: float, u_m_s: float, hold_s_m=Non
 
 # -- 7. events on the answered intruder -------------------------------------------------------
 
-def target_events(prev_target: int | None, target: int | None) -> list:
-    """Step 7: ``assigned`` when the answered intruder changed to another, ``track_lost`` when none is left.
+def target_events(prev_target: int | None, target: int | None, *, lost_text: str | None = None) -> list:
+    """Step 7: ``assigned`` when the answered intruder changed to another, ``track_lost`` when none is left
+    (its text ``lost_text`` when the blind posture took over, else "...: patrol").
 
     >>> [e.kind for e in target_events(None, 7)], target_events(7, 7)
     (['assigned'], [])
@@ -458,7 +516,7 @@ def target_events(prev_target: int | None, target: int | None) -> list:
         return []
     if target is not None:
         return [Event("assigned", f"intruder {target} assigned", 4)]
-    return [Event("track_lost", f"track {prev_target} lost: patrol", 4)]
+    return [Event("track_lost", lost_text or f"track {prev_target} lost: patrol", 4)]
 
 
 # -- 8. TRUE north ----------------------------------------------------------------------------
@@ -488,10 +546,13 @@ class LawFunctions(NamedTuple):
     margin_fn: MarginFn
     team_fn: TeamFn
     targets_fn: TargetsFn | None
+    blind_fn: object = None
+    gain_fn: object = None
 
 
 def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m: float = 0.0,
-                  min_spacing_m: float = 0.0, dt_s: float = 0.1, hull=None, threat=None, n_max: int = 1):
+                  min_spacing_m: float = 0.0, dt_s: float = 0.1, hull=None, threat=None, n_max: int = 1,
+                  detection_range_m: float | None = None):
     """(speeds_fn, patrol_fn, margin_fn) for the law named in the team file.
 
     ``paper``: eq. 7/17 with the boundary layer ``delta_m``; patrol at the static
@@ -501,7 +562,11 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
     (``guidance.certified.gains_by_team_size``, for every team size up to ``n_max``,
     so a team that loses a boat keeps the gain for the boats left; a kinematic hull
     gives k' = k = min(v_r / v_i, 1), the untuned law); patrol in the formation about
-    L/2, c_i* = k' L/2 + (1 - k') b_i. The margin is the escape margin W (eq. 10)
+    L/2, c_i* = k' L/2 + (1 - k') b_i, or with ``detection_range_m`` (the team file's
+    ``[threat] detection_range_m``) the posture between it and the static barrier with the
+    best guarantee at first detection (``guidance.blind.patrol_plan``); a track lost beyond
+    its hold-over: the blind posture (``blind_fn``, ``guidance.blind.blind_guarantee``, its
+    lag table computed here, once). The margin is the escape margin W (eq. 10)
     and its worst point. Several intruders: guidance.assign, ``assign_paper22``
     (eq. 21-22) for the paper law, ``assign_ours`` (with its hysteresis on the
     previous plan) for the certified law.
@@ -529,7 +594,7 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
         def patrol_fn(n):
             return static_barrier(L, n)
 
-        targets_fn = None
+        targets_fn = blind_fn = gain_for = None
     elif kind == "certified":
         from guidance.certified import (certified_law, certified_patrol_targets, certified_targets,
                                         gains_by_team_size, tabulated_lag_m)
@@ -543,11 +608,33 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
         def speeds_fn(c, x):
             return certified_law(region, c, x, v_r_m_s, v_i_m_s, dt=dt_s)
 
+        from guidance import blind as _blind
+
+        patrol_gains: dict = {}
+
+        def patrol_gain(n):
+            if n not in patrol_gains:       # one dynamic certificate per team size, on first use
+                patrol_gains[n] = _blind.patrol_plan(region, n, v_r_m_s, v_i_m_s, hull, threat,
+                                                     detection_range_m=detection_range_m).gain
+            return patrol_gains[n]
+
         def patrol_fn(n):
-            return certified_patrol_targets(region, n, v_r_m_s, v_i_m_s, gain=gain_for(n))
+            if detection_range_m is None:
+                return certified_patrol_targets(region, n, v_r_m_s, v_i_m_s, gain=gain_for(n))
+            return _blind.patrol_targets(region.boundary.length_m, n, patrol_gain(min(max(int(n), 1), gains.size)))
 
         def targets_fn(c, x):
             return certified_targets(region, len(c), x, v_r_m_s, v_i_m_s, gain=gain_for(len(c)))
+
+        def blind_fn(n, x0, c0, elapsed_s):
+            return _blind.blind_guarantee(region, n, v_r_m_s, v_i_m_s, hull, c0_m=c0, x0=x0, gain=gain_for(n),
+                                          elapsed_s=elapsed_s)
+
+        if detection_range_m is not None:
+            patrol_gain(gains.size)
+        _blind.blind_guarantee(region, gains.size, v_r_m_s, v_i_m_s, hull,      # its lag table, now
+                               c0_m=_blind.static_barrier(region.boundary.length_m, gains.size),
+                               x0=region.boundary.point_at(0.0), gain=gain_for(gains.size))
     else:
         raise ValueError(f"team.law: unknown law {kind!r} (certified | paper)")
 
@@ -563,4 +650,4 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
                                   min_spacing_m=min_spacing_m)
         return u, plan.intruder, plan
 
-    return LawFunctions(speeds_fn, patrol_fn, margin_fn, team_fn, targets_fn)
+    return LawFunctions(speeds_fn, patrol_fn, margin_fn, team_fn, targets_fn, blind_fn, gain_for)

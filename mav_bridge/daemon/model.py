@@ -26,7 +26,7 @@ import numpy as np
 
 __all__ = ["DecisionConfig", "LawConfig", "HullConfig", "MarginsConfig", "TimingConfig", "GateConfig",
            "Fix", "Track", "Inputs", "Command", "DecisionState", "Event", "Decision",
-           "SpeedsFn", "PatrolFn", "MarginFn", "TeamFn", "TargetsFn"]
+           "SpeedsFn", "PatrolFn", "MarginFn", "TeamFn", "TargetsFn", "BlindFn", "LastSeen", "BlindState"]
 
 #: c (n,), x (2,) -> u (n,): along-track speeds of all ranked boats against intruder x
 SpeedsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -39,6 +39,9 @@ MarginFn = Callable[[np.ndarray, np.ndarray], tuple]
 TeamFn = Callable[[np.ndarray, np.ndarray, np.ndarray, Any], tuple]
 #: c (n,), x (2,) -> the law's target arc lengths c_i* (n,)
 TargetsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: (n, x0 (2,), c (n,), elapsed_s) -> guidance.blind.BlindGuarantee: the blind posture (and its
+#: guarantee) of boats at c against an intruder last seen at x0, elapsed_s before the track was dropped
+BlindFn = Callable[[int, np.ndarray, np.ndarray, float], Any]
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,11 @@ class LawConfig:
     #: the law's target points c_i* when it has them (certified); they are tracked with feed-forward
     #: of their motion instead of taking the law's speed
     targets_fn: TargetsFn | None = None
+    #: the blind posture when a track is lost beyond its hold-over (certified: guidance.blind); None:
+    #: the patrol posture (the paper law's patrol is the static barrier already)
+    blind_fn: BlindFn | None = None
+    #: the law's gain k' for n boats; None: k
+    gain_fn: Callable[[int], float] | None = None
     name: str = "certified"             # certified | paper (the team file's [team] law)
     #: tracking response time (s): the law's control step (certified: u = (c* - c) / tau) and the
     #: patrol gain 1 / tau. A hull closes a gap in about this time, not in one setpoint period; a
@@ -216,7 +224,7 @@ class Command:
     ve_m_s: float = 0.0
     lat_deg: float = math.nan
     lon_deg: float = math.nan
-    posture: str = "stale"              # intercept | patrol | stale
+    posture: str = "stale"              # intercept | blind | patrol | stale
     s_m: float = math.nan               # own arc length on S
     u_m_s: float = 0.0                  # along-track speed asked by the law (after end limits)
     rank: int = 0                       # 1-based, 0 = unranked
@@ -235,7 +243,31 @@ class DecisionState:
     ranked: tuple = ()                  # sysids in arc-length order
     rank: int = 0
     plan: Any = field(default=None, compare=False)   # the last several-intruder plan (hysteresis)
+    #: the answered intruder's last report, kept while tracks are fresh (the blind posture starts from it)
+    last_seen: Any = field(default=None, compare=False)
+    #: the blind posture since a track was lost (BlindState), None otherwise
+    blind: Any = field(default=None, compare=False)
     left_out: tuple = ()                # MMSIs of fresh tracks beyond the answered cap (decision.most_threatening)
+
+
+@dataclass(frozen=True)
+class LastSeen:
+    """The answered intruder's last report: where it was (local m, at its sample time) and when (the
+    report's arrival less its transit, daemon clock s)."""
+
+    mmsi: int
+    xy: tuple
+    t_s: float
+
+
+@dataclass(frozen=True)
+class BlindState:
+    """The blind posture under way: its plan (guidance.blind.BlindPlan), when it started, its guarantee."""
+
+    mmsi: int
+    plan: Any
+    t_start_s: float
+    guarantee_m: float
 
 
 @dataclass(frozen=True)

@@ -61,7 +61,8 @@ def decision_config(team, boat) -> DecisionConfig:
     own = boat_hull(team, boat.id)
     fns = law_functions(t.law, site.region, v_r, v_i, delta_m=float(t.delta_m),
                         min_spacing_m=float(t.min_spacing_m), dt_s=LAW_TAU_S, hull=team_hull(team),
-                        threat=team_threat(team), n_max=len(team.boats))
+                        threat=team_threat(team), n_max=len(team.boats),
+                        detection_range_m=getattr(th, "detection_range_m", None))
     standoff = effective_standoff_m(t)
     return DecisionConfig(
         region=site.region, frame=site.frame, own_sysid=int(boat.sysid), v_r_m_s=v_r, v_i_m_s=v_i,
