@@ -135,8 +135,15 @@ def test_arc_length_round_trip_and_static_barrier():
     np.testing.assert_allclose(b, (2 * np.arange(1, 6) - 1) * site.length_m / 10)
     ll = site.static_barrier_lonlat(5)
     np.testing.assert_allclose(site.s_of_lonlat(ll[:, 0], ll[:, 1]), b, atol=1e-6)
+    # the mock's boats wait at the law's patrol posture by default (certified: the formation about L/2
+    # with the team's tuned gain k'; sitl_mock.teamfile)
+    from guidance.certified import certified_patrol_targets
+    from mav_bridge.config import team_certificate
+
     cfg = load_team(SYDNEY)
-    np.testing.assert_allclose(np.asarray(load_mock(cfg).boat_start), ll, atol=1e-12)
+    arcs = certified_patrol_targets(cfg.site.region, 5, 10.0, 15.0, gain=team_certificate(cfg).gain)
+    start = np.asarray(load_mock(cfg).boat_start)
+    np.testing.assert_allclose(site.s_of_lonlat(start[:, 0], start[:, 1]), arcs, atol=1e-6)
 
 
 def test_load_site_accepts_folder_geojson_and_team_file():
