@@ -1,6 +1,6 @@
 """Benchmarks of the guidance daemon (numbers only, not tests).
 
-Run: .venv/bin/python benchmarks/bench_daemon.py [--seconds S] [--max-boats N] [--only latency|scale]
+Run: .venv/bin/python benchmarks/bench_daemon.py [--seconds S] [--boats 5,10,20,30,50] [--only latency|scale]
 
 1. ``latency``: one daemon process in real time (``--clock-scale 1``) against a
    minimal autopilot in this process that sends GLOBAL_POSITION_INT at 10 Hz
@@ -12,15 +12,24 @@ Run: .venv/bin/python benchmarks/bench_daemon.py [--seconds S] [--max-boats N] [
    - CPU of the daemon process (psutil user+system over the window / wall).
    The daemon's own view (fix arrival -> setpoint sent, tick jitter, missed
    periods) is read from its exit log line.
-2. ``scale``: N boats = one ``usv-intercept mock`` process (N autopilots, radio
-   hub, a greedy intruder) + N daemon processes, real time, for S seconds. A
-   run keeps real time when, in the window (counters restarted with SIGUSR1),
-   every daemon ran >= 95 % of its 10 Hz periods and missed (a tick later than
-   half a period) at most 1 % of them. A bare asyncio 10 Hz ticker runs beside
-   them as a control: on a shared machine it misses periods too (the machine
-   stalls every process at once), so zero misses is not attainable there. N
-   grows (1, 2, 3, 4, 6, 8, 10, 12, ...) until a run fails; prints the largest
-   passing N with the CPU per daemon and the machine's load average.
+2. ``scale`` (issue 17, point 3): a team of n = 5, 10, 20, 30, 50 boats (``--boats``) on the
+   default site, sydney-heads (L = 1866.7 m holds 50 boats: n * min_spacing_m = 250 m, static-barrier
+   starts 37.3 m apart), its threat and team values, a team file generated for n boats and a faults
+   file that sends a new intruder 1-2 s after each outcome (a live track all through the window, the
+   daemons' dearest state). One mock world (``usv-intercept mock``'s own argument parser and world
+   builder, run on a thread of this process so that its counters can be restarted at the window's
+   start; its radio coalesces each boat's datagrams for ``--coalesce-ms``) and one daemon process per
+   boat, at 1x (``--speed``). Once every boat is armed in GUIDED and ``--settle-s`` more have passed,
+   both sides restart their counters (daemons: SIGUSR1) and the window runs ``--seconds`` (60).
+   Printed per n: setpoint gaps beyond the 0.5 s tolerance as the daemons and as the autopilots saw
+   them, late ticks (> half a period), CPU per daemon and of the mock's thread, RSS per daemon, the
+   mock's harness check (setpoint delay growth <= 0.25 s and clock lag <= 1 s in the window, the
+   limits of ``lab.cmd_faults.harness_ok``), the load average, a bare 10 Hz ticker beside them (how
+   often the machine stalls any sleeper), and the team's CPU demand at 10 Hz (CPU per daemon period
+   times 10 n, plus the mock's CPU per simulated second). On a shared machine the kernel's autogroup
+   scheduler gives this session one share among the busy sessions, so a run can fail for want of
+   CPU while the team needs less than the machine has. Real time: every boat engaged, no gap beyond
+   tolerance on either side, harness held, >= 95 % of the 10 Hz periods run.
 """
 
 from __future__ import annotations
@@ -227,6 +236,8 @@ SCALE_SITE = ROOT / "configs" / "sydney-heads"
 #: the autopilots' setpoint delay grew by at most this much, and the world's clock lost at most this much
 HARNESS_DELAY_LIMIT_S = 0.25
 HARNESS_CLOCK_LAG_LIMIT_S = 1.0
+#: wall seconds between the last boat's engagement and the window (``--settle-s``)
+SETTLE_S = 5.0
 #: the mock radio gathers the datagrams for one boat during this many wall seconds into one
 #: (sitl_mock.radio.RadioHub.coalesce_s; ``--coalesce-ms``, 0 = off): n (n - 1) sends a publish round
 #: otherwise, 17,000 a second at 50 boats
@@ -265,8 +276,8 @@ def write_scale_team(folder: pathlib.Path, n_boats: int, ports: list[tuple[int, 
     return folder / "team.toml"
 
 
-def _mock_world(team: pathlib.Path, log_path: pathlib.Path):
-    """The mock world of ``usv-intercept mock TEAM --speedup 1 --gps-lock 1 --no-gcs-tcp`` (the same
+def _mock_world(team: pathlib.Path, log_path: pathlib.Path, speed: float = 1.0):
+    """The mock world of ``usv-intercept mock TEAM --speedup SPEED --gps-lock 1 --no-gcs-tcp`` (the same
     argument parser and world builder), run on a thread of this process so that its autopilots'
     counters can be restarted and read at the window's edges."""
     import logging
@@ -278,7 +289,7 @@ def _mock_world(team: pathlib.Path, log_path: pathlib.Path):
 
     parser = argparse.ArgumentParser()
     mock_cli.add_arguments(parser, "mock")
-    args = parser.parse_args([str(team), "--speedup", "1", "--gps-lock", "1", "--no-gcs-tcp"])
+    args = parser.parse_args([str(team), "--speedup", f"{speed:g}", "--gps-lock", "1", "--no-gcs-tcp"])
     team_cfg = load_team(team)
     mock = load_mock(team_cfg)
     args.faults = mock.faults
@@ -328,21 +339,23 @@ def _wait(cond, timeout_s: float, step_s: float = 0.5) -> bool:
     return cond()
 
 
-def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = 5.0) -> dict:
-    """One mock world (this process) + ``n`` daemon processes at 1x; the window starts once every boat is
-    armed in GUIDED and ``settle_s`` more have passed (counters restarted on both sides)."""
+def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = SETTLE_S, speed: float = 1.0) -> dict:
+    """One mock world (this process) + ``n`` daemon processes at ``speed`` x real time (1: the real-time
+    test; below 1 the team's CPU demand per period is measured on a machine too busy to give it real
+    time); the window starts once every boat is armed in GUIDED and ``settle_s`` more have passed
+    (counters restarted on both sides)."""
     ports = _free_udp_ports(2 * n)
     team = write_scale_team(tmp / f"n{n}", n, list(zip(ports[0::2], ports[1::2])))
     tol_s = 0.5                                 # setpoint_gap_tolerance_s: the team file's default
-    bw = _mock_world(team, tmp / f"mock{n}.log")
+    bw = _mock_world(team, tmp / f"mock{n}.log", speed)
     bw.start()
     procs, logs = [], [tmp / f"n{n}_b{i}.log" for i in range(1, n + 1)]
     try:
         t_launch = time.perf_counter()
-        procs = [_daemon(team, f"b{i}", logs[i - 1]) for i in range(1, n + 1)]
+        procs = [_daemon(team, f"b{i}", logs[i - 1], speed) for i in range(1, n + 1)]
         pss = [psutil.Process(p.pid) for p in procs]
         engaged = _wait(lambda: bw.call(lambda w: all(ap.armed and ap.mode == "GUIDED"
-                                                       for ap in w.autopilots.values())), 60.0 + 3.0 * n)
+                                                       for ap in w.autopilots.values())), (60.0 + 3.0 * n) / min(speed, 1.0))
         startup_s = time.perf_counter() - t_launch
         time.sleep(settle_s)
         for p in procs:
@@ -382,14 +395,21 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = 5
     lag_s = w_end["clock_lag_s"] - w_start["clock_lag_s"]
     harness_ok = w_end["delay_growth_s"] <= HARNESS_DELAY_LIMIT_S and lag_s <= HARNESS_CLOCK_LAG_LIMIT_S
     ok = (engaged and w_end["engaged"] == n and all(g == 0 for g in gaps) and w_end["ap_gaps"] == 0 and harness_ok
-          and all(p >= 0.95 * 10 * seconds for p in periods) and all(rc == 0 for rc in rcs))
-    return {"n": n, "ok": ok, "seconds": seconds, "startup_s": startup_s, "engaged": w_end["engaged"],
+          and all(p >= 0.95 * 10 * speed * seconds for p in periods) and all(rc == 0 for rc in rcs))
+    # simulated seconds the mock kept up with; under half the window: its demand is not measurable
+    sim_s = speed * (w1 - w0) - lag_s
+    mock_demand = (mc1 - mc0) / sim_s if sim_s >= 0.5 * speed * (w1 - w0) else math.nan
+    return {"n": n, "ok": ok, "seconds": seconds, "speed": speed, "startup_s": startup_s, "engaged": w_end["engaged"],
             "gaps_daemon": sum(max(g, 0) for g in gaps), "gaps_autopilot": w_end["ap_gaps"],
             "ap_gap_max_s": w_end["ap_gap_max_s"],
             "gap_max_daemon_s": max(float(s.get("setpoint_gap_max_s", math.nan)) for s in sums),
             "late_ticks": sum(max(x, 0) for x in late), "late_ticks_max": max(late),
             "periods": sum(periods), "periods_min": min(periods),
             "cpu_per_daemon_mean": statistics.mean(cpu), "cpu_per_daemon_max": max(cpu),
+            # the team's demand at the full 10 Hz, whatever the machine gave it: CPU per period run
+            "cpu_ms_per_period": 1e3 * sum(c * (w1 - w0) for c in cpu) / max(sum(periods), 1),
+            "mock_cpu_s_per_sim_s": mock_demand,
+            "cores_needed": sum(c * (w1 - w0) for c in cpu) / max(sum(periods), 1) * 10.0 * n + mock_demand,
             "cpu_mock": (mc1 - mc0) / (w1 - w0),
             "rss_mb_mean": statistics.mean(rss) / 2**20, "rss_mb_max": max(rss) / 2**20,
             "harness_ok": harness_ok, "delay_growth_s": w_end["delay_growth_s"], "clock_lag_s": lag_s,
@@ -403,17 +423,18 @@ def print_scale_row(r: dict) -> None:
           f"{r['gaps_autopilot']} (longest {r['gap_max_daemon_s']:.2f} / {r['ap_gap_max_s']:.2f} s); late ticks "
           f"{r['late_ticks']} of {r['periods']} (control ticker {r['probe_late']} of {r['probe_ticks']}); "
           f"CPU/daemon {100 * r['cpu_per_daemon_mean']:.1f} % (max {100 * r['cpu_per_daemon_max']:.1f} %), "
-          f"mock {100 * r['cpu_mock']:.1f} %; RSS/daemon {r['rss_mb_mean']:.1f} MB (max {r['rss_mb_max']:.1f}); "
+          f"mock {100 * r['cpu_mock']:.1f} % ({r['cpu_ms_per_period']:.2f} ms CPU per daemon period: the team needs "
+          f"{r['cores_needed']:.2f} cores at 10 Hz); RSS/daemon {r['rss_mb_mean']:.1f} MB (max {r['rss_mb_max']:.1f}); "
           f"harness {'held' if r['harness_ok'] else 'FAILED'} (delay growth {r['delay_growth_s']:.2f} s, clock lag "
           f"{r['clock_lag_s']:.2f} s); engaged {r['engaged']}/{r['n']} after {r['startup_s']:.0f} s; "
           f"load {r['load_avg'][0]:.2f} {r['load_avg'][1]:.2f} {r['load_avg'][2]:.2f}", flush=True)
 
 
-def bench_scale(seconds: float, boats: tuple[int, ...]) -> list[dict]:
+def bench_scale(seconds: float, boats: tuple[int, ...], speed: float = 1.0, settle_s: float = SETTLE_S) -> list[dict]:
     out = []
     for n in boats:
         with tempfile.TemporaryDirectory() as d:
-            r = _scale_run(n, seconds, pathlib.Path(d))
+            r = _scale_run(n, seconds, pathlib.Path(d), speed=speed, settle_s=settle_s)
         out.append(r)
         print_scale_row(r)
     return out
@@ -432,19 +453,28 @@ def _boat_list(text: str) -> tuple[int, ...]:
 def main(argv=None) -> int:
     global NICE, RADIO_COALESCE_S
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=60.0, help="measurement window per run (wall s)")
-    ap.add_argument("--boats", type=_boat_list, default=SCALE_BOATS, metavar="N,N,...",
+    ap.add_argument("--seconds", type=float, default=60.0, help="measurement window per run (wall s; default 60)")
+    ap.add_argument("--boats", type=_boat_list, default=",".join(map(str, SCALE_BOATS)), metavar="N,N,...",
                     help="team sizes of the scale runs (default: %(default)s)")
     ap.add_argument("--only", choices=("latency", "scale"), default=None)
     ap.add_argument("--coalesce-ms", type=float, default=1e3 * RADIO_COALESCE_S, metavar="MS",
                     help="scale runs: the mock radio gathers each boat's datagrams this long into one "
                          "(0 = off; default %(default)g)")
+    ap.add_argument("--speed", type=float, default=1.0, metavar="X",
+                    help="scale runs at X times real time (mock --speedup, daemons --clock-scale); below 1 the "
+                         "CPU the team needs at 1x is measured where the machine cannot give it (default 1)")
+    ap.add_argument("--settle-s", type=float, default=SETTLE_S, metavar="S",
+                    help="scale runs: wall seconds from the last boat's engagement to the window (default %(default)g)")
     ap.add_argument("--json", type=pathlib.Path, default=None, metavar="FILE", help="write every run's figures here")
     ap.add_argument("--nice", type=int, default=0,
                     help="niceness for the daemons (negative = higher priority; needs root)")
     args = ap.parse_args(argv)
     if not args.seconds > 0:
         ap.error(f"--seconds must be > 0 (got {args.seconds})")
+    if not 0 <= args.settle_s <= 600:
+        ap.error(f"--settle-s must be in [0, 600] (got {args.settle_s})")
+    if not 0.05 <= args.speed <= 8:
+        ap.error(f"--speed must be in [0.05, 8] (got {args.speed})")
     if not 0 <= args.coalesce_ms <= 100:
         ap.error(f"--coalesce-ms must be in [0, 100] (got {args.coalesce_ms})")
     NICE = args.nice
@@ -466,11 +496,11 @@ def main(argv=None) -> int:
               f"{d.get('tick_jitter_ms_p99', math.nan):.2f} ms; late ticks {d.get('late_ticks')}, "
               f"setpoint gaps beyond tolerance {d.get('setpoint_gaps_over_tolerance')}")
     if args.only in (None, "scale"):
-        print(f"boats in real time on {SCALE_SITE.name} (one mock world + one daemon process per boat, 1x, "
+        print(f"boats in real time on {SCALE_SITE.name} (one mock world + one daemon process per boat, {args.speed:g}x, "
               f"{args.seconds:g} s window once every boat is engaged; real time = no setpoint gap beyond 0.5 s at "
               "the daemons and at the autopilots, harness held, >= 95 % of the 10 Hz periods; radio coalescing "
               f"{1e3 * RADIO_COALESCE_S:g} ms):")
-        rs = out["scale"] = bench_scale(args.seconds, args.boats)
+        rs = out["scale"] = bench_scale(args.seconds, args.boats, args.speed, args.settle_s)
         good = [r["n"] for r in rs if r["ok"]]
         print(f"largest N in real time: {max(good) if good else 0}")
     if args.json is not None:

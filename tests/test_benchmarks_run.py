@@ -33,3 +33,21 @@ def test_bench_decide_quick_mode_runs():
     rows = [ln for ln in proc.stdout.splitlines() if ln.startswith("harbour-breakwater")]
     assert len(rows) == 2 and not any("refused" in r for r in rows), proc.stdout
     assert "worst over the cases timed" in proc.stdout
+
+
+def test_bench_daemon_scale_quick_run(tmp_path):
+    """``bench_daemon.py --only scale`` in quick mode (1 boat, 2 s window): the team engages, the window's
+    counters come back from both sides (daemons and mock autopilots) with every field of the row."""
+    import json
+
+    out = tmp_path / "scale.json"
+    proc = subprocess.run([sys.executable, str(BENCH / "bench_daemon.py"), "--only", "scale", "--boats", "1",
+                           "--seconds", "2", "--settle-s", "0.5", "--json", str(out)],
+                          capture_output=True, text=True, timeout=240, cwd=BENCH.parent)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (r,) = json.loads(out.read_text())["scale"]
+    print(proc.stdout)
+    assert r["n"] == 1 and r["engaged"] == 1 and r["rcs"] == [0]
+    assert r["periods_min"] > 0 and r["gaps_daemon"] >= 0 and r["gaps_autopilot"] >= 0
+    assert 0 < r["cpu_per_daemon_mean"] < 1 and r["rss_mb_max"] > 20 and isinstance(r["harness_ok"], bool)
+    assert "n=  1" in proc.stdout and "harness" in proc.stdout and "RSS/daemon" in proc.stdout
