@@ -172,6 +172,34 @@ class _Status:
         self.stream.flush()
 
 
+def _run_kept_up(runner, spec, team_cfg, base, speedup, t_max_s, status, *, mock: bool):
+    """One run; while the mock could not keep up with the speed-up (``cmd_faults.harness_ok``: its
+    setpoints handled seconds late, its clock stalled), run it again at half the speed-up, not below
+    1x, as the fault campaign does. A run on an overloaded host measures the host, not the law (the
+    boats act on fixes seconds old). Returns (raw, notes); the discarded runs stay on disk."""
+    import shutil
+
+    from .cmd_faults import harness_ok
+
+    notes = []
+    while True:
+        raw = runner(spec, team_cfg, base, speedup, t_max_s, status)
+        h = (raw.get("results") or {}).get("harness") or {}
+        if not mock or harness_ok(h) or speedup <= 1.0:
+            return raw, notes
+        keep = spec.folder.with_name(f"{spec.folder.name}-overloaded-{speedup:g}x")
+        shutil.rmtree(keep, ignore_errors=True)
+        spec.folder.rename(keep)
+        slower = max(1.0, speedup / 2.0)
+        note = (f"{spec.attack}/{spec.law}: the host did not keep up at {speedup:g}x (setpoints handled "
+                f"{float(h.get('setpoint_delay_growth_s', 0)):.2f} s late, clock lost "
+                f"{float(h.get('clock_lag_s', 0)):.2f} s); run again at {slower:g}x (the discarded run is in "
+                f"{keep.name}/)")
+        status.line(f"usv-intercept demo: {note}")
+        notes.append(note)
+        speedup = slower
+
+
 def run(args) -> int:
     from . import report
     from mav_bridge.config import load_team, resolve_site
@@ -207,8 +235,10 @@ def run(args) -> int:
             for attack in attacks:
                 for law in laws:
                     spec = RunSpec(attack, law, out / f"{attack}-{law}")
-                    raw = runner(spec, team_cfg, base, speedup, t_max_s, status)
+                    raw, overloaded = _run_kept_up(runner, spec, team_cfg, base, speedup, t_max_s, status,
+                                                   mock=getattr(args, "backend", "mock") == "mock")
                     raws.append(raw)
+                    skipped.extend(overloaded)
                     trace = load_trace(raw["trace_path"])
                     row = report.summarise_run(team_cfg, spec.attack, spec.law, raw["results"], trace,
                                                t_go_s=raw["t_go_s"], daemon_stats=raw["daemon_stats"])
