@@ -120,8 +120,11 @@ def _patrol_lonlat(team) -> tuple[tuple[float, float], ...]:
     if team.team.law != "certified":
         pts = site.static_barrier_lonlat(n)
     else:
+        from mav_bridge.config.sensing import team_patrol_plan
+
+        plan = team_patrol_plan(team)           # [threat] detection_range_m: the posture chosen for it
         arcs = certified_patrol_targets(site.region, n, team.team.v_r_m_s, team.threat.v_i_m_s,
-                                        gain=team_certificate(team).gain)
+                                        gain=team_certificate(team).gain if plan is None else plan.gain)
         lon, lat = site.lonlat_at(np.asarray(arcs, dtype=float))
         pts = np.column_stack([lon, lat])
     return tuple((float(a), float(b)) for a, b in pts)

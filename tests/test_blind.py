@@ -162,7 +162,7 @@ def test_daemon_patrols_before_any_track_then_blind_after_a_loss_then_the_law(da
     d = decide(cfg, _inputs(cfg, 5.2, 500.0, last), st)
     assert d.command.posture == "blind"
     lost = [e for e in d.events if e.kind == "track_lost"]
-    assert len(lost) == 1 and "blind posture" in lost[0].text and "guarantee_m=" in lost[0].text
+    assert len(lost) == 1 and "blind posture" in lost[0].text and "guarantee_m=" in ("b2: " + lost[0].text)[:50]
     plan = d.state.blind.plan
     assert plan.c0_m[1] == pytest.approx(500.0, abs=1.0) and plan.b_m[1] == pytest.approx(500.0)
     np.testing.assert_allclose(plan.b_m, static_barrier(1000.0, 3))

@@ -432,10 +432,11 @@ def blind_posture(cfg: DecisionConfig, now_s: float, c: np.ndarray, prev: Decisi
         return None, None
     elapsed = max(now_s - seen.t_s, 0.0)
     g = cfg.law.blind_fn(len(c), np.asarray(seen.xy, dtype=float), np.asarray(c, dtype=float), elapsed)
-    what = "lost" if prev.blind is None else f"blind posture planned again for {len(c)} boats,"
-    text = (f"track {seen.mmsi} {what} {elapsed:.1f} s after its last report: blind posture, "
-            f"guarantee_m={g.value_m:.1f} (geometric {g.geometric_m:.1f}, lag {g.lag_m:.1f}, latency "
-            f"{g.latency_m:.1f}; static barrier in {g.plan.duration_s:.0f} s at up to {g.plan.speed_m_s:.1f} m/s)")
+    what = "lost" if prev.blind is None else f"re-planned for {len(c)} boats"
+    # the head fits a STATUSTEXT (50 characters with the boat id)
+    text = (f"track {seen.mmsi} {what}: blind, guarantee_m={g.value_m:.1f} (blind posture {elapsed:.1f} s after "
+            f"its last report; geometric {g.geometric_m:.1f}, lag {g.lag_m:.1f}, latency {g.latency_m:.1f}; static "
+            f"barrier in {g.plan.duration_s:.0f} s at up to {g.plan.speed_m_s:.1f} m/s)")
     return BlindState(seen.mmsi, g.plan, float(now_s), float(g.value_m)), text
 
 
@@ -609,6 +610,7 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
             return certified_law(region, c, x, v_r_m_s, v_i_m_s, dt=dt_s)
 
         from guidance import blind as _blind
+        from guidance.team import static_barrier
 
         patrol_gains: dict = {}
 
@@ -633,7 +635,7 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
         if detection_range_m is not None:
             patrol_gain(gains.size)
         _blind.blind_guarantee(region, gains.size, v_r_m_s, v_i_m_s, hull,      # its lag table, now
-                               c0_m=_blind.static_barrier(region.boundary.length_m, gains.size),
+                               c0_m=static_barrier(region.boundary.length_m, gains.size),
                                x0=region.boundary.point_at(0.0), gain=gain_for(gains.size))
     else:
         raise ValueError(f"team.law: unknown law {kind!r} (certified | paper)")

@@ -122,9 +122,11 @@ class TimingConfig:
     own_timeout_s: float = 1.0          # own fix older than this: command nothing
     mate_timeout_s: float = 3.0         # a team-mate silent longer than this leaves the ranking
     track_timeout_s: float = 5.0        # an intruder track older than this is stale (the gate forgets it)
-    #: an intruder track is predicted (constant velocity) at most this long after its last report;
-    #: older, it is stale as well: track_lost, patrol
-    track_predict_s: float = 3.0
+    #: an intruder track is predicted (constant velocity) at most this long after its last report
+    #: (and never past track_timeout_s); older, it is lost: track_lost, the blind posture. 5 s: under
+    #: 30 % loss per radio hop (49 % of the 2 Hz AIS reports delivered) a 3 s hold-over ran out 11-18
+    #: times in a five-boat run, 5 s once (usv-intercept faults --only 'radio loss 30% latency 300 ms')
+    track_predict_s: float = 5.0
     max_extrapolation_s: float = 1.0    # own and team-mate fixes are dead-reckoned at most this far
     #: predict own and team-mate positions forward by their age (constant velocity, at most
     #: ``max_extrapolation_s``); False: take them where they were reported (team file
