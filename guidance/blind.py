@@ -176,17 +176,22 @@ def _lags(hull, v_r: float, speeds: tuple) -> tuple:
 def _geometric(c0, b, lam0, s):
     """max over s of max over lam in [lam0(s), 1] of min_i |(1 - lam) c0_i + lam b_i - s|, and its argmax s.
 
-    Candidates per s: lam0, 1 and every lam where s is the midpoint of two adjacent boats (where the
-    nearest boat changes; between them the distance is linear in lam, so no other maximum).
+    The boats keep their order, so the nearest boat to s changes only where s is the midpoint of
+    two adjacent boats; between such points the distance to one boat is |linear in lam|, largest
+    at an end. The candidates per s are therefore lam0, 1 and the lam where s is the midpoint of
+    boats i, i+1 (then the distance is half their gap). O(K n).
     """
-    m0 = 0.5 * (c0[1:] + c0[:-1])                                       # (n-1,) midpoints at lam = 0
-    mb = 0.5 * (b[1:] + b[:-1])                                         # and at lam = 1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cross = (s[:, None] - m0[None, :]) / (mb - m0)[None, :]         # (K, n-1)
-    cross = np.where(np.isfinite(cross) & (cross >= lam0[:, None]) & (cross <= 1.0), cross, lam0[:, None])
-    lam = np.concatenate([lam0[:, None], np.ones((s.size, 1)), cross], axis=1)          # (K, C)
-    pos = (1.0 - lam[..., None]) * c0 + lam[..., None] * b                              # (K, C, n)
-    d = np.min(np.abs(pos - s[:, None, None]), axis=2).max(axis=1)                      # (K,)
+    p0 = (1.0 - lam0)[:, None] * c0[None, :] + lam0[:, None] * b[None, :]             # (K, n) at lam0
+    d = np.maximum(np.min(np.abs(p0 - s[:, None]), axis=1), np.min(np.abs(b[None, :] - s[:, None]), axis=1))
+    if c0.size > 1:
+        m0 = 0.5 * (c0[1:] + c0[:-1])                                                   # midpoints at lam = 0
+        mb = 0.5 * (b[1:] + b[:-1])                                                     # and at lam = 1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = (s[:, None] - m0[None, :]) / (mb - m0)[None, :]                       # (K, n-1)
+        ok = np.isfinite(lam) & (lam >= lam0[:, None]) & (lam <= 1.0)
+        lam = np.where(ok, lam, 0.0)
+        gap = (1.0 - lam) * (c0[1:] - c0[:-1])[None, :] + lam * (b[1:] - b[:-1])[None, :]
+        d = np.maximum(d, np.max(np.where(ok, 0.5 * gap, -np.inf), axis=1))
     j = int(np.argmax(d))
     return float(d[j]), float(s[j])
 
