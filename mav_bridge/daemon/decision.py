@@ -31,9 +31,13 @@ It takes these steps (DESIGN sec. 2-4), each a function of its own:
    hook (``law.team_fn``: guidance.assign, the paper's eq. 22 for the paper law,
    our contiguous-group plan for the certified law, tracks ordered by MMSI so every
    boat computes the same plan) says which intruder each boat answers and its
-   speed. :func:`patrol_speed`: without one, the law's patrol posture (the static
-   barrier c_i = (2i - 1) L / (2n) for the paper law, the formation about L/2 for
-   the certified law, sec. 3). A law that names target points (certified:
+   speed. :func:`blind_posture`, :func:`blind_speed`: without one, after a track
+   was lost beyond its hold-over, the certified law's blind posture (from where
+   the boats are to the static barrier, ``guidance.blind``; its guarantee, from
+   the state at the loss, in the ``track_lost`` text). :func:`patrol_speed`:
+   before any track, the law's patrol posture (the static barrier c_i = (2i - 1)
+   L / (2n) for the paper law; for the certified law the formation about L/2, or
+   with ``[threat] detection_range_m`` the posture chosen for it, sec. 3). A law that names target points (certified:
    c_i* = k a(x) + (1 - k) b_i; ours for several intruders; every patrol posture)
    is tracked by :func:`track_target`: feed-forward of the target's motion plus a
    braking-limited pull, so a real hull stops at its target instead of
@@ -70,7 +74,8 @@ __all__ = [
     # the step and its steps
     "decide", "own_position", "mate_positions", "rank_boats", "rank_events", "fresh_tracks", "PlacedTrack",
     "most_threatening", "capped_events", "MAX_ANSWERED_TRACKS",
-    "intercept_speed", "Answer", "patrol_speed", "seen_track", "blind_posture", "blind_speed", "track_target", "grid_setpoint", "target_events",
+    "intercept_speed", "Answer", "patrol_speed", "seen_track", "blind_posture", "blind_speed", "track_target",
+    "grid_setpoint", "target_events",
     "true_command", "track_fresh_s",
     # the law as callables
     "law_functions", "LawFunctions",
