@@ -7,8 +7,8 @@ law and number of boats) and read by the loader (``mav_bridge.config.load_team``
 combination the loader refuses is printed as refused, with its one-line reason, and not timed.
 The matrix: both shipped sites (``sydney-heads`` convex, ``harbour-breakwater`` non-convex),
 v_r below v_i (the site's own) and above it (v_r = 13/12 v_i, k = 1.083), both laws (the paper
-law with ``allow_nonconvex`` on the non-convex site), n = 5, 20, 40, 50 boats (the loader refuses
-the certified law beyond 40), 1, 3 and 5 live intruder tracks (with more than 3 the daemon answers
+law with ``allow_nonconvex`` on the non-convex site), n = 5, 20, 30, 50 boats (the loader refuses
+the certified law beyond 30), 1, 3 and 5 live intruder tracks (with more than 3 the daemon answers
 the 3 most threatening).
 
 One run of a case is ``--ticks`` calls of ``decide`` at the daemon's 10 Hz: every boat's fix is
@@ -114,7 +114,7 @@ def run_case(team, ticks: int, tracks: int, seed: int = 0):
 
 
 def cases(sites, quick: bool, ns=None, laws=None):
-    ns = ns or ((5,) if quick else (5, 20, 40, 50))
+    ns = ns or ((5,) if quick else (5, 20, 30, 50))
     track_counts = (3,) if quick else (1, 3, 5)
     for site in sites:
         src = load_team(ROOT / "configs" / site)
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true",
                     help="CI: 10 ticks of harbour-breakwater, v_r above v_i, both laws, n = 5, 3 tracks")
     ap.add_argument("--site", action="append", choices=SITES, help="only this shipped site (repeatable)")
-    ap.add_argument("--n", action="append", type=int, help="only this many boats (repeatable; default 5, 20, 40, 50)")
+    ap.add_argument("--n", action="append", type=int, help="only this many boats (repeatable; default 5, 20, 30, 50)")
     ap.add_argument("--law", action="append", choices=("certified", "paper"), help="only this law (repeatable)")
     args = ap.parse_args(argv)
     ticks = 10 if args.quick else args.ticks

@@ -19,7 +19,8 @@ counts take 3 tracks and the telemetry margin of one of them:
   boats. At most ``MAX_PIECE_ELEMENTS``.
 - The certified law's plan for several intruders (``guidance.assign.assign_ours``) prices every
   (slot, boat range, boat) combination for up to 3 tracks: 3 n * n (n + 1) / 2 per split family. At
-  most ``MAX_PLAN_ELEMENTS``: n = 40 boats (98,400) is served, n = 50 (191,250) is not.
+  most ``MAX_PLAN_ELEMENTS``: n = 30 boats (41,850) is served, n = 31 (46,128) is not (measured:
+  p99 4.6 ms at n = 30 with 3 tracks on harbour-breakwater, 5.0-5.4 ms at n = 35, 7.9 ms at n = 40).
 
 - Boats: every call places each team-mate's fix in the frame and ranks them; measured up to
   ``MAX_BOATS`` = 50, and more are refused.
@@ -48,7 +49,7 @@ MAX_VISIBILITY_TESTS = 1000
 #: visibility pieces x side ends evaluated per decide call, at most
 MAX_PIECE_ELEMENTS = 40_000
 #: (slot, boat range, boat) combinations priced per split family by the certified law's plan, at most
-MAX_PLAN_ELEMENTS = 100_000
+MAX_PLAN_ELEMENTS = 45_000
 #: segments the setpoint geometry tests in a call (aim point, standoff and chord checks), at most
 SETPOINT_TESTS = 16
 
