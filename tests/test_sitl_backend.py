@@ -193,7 +193,8 @@ def test_fleet_stops_each_process_group_even_when_sigterm_is_ignored(tmp_path):
     with fleet:
         s = fleet.start("b1", 0, [str(script)], tmp_path)
         deadline = time.monotonic() + 5
-        while not (s.cwd / "child.pid").exists() and time.monotonic() < deadline:
+        while not ((s.cwd / "child.pid").exists() and (s.cwd / "child.pid").read_text().strip()) \
+                and time.monotonic() < deadline:
             time.sleep(0.05)
         child = int((s.cwd / "child.pid").read_text())
         assert os.getpgid(s.popen.pid) == s.popen.pid != os.getpgid(0)   # its own process group
@@ -260,6 +261,45 @@ def test_two_boats_on_the_standin(tmp_path, monkeypatch):
     assert set(backend["sitl_exit_codes"].values()) <= {0, -signal.SIGTERM}
     gone = [name for name, pid in backend["pids"].items() if _alive(pid)]
     assert not gone, f"still running after the run: {gone}"
+
+
+def test_sigterm_stops_every_sitl_daemon_and_world(tmp_path):
+    """``demo --backend sitl`` on the stand-in, SIGTERM once the SITLs run: exit 143 and no process left."""
+    import psutil
+
+    standin = ROOT / "tests" / "sitl_standin.py"
+    tree = _fake_tree(tmp_path / "ardupilot", f"#!/bin/sh\nexec {sys.executable} {standin} \"$@\"\n")
+    mark = tmp_path / "standins.jsonl"
+    env = {**os.environ, "ARDUPILOT_DIR": str(tree), "SITL_STANDIN_MARK": str(mark)}
+    demo = subprocess.Popen([sys.executable, "-m", "lab", "demo", str(DEMO), "--backend", "sitl", "--no-compare",
+                             "--attacker", "greedy", "--speedup", "4", "--out", str(tmp_path / "out")],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen = {}
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not mark.exists() or len(mark.read_text().splitlines()) < 3
+                                               or len(seen) < 3 + 3 + 1):
+            seen.update({p.pid: p for p in psutil.Process(demo.pid).children(recursive=True)})
+            time.sleep(0.1)
+        assert len(seen) >= 7, f"expected 3 SITLs, 3 daemons and the world, saw {len(seen)}"
+        demo.send_signal(signal.SIGTERM)
+        out = demo.communicate(timeout=20)[0]
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+        for p in seen.values():
+            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                p.kill()
+    assert demo.returncode == 143, out
+    assert "interrupted; every process stopped" in out
+    left = []
+    for p in seen.values():
+        try:
+            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                left.append(p.pid)
+        except psutil.NoSuchProcess:
+            pass
+    assert not left, f"still running after SIGTERM: {left}"
 
 
 # ---------------------------------------------------------------------------- the real thing
