@@ -259,7 +259,8 @@ asyncio.run(main(float(sys.argv[1])))
 """
 
 
-def write_scale_team(folder: pathlib.Path, n_boats: int, ports: list[tuple[int, int]]) -> pathlib.Path:
+def write_scale_team(folder: pathlib.Path, n_boats: int, ports: list[tuple[int, int]], *,
+                     law: str = "certified") -> pathlib.Path:
     """The default site (``configs/sydney-heads``: its geometry, threat and team values) with ``n_boats``
     boats engaging by themselves, and a faults file that sends a new intruder 1-2 s after each outcome,
     so that the boats answer a live track through the whole window (the daemons' most expensive state)."""
@@ -267,7 +268,7 @@ def write_scale_team(folder: pathlib.Path, n_boats: int, ports: list[tuple[int, 
     (folder / "site.geojson").write_text((SCALE_SITE / "site.geojson").read_text())
     (folder / "faults.toml").write_text("[soak]\nrespawn = true\ndelay_s = [1.0, 2.0]\nmin_distance_m = 600.0\n")
     lines = ["[site]", 'geojson = "site.geojson"', "[threat]", "v_i_m_s = 15.0", "eps_m = 20.0",
-             "[team]", "v_r_m_s = 10.0", 'law = "certified"', 'engage = "auto"', ""]
+             "[team]", "v_r_m_s = 10.0", f'law = "{law}"', 'engage = "auto"', ""]
     for i, (ap, tl) in enumerate(ports, start=1):
         lines += ["[[boat]]", f'id = "b{i}"', f"sysid = {i}", f'autopilot = "udpout:127.0.0.1:{ap}"',
                   f'team_link = "udpout:127.0.0.1:{tl}"', ""]
@@ -339,13 +340,33 @@ def _wait(cond, timeout_s: float, step_s: float = 0.5) -> bool:
     return cond()
 
 
-def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = SETTLE_S, speed: float = 1.0) -> dict:
+def scale_law(n: int, law: str = "auto") -> tuple[str, str]:
+    """The law of the n-boat team and why: ``auto`` is the site's certified law where the loader serves it
+    in real time (mav_bridge.config.realtime: its several-intruder plan, at most 30 boats), else the
+    paper's law, which the loader accepts on this convex site (what its refusal says to use)."""
+    if law != "auto":
+        return law, "asked"
+    from mav_bridge.config import load_team
+    from mav_bridge.errors import ConfigError
+
+    with tempfile.TemporaryDirectory() as d:
+        try:
+            load_team(write_scale_team(pathlib.Path(d), n, [(1000 + i, 2000 + i) for i in range(n)]))
+            return "certified", "the site's"
+        except ConfigError as exc:
+            text = str(exc).split("boat: ", 1)[-1]            # '<file>: boat: 50 boats with law ... : its plan ...'
+            return "paper", f"the loader: {text.split(': ', 1)[0]}"
+
+
+def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = SETTLE_S, speed: float = 1.0,
+               law: str = "auto") -> dict:
     """One mock world (this process) + ``n`` daemon processes at ``speed`` x real time (1: the real-time
     test; below 1 the team's CPU demand per period is measured on a machine too busy to give it real
     time); the window starts once every boat is armed in GUIDED and ``settle_s`` more have passed
     (counters restarted on both sides)."""
     ports = _free_udp_ports(2 * n)
-    team = write_scale_team(tmp / f"n{n}", n, list(zip(ports[0::2], ports[1::2])))
+    law, why = scale_law(n, law)
+    team = write_scale_team(tmp / f"n{n}", n, list(zip(ports[0::2], ports[1::2])), law=law)
     tol_s = 0.5                                 # setpoint_gap_tolerance_s: the team file's default
     bw = _mock_world(team, tmp / f"mock{n}.log", speed)
     bw.start()
@@ -399,7 +420,7 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = S
     # simulated seconds the mock kept up with; under half the window: its demand is not measurable
     sim_s = speed * (w1 - w0) - lag_s
     mock_demand = (mc1 - mc0) / sim_s if sim_s >= 0.5 * speed * (w1 - w0) else math.nan
-    return {"n": n, "ok": ok, "seconds": seconds, "speed": speed, "startup_s": startup_s, "engaged": w_end["engaged"],
+    return {"n": n, "ok": ok, "law": law, "law_why": why, "seconds": seconds, "speed": speed, "startup_s": startup_s, "engaged": w_end["engaged"],
             "gaps_daemon": sum(max(g, 0) for g in gaps), "gaps_autopilot": w_end["ap_gaps"],
             "ap_gap_max_s": w_end["ap_gap_max_s"],
             "gap_max_daemon_s": max(float(s.get("setpoint_gap_max_s", math.nan)) for s in sums),
@@ -419,7 +440,7 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = S
 
 
 def print_scale_row(r: dict) -> None:
-    print(f"  n={r['n']:3d} {'OK  ' if r['ok'] else 'FAIL'} gaps > 0.5 s: daemons {r['gaps_daemon']}, autopilots "
+    print(f"  n={r['n']:3d} {'OK  ' if r['ok'] else 'FAIL'} law {r['law']} ({r['law_why']}); gaps > 0.5 s: daemons {r['gaps_daemon']}, autopilots "
           f"{r['gaps_autopilot']} (longest {r['gap_max_daemon_s']:.2f} / {r['ap_gap_max_s']:.2f} s); late ticks "
           f"{r['late_ticks']} of {r['periods']} (control ticker {r['probe_late']} of {r['probe_ticks']}); "
           f"CPU/daemon {100 * r['cpu_per_daemon_mean']:.1f} % (max {100 * r['cpu_per_daemon_max']:.1f} %), "
@@ -430,11 +451,12 @@ def print_scale_row(r: dict) -> None:
           f"load {r['load_avg'][0]:.2f} {r['load_avg'][1]:.2f} {r['load_avg'][2]:.2f}", flush=True)
 
 
-def bench_scale(seconds: float, boats: tuple[int, ...], speed: float = 1.0, settle_s: float = SETTLE_S) -> list[dict]:
+def bench_scale(seconds: float, boats: tuple[int, ...], speed: float = 1.0, settle_s: float = SETTLE_S,
+                law: str = "auto") -> list[dict]:
     out = []
     for n in boats:
         with tempfile.TemporaryDirectory() as d:
-            r = _scale_run(n, seconds, pathlib.Path(d), speed=speed, settle_s=settle_s)
+            r = _scale_run(n, seconds, pathlib.Path(d), speed=speed, settle_s=settle_s, law=law)
         out.append(r)
         print_scale_row(r)
     return out
@@ -463,6 +485,9 @@ def main(argv=None) -> int:
     ap.add_argument("--speed", type=float, default=1.0, metavar="X",
                     help="scale runs at X times real time (mock --speedup, daemons --clock-scale); below 1 the "
                          "CPU the team needs at 1x is measured where the machine cannot give it (default 1)")
+    ap.add_argument("--law", choices=("auto", "certified", "paper"), default="auto",
+                    help="scale runs: the team's law; auto = certified where the loader serves it in real time "
+                         "(at most 30 boats), else paper (default auto)")
     ap.add_argument("--settle-s", type=float, default=SETTLE_S, metavar="S",
                     help="scale runs: wall seconds from the last boat's engagement to the window (default %(default)g)")
     ap.add_argument("--json", type=pathlib.Path, default=None, metavar="FILE", help="write every run's figures here")
@@ -500,7 +525,7 @@ def main(argv=None) -> int:
               f"{args.seconds:g} s window once every boat is engaged; real time = no setpoint gap beyond 0.5 s at "
               "the daemons and at the autopilots, harness held, >= 95 % of the 10 Hz periods; radio coalescing "
               f"{1e3 * RADIO_COALESCE_S:g} ms):")
-        rs = out["scale"] = bench_scale(args.seconds, args.boats, args.speed, args.settle_s)
+        rs = out["scale"] = bench_scale(args.seconds, args.boats, args.speed, args.settle_s, args.law)
         good = [r["n"] for r in rs if r["ok"]]
         print(f"largest N in real time: {max(good) if good else 0}")
     if args.json is not None:

@@ -2,10 +2,21 @@
 message ids it never reads; several messages share one datagram on the way out (the daemon's 1 Hz
 telemetry, one step of a mock autopilot's streams) and every reader still gets each of them."""
 
+import pytest
 from pymavlink.dialects.v20 import common as ml
 
 from mav_bridge.daemon.links import AUTOPILOT_UNUSED_MSGIDS, TEAM_LINK_MSGIDS, MavLink, parse_connection
 from sitl_mock.links import DATAGRAM_MAX_BYTES, LinkRouter, split_frames
+
+
+@pytest.fixture(scope="module")
+def sydney_cfgs():
+    """The decision configurations of the default site's first two boats (built once: about 1 s)."""
+    from mav_bridge.config import load_team
+    from mav_bridge.daemon.settings import decision_config
+
+    team = load_team("sydney-heads")
+    return [decision_config(team, b) for b in team.boats[:2]]
 
 
 def _link(got):
@@ -154,19 +165,16 @@ def test_radio_hub_coalescing_delivers_every_packet_in_fewer_datagrams():
     print(f"60 packets to c in {len(datagrams)} datagrams; hub sends {sends} (120 without coalescing)")
 
 
-def test_mate_positions_project_every_mate_at_once_exactly_as_one_by_one():
+def test_mate_positions_project_every_mate_at_once_exactly_as_one_by_one(sydney_cfgs):
     """decision.mate_positions projects all team-mates' fixes in one call (49 calls a tick at 50
     boats before): the same local positions as placing each on its own, and a fix that cannot be
     placed is still left out alone."""
     import numpy as np
 
-    from mav_bridge.config import load_team
     from mav_bridge.daemon import decision as dec
     from mav_bridge.daemon.decision import Fix, Inputs
-    from mav_bridge.daemon.settings import decision_config
 
-    team = load_team("sydney-heads")
-    cfg = decision_config(team, team.boats[0])
+    cfg = sydney_cfgs[0]
     rng = np.random.default_rng(3)
     now = 50.0
     mates = {k: Fix(151.285 + 0.01 * rng.random(), -33.83 + 0.01 * rng.random(), 3 * rng.standard_normal(),
@@ -183,3 +191,34 @@ def test_mate_positions_project_every_mate_at_once_exactly_as_one_by_one():
         assert set(got) == set(range(2, 40))
         for k, xy in got.items():
             np.testing.assert_array_equal(xy, one_by_one[k])
+
+
+def test_setpoint_memo_gives_the_commands_computed_without_it(monkeypatch, sydney_cfgs):
+    """setpoint.aim_point and inward_normal remember their last (cfg, s) (one decision step asks up
+    to four times): a run of decision steps along S and back gives the same commands with the memo
+    and with both functions computed afresh every time."""
+    import numpy as np
+
+    from mav_bridge.daemon import setpoint
+    from mav_bridge.daemon.decision import DecisionState, Fix, Inputs, Track, decide
+
+    cfgs = sydney_cfgs
+    lons = np.linspace(151.2830, 151.2925, 12)
+    lats = np.linspace(-33.8326, -33.8225, 12)
+
+    def run():
+        out, states = [], [DecisionState(), DecisionState()]
+        for k, (lon, lat) in enumerate(zip(np.r_[lons, lons[::-1]], np.r_[lats, lats[::-1]])):
+            for j, cfg in enumerate(cfgs):                  # two boats' configurations, interleaved
+                own = Fix(lon + 1e-4 * j, lat, 2.0, -1.0, 10.0 + k, 135.0)
+                tracks = {} if k % 3 == 0 else {9: Track(9, 151.2950, -33.8310 + 1e-4 * k, -3.0, -3.0, 10.0 + k)}
+                d = decide(cfg, Inputs(10.0 + k, own, {}, tracks), states[j])
+                states[j] = d.state
+                out.append(d.command)
+        return out
+
+    with_memo = run()
+    monkeypatch.setattr(setpoint, "aim_point", setpoint.aim_point.__wrapped__)
+    monkeypatch.setattr(setpoint, "inward_normal", setpoint.inward_normal.__wrapped__)
+    assert run() == with_memo
+    assert {c.kind for c in with_memo} >= {"velocity"}

@@ -10,6 +10,7 @@ functions of the configuration and the boat's state.
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 
@@ -24,6 +25,23 @@ __all__ = ["DEFAULT_TURN_RATE_DEG_S", "TURN_SPEED_FLOOR_M_S", "LANDWARD_CONE_DEG
            "inward_normal", "aim_point", "make_setpoint", "own_heading_grid", "shape_turn"]
 
 
+def _last_value(fn):
+    """One-entry memo of a pure ``fn(cfg, s_m) -> array``: one decision step asks for the same
+    (cfg, s) up to four times (the aim point, the dead-man bound, the hold point, the turn). The
+    same configuration object and the same s give the value computed for them, as a copy."""
+    last: list = [None, None, None]             # cfg, s_m, value
+
+    @functools.wraps(fn)
+    def wrapper(cfg, s_m):
+        if last[0] is cfg and last[1] == s_m:
+            return last[2].copy()
+        value = fn(cfg, s_m)
+        last[:] = [cfg, s_m, np.array(value, copy=True)]
+        return value
+    return wrapper
+
+
+@_last_value
 def inward_normal(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     """Unit normal of S at ``s_m`` pointing into the water R (zeros where neither side is water)."""
     b = cfg.region.boundary
@@ -65,6 +83,7 @@ def _clear_targets(region, clearance_m: float, standoff_m: float):
     return out
 
 
+@_last_value
 def aim_point(cfg: DecisionConfig, s_m: float) -> np.ndarray:
     """F(s) moved ``standoff_m`` into the water along S's inward normal (less where R is narrower:
     halved until the point, and the straight way to it, are in R; F(s) itself if no offset fits),
