@@ -64,6 +64,10 @@ DEFAULT_PARAMS = (Path("Tools/autotest/default_params/rover.parm"),
                   Path("Tools/autotest/default_params/motorboat.parm"))
 MODEL = "motorboat"
 FIRST_PORT = 5760
+#: the first instance the backend tries: 10 (TCP 5860 up) keeps the SITLs off 5762 + 10 i, where a mock world
+#: (``usv-intercept mock``) opens its ground-station ports by default: a SITL binds its second and third port
+#: only once its first client came, and a mock started meanwhile took 5762 (measured: 'bind failed on port 5762')
+FIRST_INSTANCE = 10
 #: the simulated sea of every run: no waves, no wind (the motorboat defaults have both; DESIGN sec. 7)
 CALM_SEA = {"SIM_WAVE_ENABLE": 0.0, "SIM_WIND_SPD": 0.0}
 #: ArduPilot Rover custom modes (Rover/mode.h)
@@ -708,7 +712,8 @@ def _sitl_team(team_path: Path, instances: list[int]) -> None:
 
 
 def run_world(spec, team_cfg, base: dict, speedup: float, t_max_s: float, status, *, on_poll=None,
-              team_overrides: dict | None = None, build: SitlBuild | None = None, first_instance: int = 0) -> dict:
+              team_overrides: dict | None = None, build: SitlBuild | None = None,
+              first_instance: int = FIRST_INSTANCE) -> dict:
     """``lab.loopback.run_world`` on SITL boats: the same arguments and return value, plus ``backend``
     (``{"name": "sitl", "firmware", "instances", "cpu_s": {...}, "speedup_kept", ...}``).
 
