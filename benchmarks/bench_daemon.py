@@ -331,6 +331,19 @@ def _thread_cpu_s(thread) -> float:
     return math.nan
 
 
+def _machine_busy_s() -> float:
+    """CPU seconds the whole machine has been busy (every process, every core; /proc/stat)."""
+    t = psutil.cpu_times()
+    return t.user + t.nice + t.system + getattr(t, "irq", 0.0) + getattr(t, "softirq", 0.0)
+
+
+def _own_cpu_s() -> float:
+    """CPU seconds of this process (the mock world's thread and the benchmark) and of its children."""
+    me = psutil.Process()
+    t = me.cpu_times()
+    return t.user + t.system + sum(c.cpu_times().user + c.cpu_times().system for c in me.children(recursive=True))
+
+
 def _wait(cond, timeout_s: float, step_s: float = 0.5) -> bool:
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
@@ -385,10 +398,10 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = S
         probe = subprocess.Popen([sys.executable, "-c", _PROBE, str(seconds)], stdout=subprocess.PIPE, text=True,
                                  preexec_fn=_preexec)
         c0 = [p.cpu_times() for p in pss]
-        mc0, w0 = _thread_cpu_s(bw._thread), time.perf_counter()
+        mc0, w0, m0, b0 = _thread_cpu_s(bw._thread), time.perf_counter(), _machine_busy_s(), _own_cpu_s()
         time.sleep(seconds)
         c1 = [p.cpu_times() for p in pss]
-        mc1, w1 = _thread_cpu_s(bw._thread), time.perf_counter()
+        mc1, w1, m1, b1 = _thread_cpu_s(bw._thread), time.perf_counter(), _machine_busy_s(), _own_cpu_s()
         rss = [p.memory_info().rss for p in pss]
         for p in procs:
             p.send_signal(signal.SIGUSR1)           # the window's counters
@@ -430,6 +443,9 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = S
             # the team's demand at the full 10 Hz, whatever the machine gave it: CPU per period run
             "cpu_ms_per_period": 1e3 * sum(c * (w1 - w0) for c in cpu) / max(sum(periods), 1),
             "mock_cpu_s_per_sim_s": mock_demand,
+            # the machine's CPU in the window, in cores: all of it, and what others used (not this team)
+            "machine_cores_busy": (m1 - m0) / (w1 - w0),
+            "others_cores": ((m1 - m0) - (b1 - b0)) / (w1 - w0),
             "cores_needed": sum(c * (w1 - w0) for c in cpu) / max(sum(periods), 1) * 10.0 * n + mock_demand,
             "cpu_mock": (mc1 - mc0) / (w1 - w0),
             "rss_mb_mean": statistics.mean(rss) / 2**20, "rss_mb_max": max(rss) / 2**20,
@@ -445,7 +461,8 @@ def print_scale_row(r: dict) -> None:
           f"{r['late_ticks']} of {r['periods']} (control ticker {r['probe_late']} of {r['probe_ticks']}); "
           f"CPU/daemon {100 * r['cpu_per_daemon_mean']:.1f} % (max {100 * r['cpu_per_daemon_max']:.1f} %), "
           f"mock {100 * r['cpu_mock']:.1f} % ({r['cpu_ms_per_period']:.2f} ms CPU per daemon period: the team needs "
-          f"{r['cores_needed']:.2f} cores at 10 Hz); RSS/daemon {r['rss_mb_mean']:.1f} MB (max {r['rss_mb_max']:.1f}); "
+          f"{r['cores_needed']:.2f} cores at 10 Hz; the machine was busy {r['machine_cores_busy']:.2f} of "
+          f"{os.cpu_count()} cores, {r['others_cores']:.2f} of them others' work); RSS/daemon {r['rss_mb_mean']:.1f} MB (max {r['rss_mb_max']:.1f}); "
           f"harness {'held' if r['harness_ok'] else 'FAILED'} (delay growth {r['delay_growth_s']:.2f} s, clock lag "
           f"{r['clock_lag_s']:.2f} s); engaged {r['engaged']}/{r['n']} after {r['startup_s']:.0f} s; "
           f"load {r['load_avg'][0]:.2f} {r['load_avg'][1]:.2f} {r['load_avg'][2]:.2f}", flush=True)
