@@ -31,11 +31,12 @@ posture's geometric guarantee
 
 is exact up to the sampling of s (a stated term, :data:`SAMPLE_M`), and tends to the static
 barrier's L / (2n). The boats track the targets through their hulls: the dynamic
-certificate's terms come on top, the tracking lag at the speed the targets move (the
-formation's own speed at the loss, k' v_i, or u_b, the larger: ``guidance.certified.
-tracking_lag``, which covers a reversal between them) and the latency term u tau_lat:
+certificate's terms come on top, the tracking lag at v_r (a boat may be moving at up to v_r
+along S at the loss and its target then moves at most u_b <= v_r either way:
+``guidance.certified.tracking_lag`` covers a start, a stop and a reversal at that speed) and
+the latency term v_r tau_lat:
 
-    G = G_geo + lag(max(k' v_i, u_b)) + max(k' v_i, u_b) latency,
+    G = G_geo + lag(v_r) + v_r latency,
 
 computed from the state at the loss (the boats' positions, x0, the elapsed time), and u_b is
 chosen from :data:`BLIND_SPEED_FRACTIONS` x v_r to minimise it (:func:`blind_plan`).
@@ -102,7 +103,7 @@ def reachable_stretch(region, x0, reach_m):
     >>> from guidance.geometry import Region
     >>> r = Region([[0, 0], [100, 0], [100, 80], [0, 80]], [[0, 0], [100, 0]])
     >>> [round(float(v), 1) for v in reachable_stretch(r, [50.0, 30.0], 50.0)]
-    [9.0, 91.0]
+    [9.9, 90.1]
     >>> reachable_stretch(r, [50.0, 30.0], 20.0) is None
     True
     """
@@ -196,10 +197,10 @@ def _geometric(c0, b, lam0, s):
     return float(d[j]), float(s[j])
 
 
-def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, gain, elapsed_s=0.0, speed_m_s=None,
+def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, elapsed_s=0.0, speed_m_s=None,
                     alpha_m=None):
     """The blind guarantee for an intruder last seen at ``x0`` (local m) ``elapsed_s`` before the posture
-    starts, the n boats at ``c0_m`` (arc lengths, any order) then, the law's gain ``gain`` (k').
+    starts, the n boats at ``c0_m`` (arc lengths, any order) then.
 
     ``speed_m_s`` None: u_b chosen from :data:`BLIND_SPEED_FRACTIONS` x v_r to minimise the value
     (:func:`blind_plan`); else the posture with that u_b. ``alpha_m``: alpha(x0, F(s)) on the samples
@@ -209,7 +210,7 @@ def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, gain, elapsed_s
     --------
     >>> from guidance.geometry import Region
     >>> r = Region([[0, 0], [1000, 0], [1000, 800], [0, 800]], [[0, 0], [1000, 0]])
-    >>> g = blind_guarantee(r, 5, 10.0, 15.0, c0_m=[100, 300, 500, 700, 900], x0=[500.0, 700.0], gain=2 / 3)
+    >>> g = blind_guarantee(r, 5, 10.0, 15.0, c0_m=[100, 300, 500, 700, 900], x0=[500.0, 700.0])
     >>> round(g.geometric_m, 3), g.plan.duration_s          # already at the static barrier: L / (2n)
     (100.0, 0.0)
     >>> round(g.value_m - g.geometric_m, 3)                 # a kinematic hull: only the sampling term
@@ -219,9 +220,6 @@ def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, gain, elapsed_s
     n = team_size(n, "blind_guarantee")
     v_r, v_i = float(v_r), float(v_i)
     speed_ratio(v_r, v_i)
-    gain = float(gain)
-    if not 0.0 <= gain <= 1.0:
-        raise GuidanceError(f"blind_guarantee: gain must lie in [0, 1] (got {gain!r})")
     L = region.boundary.length_m
     c0 = np.sort(np.clip(np.asarray(c0_m, dtype=float).reshape(-1), 0.0, L))
     if c0.size != n:
@@ -236,7 +234,7 @@ def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, gain, elapsed_s
         ubs = tuple(float(f * v_r) for f in BLIND_SPEED_FRACTIONS)
     else:
         ubs = (check_positive(speed_m_s, "speed_m_s", "blind_guarantee"),)
-    at = tuple(max(gain * v_i, u) for u in ubs)
+    at = (v_r,) * len(ubs)           # the boats may move at up to v_r at the loss; the targets at u_b <= v_r
     lags = _lags(hull, v_r, at)
     h = s[1] - s[0]
     best = None
@@ -289,8 +287,8 @@ def site_blind_guarantee(region, n, v_r, v_i, hull=None, threat=None, *, elapsed
     c_all = formation_targets(region.boundary.length_m, n, d.gain, a_all)               # (P, n)
     worst = None
     for j in range(pts.shape[0]):
-        g = blind_guarantee(region, n, v_r, v_i, hull, c0_m=c_all[j], x0=pts[j], gain=d.gain,
-                            elapsed_s=elapsed_s, alpha_m=alphas[j])
+        g = blind_guarantee(region, n, v_r, v_i, hull, c0_m=c_all[j], x0=pts[j], elapsed_s=elapsed_s,
+                            alpha_m=alphas[j])
         if worst is None or g.value_m > worst[2].value_m:
             worst = (g.value_m, pts[j], g)
     return worst
@@ -345,7 +343,7 @@ def _patrol_value(L, n, v_r, v_i, dyn, start_lag, d_m, gains):
         per_s = np.min((1.0 - k) * np.abs(b[None, :] - s[:, None]) + err, axis=1)
         out[j] = float(np.max(per_s))
     h = s[1] - s[0]
-    # per_s is 1-Lipschitz... up to (1 - k) + k per metre of s: half a spacing of sampling error
+    # per_s changes by at most (1 - k) + k = 1 per metre of s: half a spacing of sampling error
     return out + 0.5 * h + dyn.lag_m + dyn.latency_m + dyn.curvature_m
 
 

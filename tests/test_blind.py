@@ -47,7 +47,7 @@ def test_reachable_stretch_grows_at_v_i_from_the_last_sighting():
 
 def test_blind_targets_go_from_the_loss_to_the_static_barrier_together():
     c0 = [300.0, 350.0, 400.0, 450.0, 500.0]
-    g = blind_guarantee(SQUARE, 5, V_R, V_I, HULL, c0_m=c0, x0=[400.0, 500.0], gain=2 / 3, elapsed_s=3.0)
+    g = blind_guarantee(SQUARE, 5, V_R, V_I, HULL, c0_m=c0, x0=[400.0, 500.0], elapsed_s=3.0)
     plan, b = g.plan, static_barrier(1000.0, 5)
     np.testing.assert_allclose(blind_targets(plan, 0.0), c0)
     np.testing.assert_allclose(blind_targets(plan, plan.duration_s + 1.0), b)
@@ -68,7 +68,7 @@ def test_blind_geometric_guarantee_is_the_worst_crossing_of_the_blind_targets(se
     rng = np.random.default_rng(seed)
     c0 = np.sort(rng.uniform(0.0, 1000.0, 4))
     x0 = np.array([rng.uniform(0, 1000), rng.uniform(50, 700)])
-    g = blind_guarantee(SQUARE, 4, V_R, V_I, None, c0_m=c0, x0=x0, gain=2 / 3, elapsed_s=2.0)
+    g = blind_guarantee(SQUARE, 4, V_R, V_I, None, c0_m=c0, x0=x0, elapsed_s=2.0)
     s = np.linspace(0.0, 1000.0, 401)
     tau = np.maximum(np.hypot(s - x0[0], x0[1]) / V_I - 2.0, 0.0)
     t = np.linspace(0.0, max(g.plan.duration_s, float(tau.max())) + 1.0, 1201)
@@ -85,7 +85,7 @@ def test_blind_guarantee_holds_against_straight_runs_in_a_kinematic_simulation()
     c0 = [520.0, 600.0, 680.0]
     x0 = np.array([600.0, 250.0])
     elapsed = 3.0
-    g = blind_guarantee(SQUARE, 3, V_R, V_I, None, c0_m=c0, x0=x0, gain=2 / 3, elapsed_s=elapsed)
+    g = blind_guarantee(SQUARE, 3, V_R, V_I, None, c0_m=c0, x0=x0, elapsed_s=elapsed)
     worst = 0.0
     for s in np.linspace(0.0, 1000.0, 201):
         t_cross = math.hypot(s - x0[0], x0[1]) / V_I - elapsed

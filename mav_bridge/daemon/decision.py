@@ -634,14 +634,13 @@ def law_functions(kind: str, region, v_r_m_s: float, v_i_m_s: float, *, delta_m:
             return certified_targets(region, len(c), x, v_r_m_s, v_i_m_s, gain=gain_for(len(c)))
 
         def blind_fn(n, x0, c0, elapsed_s):
-            return _blind.blind_guarantee(region, n, v_r_m_s, v_i_m_s, hull, c0_m=c0, x0=x0, gain=gain_for(n),
-                                          elapsed_s=elapsed_s)
+            return _blind.blind_guarantee(region, n, v_r_m_s, v_i_m_s, hull, c0_m=c0, x0=x0, elapsed_s=elapsed_s)
 
         if detection_range_m is not None:
             patrol_gain(gains.size)
         _blind.blind_guarantee(region, gains.size, v_r_m_s, v_i_m_s, hull,      # its lag table, now
                                c0_m=static_barrier(region.boundary.length_m, gains.size),
-                               x0=region.boundary.point_at(0.0), gain=gain_for(gains.size))
+                               x0=region.boundary.point_at(0.0))
     else:
         raise ValueError(f"team.law: unknown law {kind!r} (certified | paper)")
 
