@@ -250,3 +250,27 @@ def test_mock_ais_gateway_reports_only_within_the_detection_range():
     assert near._ais_position(near.intruders[0], 0.0) is not None
     it.x = np.array([60.0, 40.0])
     assert far._ais_position(it, 0.0) is not None               # now within 50 m
+
+
+def test_site_blind_guarantee_is_the_worst_loss_point_of_its_grid():
+    from guidance.blind import site_blind_guarantee
+
+    value, x0, g = site_blind_guarantee(SQUARE, 4, V_R, V_I, None, elapsed_s=5.0, grid_m=200.0)
+    assert value == g.value_m >= 1000.0 / 8
+    k = V_R / V_I
+    for x in ([100.0, 100.0], [500.0, 700.0], [900.0, 300.0]):           # grid points (spacing 200 from 100)
+        a = float(x[0])
+        mine = blind_guarantee(SQUARE, 4, V_R, V_I, None, c0_m=formation_targets(1000.0, 4, k, a), x0=x,
+                               elapsed_s=5.0)
+        assert mine.value_m <= value + 1e-9
+
+
+def test_site_show_prints_the_blind_and_patrol_guarantees(tmp_path):
+    from lab.cmd_site import _sensing, _sensing_lines
+
+    cfg = load_team(_team_copy(tmp_path, "detection_range_m = 300\n"))
+    t = _sensing(cfg)
+    assert t["blind_guarantee_m"] >= cfg.site.length_m / (2 * cfg.n)
+    assert t["detection_range_m"] == 300.0 and t["patrol_guarantee_m"] > 0 and 0.0 <= t["patrol_gain"] < 0.667
+    lines = _sensing_lines({**t, "static_barrier_miss_m": 186.67, "gain": 0.667, "certificate_dynamic_m": 120.65})
+    assert "blind posture guarantees" in lines[0] and "detection range 300 m" in lines[1]
