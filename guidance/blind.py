@@ -38,8 +38,9 @@ the latency term v_r tau_lat:
 
     G = G_geo + lag(v_r) + v_r latency,
 
-computed from the state at the loss (the boats' positions, x0, the elapsed time), and u_b is
-chosen from :data:`BLIND_SPEED_FRACTIONS` x v_r to minimise it (:func:`blind_plan`).
+computed from the state at the loss (the boats' positions, x0, the elapsed time). u_b = v_r:
+G_geo never grows with u_b (a faster posture reaches every lam sooner, so the lam left to each
+s after tau(s) is a subset), and the other terms do not depend on it (:func:`blind_plan`).
 
 **The patrol posture by detection range.** Before any intruder is seen the boats hold
 P_g = F_g(L / 2), 0 <= g <= k' (g = k': the centred formation, the default; g = 0: the static
@@ -72,13 +73,11 @@ from .errors import GuidanceError, check_positive, speed_ratio
 from .hull import KINEMATIC
 from .team import static_barrier, team_size
 
-__all__ = ["reachable_stretch", "BlindPlan", "BlindGuarantee", "blind_targets", "blind_velocities", "blind_plan",
+__all__ = ["reachable_stretch", "alpha_lower_bound", "ALPHA_EXACT_POINTS", "BlindPlan", "BlindGuarantee", "blind_targets", "blind_velocities", "blind_plan",
            "blind_guarantee",
            "site_blind_guarantee", "PatrolPlan", "patrol_plan", "patrol_guarantee", "patrol_targets",
-           "BLIND_SPEED_FRACTIONS", "SAMPLE_M", "PATROL_GAINS", "PATROL_TIE_M"]
+           "SAMPLE_M", "PATROL_GAINS", "PATROL_TIE_M"]
 
-#: the blind targets' top speed is chosen among these fractions of v_r
-BLIND_SPEED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 #: S is sampled at most this far apart (m; and at most L / 500) for the guarantees' maxima over s
 SAMPLE_M = 2.0
 #: patrol gains tried, as fractions of k' (0: static barrier, 1: centred formation)
@@ -115,6 +114,29 @@ def reachable_stretch(region, x0, reach_m):
         return None
     L = region.boundary.length_m
     return float(max(s[ok].min() - 0.5 * h, 0.0)), float(min(s[ok].max() + 0.5 * h, L))
+
+
+#: a non-convex R: alpha is computed exactly at this many points of S, bounded below in between
+ALPHA_EXACT_POINTS = 65
+
+
+def alpha_lower_bound(region, x0, s_m):
+    """alpha(x0, F(s)) on ``s_m`` (exact for a convex R), or a lower bound of it for a non-convex R.
+
+    A non-convex R costs a shortest path per point, so alpha is exact on :data:`ALPHA_EXACT_POINTS`
+    points of S and bounded below elsewhere by max(|x0 - F(s)|, alpha(s_j) - |s - s_j|) (a path in R
+    is no shorter than the straight line, and alpha is 1-Lipschitz along S). A lower bound makes the
+    intruder reach S no later than it can, so a guarantee computed from it still holds.
+    """
+    x = np.asarray(x0, dtype=float).reshape(2)
+    s = np.asarray(s_m, dtype=float)
+    if region.is_convex or s.size <= ALPHA_EXACT_POINTS:
+        return region.alpha(x, s)
+    sj = np.linspace(float(s.min()), float(s.max()), ALPHA_EXACT_POINTS)
+    aj = region.alpha(x, sj)
+    pts = region.boundary.point_at(s)
+    straight = np.hypot(pts[..., 0] - x[0], pts[..., 1] - x[1])
+    return np.maximum(straight, np.max(aj[None, :] - np.abs(s[:, None] - sj[None, :]), axis=1))
 
 
 class BlindPlan(NamedTuple):
@@ -202,8 +224,7 @@ def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, elapsed_s=0.0, 
     """The blind guarantee for an intruder last seen at ``x0`` (local m) ``elapsed_s`` before the posture
     starts, the n boats at ``c0_m`` (arc lengths, any order) then.
 
-    ``speed_m_s`` None: u_b chosen from :data:`BLIND_SPEED_FRACTIONS` x v_r to minimise the value
-    (:func:`blind_plan`); else the posture with that u_b. ``alpha_m``: alpha(x0, F(s)) on the samples
+    ``speed_m_s`` None: u_b = v_r, the best (module docstring); else the posture with that u_b. ``alpha_m``: alpha(x0, F(s)) on the samples
     of S (``_samples``), when the caller has it.
 
     Examples
@@ -214,7 +235,7 @@ def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, elapsed_s=0.0, 
     >>> round(g.geometric_m, 3), g.plan.duration_s          # already at the static barrier: L / (2n)
     (100.0, 0.0)
     >>> round(g.value_m - g.geometric_m, 3)                 # a kinematic hull: only the sampling term
-    1.167
+    1.667
     """
     hull = KINEMATIC if hull is None else hull
     n = team_size(n, "blind_guarantee")
@@ -227,13 +248,10 @@ def blind_guarantee(region, n, v_r, v_i, hull=None, *, c0_m, x0, elapsed_s=0.0, 
     b = static_barrier(L, n)
     s = _samples(L)
     if alpha_m is None:
-        alpha_m = region.alpha(np.asarray(x0, dtype=float).reshape(2), s)
+        alpha_m = alpha_lower_bound(region, x0, s)
     tau = np.maximum(np.asarray(alpha_m, dtype=float) / v_i - float(elapsed_s), 0.0)
     span = float(np.max(np.abs(b - c0)))
-    if speed_m_s is None:
-        ubs = tuple(float(f * v_r) for f in BLIND_SPEED_FRACTIONS)
-    else:
-        ubs = (check_positive(speed_m_s, "speed_m_s", "blind_guarantee"),)
+    ubs = (v_r if speed_m_s is None else min(check_positive(speed_m_s, "speed_m_s", "blind_guarantee"), v_r),)
     at = (v_r,) * len(ubs)           # the boats may move at up to v_r at the loss; the targets at u_b <= v_r
     lags = _lags(hull, v_r, at)
     h = s[1] - s[0]
