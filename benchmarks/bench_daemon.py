@@ -26,9 +26,10 @@ Run: .venv/bin/python benchmarks/bench_daemon.py [--seconds S] [--boats 5,10,20,
    mock's harness check (setpoint delay growth <= 0.25 s and clock lag <= 1 s in the window, the
    limits of ``lab.cmd_faults.harness_ok``), the load average, a bare 10 Hz ticker beside them (how
    often the machine stalls any sleeper), and the team's CPU demand at 10 Hz (CPU per daemon period
-   times 10 n, plus the mock's CPU per simulated second). On a shared machine the kernel's autogroup
-   scheduler gives this session one share among the busy sessions, so a run can fail for want of
-   CPU while the team needs less than the machine has. Real time: every boat engaged, no gap beyond
+   times 10 n, plus the mock's CPU per simulated second), and how many of the machine's busy cores
+   were others' work. The kernel's autogroup scheduler shares the CPU among sessions, not processes:
+   each daemon runs in a session of its own (a boat is a computer of its own; ``lab.sitl`` starts its
+   daemons so too), the mock world in this one. Real time: every boat engaged, no gap beyond
    tolerance on either side, harness held, >= 95 % of the 10 Hz periods run.
 """
 
@@ -107,11 +108,14 @@ def _preexec():
         os.nice(NICE)
 
 
-def _daemon(team: pathlib.Path, boat: str, log: pathlib.Path, scale: float = 1.0) -> subprocess.Popen:
+def _daemon(team: pathlib.Path, boat: str, log: pathlib.Path, scale: float = 1.0, *,
+            own_session: bool = False) -> subprocess.Popen:
+    """One daemon process; ``own_session``: in a session of its own, as ``lab.sitl`` starts them (the
+    kernel's autogroup scheduler shares the CPU among sessions: a team in one session gets one share)."""
     with open(log, "w") as err:
         return subprocess.Popen([sys.executable, "-m", "mav_bridge", "daemon", str(team), "--boat", boat,
                                  "--clock-scale", str(scale)], stdout=subprocess.DEVNULL, stderr=err,
-                                cwd=ROOT, preexec_fn=_preexec)
+                                cwd=ROOT, preexec_fn=_preexec, start_new_session=own_session)
 
 
 def _exit_summary(log: pathlib.Path, event: str = "exit") -> dict:
@@ -386,7 +390,8 @@ def _scale_run(n: int, seconds: float, tmp: pathlib.Path, *, settle_s: float = S
     procs, logs = [], [tmp / f"n{n}_b{i}.log" for i in range(1, n + 1)]
     try:
         t_launch = time.perf_counter()
-        procs = [_daemon(team, f"b{i}", logs[i - 1], speed) for i in range(1, n + 1)]
+        # each boat is a computer of its own: each daemon a session of its own (see _daemon)
+        procs = [_daemon(team, f"b{i}", logs[i - 1], speed, own_session=True) for i in range(1, n + 1)]
         pss = [psutil.Process(p.pid) for p in procs]
         engaged = _wait(lambda: bw.call(lambda w: all(ap.armed and ap.mode == "GUIDED"
                                                        for ap in w.autopilots.values())), (60.0 + 3.0 * n) / min(speed, 1.0))
