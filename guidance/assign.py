@@ -120,7 +120,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._kernels import alpha_along_s
-from .certified import curvature_term, formation_targets, threat_point
+from .certified import check_gain, curvature_term, formation_targets, threat_point
 from .errors import GuidanceError, check_positive, check_speeds, speed_ratio
 from .geometry import Region
 from .team import TIE_TOL_M, order_constraint, sign_rule, static_barrier
@@ -722,13 +722,7 @@ def _hysteresis(region, n, k, hysteresis_m):
 
 def _plan_gain(v_r, v_i, gain) -> float:
     """The groups' gain: k' in [0, k] (the dynamic certificate's, ``guidance.certified``), or k."""
-    k = _k(v_r, v_i)
-    if gain is None:
-        return k
-    g = float(gain)
-    if not (0.0 <= g <= k + 1e-12):
-        raise GuidanceError(f"gain: must lie in [0, k = {k:.6g}] (got {gain!r})")
-    return min(g, k)
+    return check_gain(v_r, v_i, gain)
 
 
 def _with_lag(out: Assignment, lag_m) -> Assignment:

@@ -72,6 +72,7 @@ __all__ = [
     "team_size_certified_dynamic",
     "gains_by_team_size",
     "tabulated_lag_m",
+    "check_gain",
 ]
 
 
@@ -80,7 +81,7 @@ def _k(v_r, v_i) -> float:
     return min(speed_ratio(v_r, v_i), 1.0)
 
 
-def _gain(v_r, v_i, gain) -> float:
+def check_gain(v_r, v_i, gain) -> float:
     """k' of the tuned family: ``gain`` checked against [0, k], or k when None."""
     k = _k(v_r, v_i)
     if gain is None:
@@ -152,7 +153,7 @@ def certified_targets(region, n, x, v_r, v_i, gain=None):
 
     ``gain`` is k' of the tuned family (0 <= k' <= k; None: k, the kinematic law).
     """
-    k = _gain(v_r, v_i, gain)
+    k = check_gain(v_r, v_i, gain)
     return formation_targets(region.boundary.length_m, _n(n), k, threat_point(region, x))
 
 
@@ -167,7 +168,7 @@ def certified_patrol_targets(region, n, v_r, v_i, gain=None):
     >>> certified_patrol_targets(r, 2, 1.0, 2.0).round(6).tolist()
     [37.5, 62.5]
     """
-    k = _gain(v_r, v_i, gain)
+    k = check_gain(v_r, v_i, gain)
     L = region.boundary.length_m
     return formation_targets(L, _n(n), k, 0.5 * L)
 
@@ -521,7 +522,7 @@ def _dynamic_cached(region, n, v_r, v_i, hull, threat, gain, room_m):
     L = region.boundary.length_m
     if hull.kinematic and (gain is None or gain == k):
         return DynamicCertificate(kin, kin, k, 0.0, 0.0, (1.0 - k) * L / (2.0 * n), curvature_term(region, k))
-    g = _best_gain(region, n, v_r, v_i, hull, threat, room_m) if gain is None else _gain(v_r, v_i, gain)
+    g = _best_gain(region, n, v_r, v_i, hull, threat, room_m) if gain is None else check_gain(v_r, v_i, gain)
     # the value at the chosen gain is the worst over the full reference family (jinks included)
     terms = [float(t[0]) for t in _dynamic_terms(region, n, v_r, v_i, hull, threat, [g], room_m, True)]
     if gain is None and terms[0] > L / (2.0 * n):
@@ -559,7 +560,7 @@ def tabulated_lag_m(region, v_r, v_i, hull=None, threat=None, gain=None, *, room
     hull = KINEMATIC if hull is None else hull
     if hull.kinematic:
         return 0.0
-    g = _gain(v_r, v_i, gain)
+    g = check_gain(v_r, v_i, gain)
     grid, cost = _lag_table(region, float(v_r), float(v_i), hull, threat, float(room_m))
     return float(np.interp(g, grid, cost))
 
