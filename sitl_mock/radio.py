@@ -245,6 +245,19 @@ class RadioRouter:
     def route(self, src: str, t_s: float, *, has_peer=lambda name: True) -> list[tuple[str, float]]:
         """[(destination, delay_s), ...] for a datagram that arrived on ``src`` at ``t_s``."""
         self.stats[src].received += 1
+        if not self.partitions and not self.faults and self.default.is_clean:
+            # a clean radio (no fault anywhere, so no random draw either): every peer at once. The same
+            # answer and counts as the general path below, without its per-destination fault lookups
+            # (a 50-boat team's every datagram goes to 51 links)
+            out = []
+            for dst in self.links:
+                if dst == src:
+                    continue
+                if has_peer(dst):
+                    out.append((dst, 0.0))
+                else:
+                    self.stats[dst].no_peer += 1
+            return out
         up = self._hop(self._faults(src, t_s))
         out: list[tuple[str, float]] = []
         for dst in self.links:

@@ -222,3 +222,19 @@ def test_setpoint_memo_gives_the_commands_computed_without_it(monkeypatch, sydne
     monkeypatch.setattr(setpoint, "inward_normal", setpoint.inward_normal.__wrapped__)
     assert run() == with_memo
     assert {c.kind for c in with_memo} >= {"velocity"}
+
+
+def test_clean_radio_fast_path_routes_and_counts_as_the_general_path():
+    """RadioRouter.route on a radio without faults takes a shortcut: the same destinations, delays and
+    counters as the general path (forced here by a fault window that is never active)."""
+    from sitl_mock.radio import LinkFaults, RadioRouter
+
+    links = ["b1", "b2", "b3", "intruder", "gcs"]
+    fast = RadioRouter(list(links))
+    general = RadioRouter(list(links), faults={"b2": LinkFaults(loss=1.0, start_s=1e9)})
+    no_peer = {"gcs"}
+    for k in range(20):
+        src = links[k % 4]
+        assert fast.route(src, float(k), has_peer=lambda n: n not in no_peer) == \
+            general.route(src, float(k), has_peer=lambda n: n not in no_peer)
+    assert fast.summary() == general.summary()
