@@ -447,7 +447,6 @@ def tracking_lag(u_m_s, hull, v_r_m_s, *, ref_accel_m_s2=math.inf, room_m=math.i
         sel = np.flatnonzero(ref_accel == j)
         levels, times, v0, th0, ref_v = _reference_family(u[sel], jinks, settle)
         per = levels.shape[0] // sel.size
-        owner = np.repeat(np.arange(sel.size), per)
         horizon = float(np.nanmax(np.where(np.isfinite(times), times, 0.0))) + 2.0 * settle + 10.0
         if math.isfinite(j):
             horizon += 2.0 * float(np.max(u[sel])) / max(j, 1e-9)
@@ -467,8 +466,7 @@ def tracking_lag(u_m_s, hull, v_r_m_s, *, ref_accel_m_s2=math.inf, room_m=math.i
             e = e + 0.5 * (rv + rv_new) * dt_s - ds
             rv = rv_new
             np.maximum(worst, np.abs(e), out=worst)
-        out[sel] = np.maximum.reduceat(worst, np.arange(0, R, per)) if per else 0.0
-        del owner
+        out[sel] = np.maximum.reduceat(worst, np.arange(0, R, per))
     return out
 
 
