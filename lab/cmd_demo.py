@@ -253,7 +253,8 @@ def run(args) -> int:
             status.line("usv-intercept demo: interrupted; every process stopped")
             return 130 if not interrupted else 143
     summary = report.write_report(out, team_cfg, site_dir, speedup, time.monotonic() - t0, runs,
-                                 notes=skipped + backend_note([r for r in raws if 'backend' in r]))
+                                 notes=skipped + backend_note([r for r in raws if 'backend' in r]),
+                                 backend=getattr(args, "backend", "mock"))
     status.line(f"report: {out / 'summary.md'} ({len(summary['runs'])} runs, "
                 f"{summary['wall_s']:.1f} s wall at {speedup:g}x)")
     return 0

@@ -661,10 +661,11 @@ def figures(team_cfg, runs) -> dict:
 
 
 def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: float, runs, *,
-                 notes=()) -> dict:
+                 notes=(), backend: str = "mock") -> dict:
     """summary.json, summary.md, map.png, timeline.png in ``out``; returns the summary.
 
     ``notes``: one line each for what the demo left out (a comparison the site refuses).
+    ``backend``: the boats' autopilots, "mock" or "sitl" (real ArduPilot SITL firmware).
     """
     rows = [r for r, _ in runs]
     summary = {
@@ -675,6 +676,7 @@ def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: fl
         "eps_m": team_cfg.threat.eps_m,
         "length_m": team_cfg.site.boundary.length_m,
         "speedup": speedup,
+        "backend": backend,
         "wall_s": round(wall_s, 2),
         "notes": list(notes),
         "runs": rows,
@@ -683,19 +685,25 @@ def write_report(out: Path, team_cfg, site_dir: Path, speedup: float, wall_s: fl
     if runs:
         for name, fig in figures(team_cfg, runs).items():
             fig.savefig(out / name, dpi=110, bbox_inches="tight")
-    (out / "summary.md").write_text(summary_md(team_cfg, site_dir.name, speedup, wall_s, rows, notes=notes))
+    (out / "summary.md").write_text(summary_md(team_cfg, site_dir.name, speedup, wall_s, rows, notes=notes,
+                                                        backend=backend))
     return summary
 
 
-def summary_md(team_cfg, site_name: str, speedup: float, wall_s: float, rows, *, notes=()) -> str:
+def summary_md(team_cfg, site_name: str, speedup: float, wall_s: float, rows, *, notes=(),
+               backend: str = "mock") -> str:
     """The text of summary.md: the setting, the table, the reading, the pictures."""
     lines = [
         f"# usv-intercept demo: {site_name}",
         "",
         f"{len(team_cfg.boats)} boats at v_r = {team_cfg.team.v_r_m_s:g} m/s against an intruder of "
         f"v_i = {team_cfg.threat.v_i_m_s:g} m/s; S is {team_cfg.site.boundary.length_m:.0f} m long, "
-        f"eps = {team_cfg.threat.eps_m:g} m. Mock and daemons ran at {speedup:g}x; {wall_s:.1f} s wall.",
-        "Misses are measured by the mock from TRUE boat positions.",
+        f"eps = {team_cfg.threat.eps_m:g} m. "
+        + (f"ArduPilot SITL autopilots (one motor boat per boat), the mock's radio hub and intruder actor, and "
+           f"the daemons ran at {speedup:g}x; {wall_s:.1f} s wall." if backend == "sitl" else
+           f"Mock and daemons ran at {speedup:g}x; {wall_s:.1f} s wall."),
+        ("Misses are measured by the intruder actor from TRUE boat positions (each SITL's SIM_STATE)."
+         if backend == "sitl" else "Misses are measured by the mock from TRUE boat positions."),
         "",
         "| attack | law | outcome | TRUE miss (m) | certificate (m), dynamic / kinematic | within certificate | W(t0) (m) "
         "| t cross (s) | s cross (m) | crossing lon, lat | setpoints sent | radio lost |",

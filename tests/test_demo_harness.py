@@ -50,3 +50,14 @@ def test_a_run_at_1x_or_on_sitl_is_kept_whatever_its_harness(tmp_path: Path):
         raw, notes = _run_kept_up(run, RunSpec("slide", "paper", tmp_path / f"slide-paper-{speedup:g}"), None,
                                   {}, speedup, 100.0, _Status(), mock=mock)
         assert calls == [speedup] and notes == []
+
+
+def test_the_report_names_the_backend_that_ran():
+    from lab.report import summary_md
+    from mav_bridge.config import load_team
+
+    team = load_team("sydney-heads")
+    mock = summary_md(team, "sydney-heads", 4.0, 10.0, [])
+    sitl = summary_md(team, "sydney-heads-sitl", 1.0, 10.0, [], backend="sitl")
+    assert "Mock and daemons ran at 4x" in mock and "measured by the mock" in mock
+    assert "ArduPilot SITL autopilots" in sitl and "SIM_STATE" in sitl and "Mock and daemons" not in sitl
