@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mav_bridge.errors import UsageError
+from sitl_mock.clock import SimClock
 
 __all__ = ["ENV_VAR", "SitlBuild", "find_build", "sitl_ports", "pick_instances", "sitl_argv", "boat_homes",
            "SitlFleet", "SitlTruth", "SitlClock", "run_world", "CALM_SEA", "ROVER_MODES", "firmware_text",
@@ -558,39 +559,24 @@ class SitlTruth:
         self._on_event(f"STATUSTEXT {text!r}")
 
 
-class SitlClock:
+class SitlClock(SimClock):
     """The world's clock on the SITLs' simulated time: the slowest SITL's time since its first sample.
 
-    ``tick()`` returns the step to it (at most ``max_step_s``; more is counted in ``lag_s``, as
-    ``sitl_mock.clock.SimClock`` does), and 0 until every SITL has sent its time. The mock's radio hub
-    schedules latency with ``wall_delay_s`` at the nominal speed-up.
+    ``tick()`` returns the step to it (capped as ``sitl_mock.clock.SimClock`` caps a step, the rest
+    counted in ``lag_s``), and 0 until every SITL has sent its time. The mock's radio hub schedules
+    latency with ``wall_delay_s`` at the nominal speed-up.
     """
 
     def __init__(self, truths, speedup: float, *, max_step_s: float = 0.25, wall=time.monotonic):
+        super().__init__(speedup, max_step_s=max_step_s, wall=wall)
         self.truths = list(truths)
-        self.speedup = float(speedup)
-        self.max_step_s = float(max_step_s)
-        self._wall = wall
-        self._t_s = 0.0
-        self.lag_s = 0.0
-
-    def now_s(self) -> float:
-        return self._t_s
 
     def tick(self) -> float:
         w = self._wall()
         samples = [t.sim_elapsed_s(w) for t in self.truths]
         if not samples or any(s is None for s in samples):
             return 0.0
-        dt = max(0.0, min(samples) - self._t_s)
-        if dt > self.max_step_s:
-            self.lag_s += dt - self.max_step_s
-            dt = self.max_step_s
-        self._t_s += dt
-        return dt
-
-    def wall_delay_s(self, sim_s: float) -> float:
-        return max(0.0, sim_s) / self.speedup
+        return self._step(max(0.0, min(samples) - self._t_s))
 
 
 # ---------------------------------------------------------------------------- the world process

@@ -63,6 +63,10 @@ class SimClock:
         w = self._wall()
         dt = max(0.0, (w - self._last_wall) * self.speedup)
         self._last_wall = w
+        return self._step(dt)
+
+    def _step(self, dt: float) -> float:
+        """Move simulated time on by ``dt`` but at most ``max_step_s`` (the rest is ``lag_s``); the step."""
         if dt > self.max_step_s:
             self.lag_s += dt - self.max_step_s
             dt = self.max_step_s
