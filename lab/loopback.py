@@ -122,6 +122,32 @@ def status_text(spec: RunSpec, wall_s: float, rec, site) -> str:
             f"{boats}  intruder to S: {', '.join(dist) or '-'}")
 
 
+def watch_run(spec, team_cfg, group, world, world_name: str, daemons: dict, notes: dict, trace_path,
+              status, on_poll, started: float, wall_limit_s: float, every=None) -> None:
+    """Poll a run every 0.25 s until its world exits: ``every()`` (if given), then the process group
+    (a daemon that died is a failure of the run), the status line from the world's trace and
+    ``on_poll``. A world that exits non-zero, or a run past ``wall_limit_s``, raises ChildFailed."""
+    while True:
+        time.sleep(0.25)
+        wall_s = time.monotonic() - started
+        if every is not None:
+            every()
+        group.check()
+        rc = world.popen.poll()
+        record = last_trace(trace_path)
+        status.update(status_text(spec, wall_s, record, team_cfg.site))
+        if on_poll is not None:
+            on_poll(RunContext(spec, group, daemons, wall_s, record, notes))
+        if rc is not None:
+            if rc != 0:
+                raise ChildFailed(f"{world_name} exited with code {rc}; last lines of "
+                                  f"{world.log_path}:\n{world.tail()}")
+            return
+        if wall_s > wall_limit_s:
+            raise ChildFailed(f"run {spec.name} did not finish in {wall_limit_s:.0f} s wall "
+                              f"(log: {world.log_path})")
+
+
 def run_world(spec: RunSpec, team_cfg, base: dict, speedup: float, t_max_s: float, status, *,
               on_poll=None, team_overrides: dict | None = None) -> dict:
     """Run one intrusion end to end; returns results, paths, t0 and daemon counters.
@@ -160,24 +186,8 @@ def run_world(spec: RunSpec, team_cfg, base: dict, speedup: float, t_max_s: floa
             for b in team_cfg.boats
         }
         notes: dict = {}
-        wall_limit_s = t_max_s / speedup + 60.0
-        while True:
-            time.sleep(0.25)
-            wall_s = time.monotonic() - started
-            group.check()                     # a daemon that died is a failure of the demo
-            rc = mock.popen.poll()
-            record = last_trace(trace_path)
-            status.update(status_text(spec, wall_s, record, team_cfg.site))
-            if on_poll is not None:
-                on_poll(RunContext(spec, group, daemons, wall_s, record, notes))
-            if rc is not None:
-                if rc != 0:
-                    raise ChildFailed(f"mock world exited with code {rc}; last lines of "
-                                      f"{mock.log_path}:\n{mock.tail()}")
-                break
-            if wall_s > wall_limit_s:
-                raise ChildFailed(f"run {spec.name} did not finish in {wall_limit_s:.0f} s wall "
-                                  f"(mock log: {mock.log_path})")
+        watch_run(spec, team_cfg, group, mock, "mock world", daemons, notes, trace_path, status, on_poll,
+                  started, t_max_s / speedup + 60.0)
         codes = group.stop([d for d in daemons.values() if d.popen.poll() is None] +
                            [d for d in daemons.values() if d.popen.poll() is not None])
     expected = {d.name for d in daemons.values() if d.expect_exit}

@@ -747,34 +747,21 @@ def run_world(spec, team_cfg, base: dict, speedup: float, t_max_s: float, status
                                                 f"{speedup:g}"),
                                      spec.folder / f"daemon-{b.id}.log")
                    for b in team_cfg.boats}
-        from .loopback import RunContext
+        from .loopback import watch_run
 
         notes: dict = {}
         wall_limit_s = t_max_s / speedup + SITL_START_S / speedup + 120.0
         pids = {**{f"sitl {k}": v for k, v in fleet.pids().items()}, "world": world.popen.pid,
                 **{f"daemon {k}": d.popen.pid for k, d in daemons.items()}}
-        while True:
-            time.sleep(0.25)
-            wall_s = time.monotonic() - started
+        def every():
             fleet.check()
-            group.check()
             for name, pid in pids.items():
                 c = cpu_s(pid)
                 if c is not None:
                     cpu[name] = c
-            rc = world.popen.poll()
-            record = last_trace(trace_path)
-            status.update(status_text(spec, wall_s, record, team_cfg.site))
-            if on_poll is not None:
-                on_poll(RunContext(spec, group, daemons, wall_s, record, notes))
-            if rc is not None:
-                if rc != 0:
-                    raise ChildFailed(f"SITL world exited with code {rc}; last lines of {world.log_path}:\n"
-                                      f"{world.tail()}")
-                break
-            if wall_s > wall_limit_s:
-                raise ChildFailed(f"run {spec.name} did not finish in {wall_limit_s:.0f} s wall "
-                                  f"(world log: {world.log_path})")
+
+        watch_run(spec, team_cfg, group, world, "SITL world", daemons, notes, trace_path, status, on_poll,
+                  started, wall_limit_s, every)
         codes = group.stop([d for d in daemons.values() if d.popen.poll() is None] +
                            [d for d in daemons.values() if d.popen.poll() is not None])
         sitl_codes = fleet.stop()
