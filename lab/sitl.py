@@ -608,7 +608,7 @@ def _pairs(items, what: str, convert) -> dict:
 
 def run(args) -> int:
     from mav_bridge.config import load_team
-    from sitl_mock.cli import build_world_config, load_faults
+    from sitl_mock.cli import build_world_config, load_faults, log_to_stderr
     from sitl_mock.teamfile import load_mock
     from sitl_mock.tlog import TlogWriter
     from sitl_mock.world import World
@@ -629,11 +629,7 @@ def run(args) -> int:
                                                        for b in team.boats))
     args.no_gcs_tcp = True
     config = build_world_config(world_team, args, faults, mock)
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("world %(message)s"))
-    LOG.addHandler(handler)
-    LOG.setLevel(logging.INFO)
-    LOG.propagate = False
+    handler = log_to_stderr("world")
     epoch_s = time.time()
     truths, tlogs = {}, []
     for spec, (lat, lon, hdg) in zip(config.boats, boat_homes(team, mock)):

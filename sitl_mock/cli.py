@@ -177,6 +177,17 @@ def _typed(table: dict, keys: dict, *, file, where: str) -> dict:
     return out
 
 
+def log_to_stderr(prefix: str) -> logging.Handler:
+    """The world's log on stderr, each line led by ``prefix`` (a world process's own log, not its
+    parent's); returns the handler, for a caller that removes it again."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"{prefix} %(message)s"))
+    LOG.addHandler(handler)
+    LOG.setLevel(logging.INFO)
+    LOG.propagate = False
+    return handler
+
+
 def load_faults(path: Path | None) -> dict:
     """Read and check a --faults TOML file (every key named on error)."""
     if path is None:
@@ -462,11 +473,7 @@ def run(args) -> int:
         args.faults = mock.faults
     faults = load_faults(args.faults)
     config = build_world_config(team, args, faults, mock)
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("mock %(message)s"))
-    LOG.addHandler(handler)
-    LOG.setLevel(logging.INFO)
-    LOG.propagate = False
+    handler = log_to_stderr("mock")
     try:
         return asyncio.run(_serve(config))
     finally:
