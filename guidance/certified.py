@@ -635,14 +635,31 @@ def dynamic_certificate(region, n, v_r, v_i, hull=None, threat=None, *, gain=Non
 
 def team_size_certified_dynamic(region, eps_m, v_r, v_i, hull=None, threat=None, *, n_max=1000,
                                 room_m=math.inf):
-    """Smallest n whose dynamic certificate (with its best gain) is <= eps; None if none up to ``n_max``."""
+    """Smallest n whose dynamic certificate (with its best gain) is <= eps; None if none up to ``n_max``.
+
+    A bisection between two counts: the dynamic certificate is at least the kinematic eps* (so n is
+    at least ``team_size_certified``), never above the static barrier's L / (2n) (so
+    ``team_size_static`` boats are enough), and does not grow with n (each term is non-increasing
+    in n for a fixed gain, and the gain is chosen to minimise their sum).
+    """
     from .hull import KINEMATIC
 
     hull = KINEMATIC if hull is None else hull
-    if hull.kinematic:
-        return team_size_certified(region, eps_m, v_r, v_i, n_max=n_max)
     eps_m = float(eps_m)
-    for n in range(1, n_max + 1):
-        if dynamic_certificate(region, n, v_r, v_i, hull, threat, room_m=room_m).value_m <= eps_m + 1e-9:
-            return n
-    return None
+    lo = team_size_certified(region, eps_m, v_r, v_i, n_max=n_max)
+    if hull.kinematic or lo is None:
+        return lo
+    hi = min(team_size_static(region.boundary.length_m, eps_m) or n_max, n_max)
+
+    def ok(n):
+        return dynamic_certificate(region, n, v_r, v_i, hull, threat, room_m=room_m).value_m <= eps_m + 1e-9
+
+    if not ok(hi):
+        return None
+    while lo < hi:              # invariant: ok(hi); every n below lo fails
+        mid = (lo + hi) // 2
+        if ok(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    return hi

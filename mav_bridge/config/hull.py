@@ -132,33 +132,12 @@ def team_certificate(cfg, n: int | None = None):
 
 
 def team_size_dynamic(cfg, eps_m: float | None = None, *, n_max: int = 1000) -> int | None:
-    """The fewest boats whose dynamic certificate (:func:`team_certificate`) is at most ``eps_m``
-    (default the team file's ``threat.eps_m``); None if no team of up to ``n_max`` boats reaches it.
-
-    The same number as ``guidance.certified.team_size_certified_dynamic``, found with fewer
-    certificates: the dynamic certificate is at least the kinematic eps* (so n is at least the
-    kinematic team size), never above the static barrier's L / (2n) (so the static barrier's team
-    size is enough), and does not grow with n (each of its terms is non-increasing in n for a fixed
-    gain, and it is their minimum over the gain): a bisection between the two counts.
-    """
-    from guidance.certified import team_size_certified, team_size_static
+    """The fewest boats whose dynamic certificate (:func:`team_certificate`'s hull and threat) is at
+    most ``eps_m`` (default the team file's ``threat.eps_m``); None if no team of up to ``n_max``
+    boats reaches it (``guidance.certified.team_size_certified_dynamic``, cached)."""
+    from guidance.certified import team_size_certified_dynamic
 
     eps = float(cfg.threat.eps_m if eps_m is None else eps_m)
-
-    def compute():
-        lo = team_size_certified(cfg.site.region, eps, cfg.team.v_r_m_s, cfg.threat.v_i_m_s, n_max=n_max)
-        if lo is None:
-            return None
-        hi = min(team_size_static(cfg.site.length_m, eps) or n_max, n_max)
-        ok = lambda n: team_certificate(cfg, n).value_m <= eps + 1e-9     # noqa: E731
-        if not ok(hi):
-            return None
-        while lo < hi:          # invariant: ok(hi); every n < lo fails
-            mid = (lo + hi) // 2
-            if ok(mid):
-                hi = mid
-            else:
-                lo = mid + 1
-        return hi
-
-    return _cached(_key(cfg, "size", eps, n_max), compute)
+    return _cached(_key(cfg, "size", eps, n_max), lambda: team_size_certified_dynamic(
+        cfg.site.region, eps, cfg.team.v_r_m_s, cfg.threat.v_i_m_s, team_hull(cfg), team_threat(cfg),
+        n_max=n_max))
