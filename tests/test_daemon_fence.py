@@ -65,15 +65,18 @@ def _run(tmp_path, require: bool, upload_after_s: float | None):
         while time.monotonic() < end_wall:
             now = bw.call(lambda w: w.clock.now_s()) - t0
             seen.append((now, armed_guided()))
-            if upload_after_s is not None and not uploaded and now >= upload_after_s:
+            # upload once the daemon has checked the fence it found (its start-up, which computes the
+            # law's gains, can outlast 15 simulated s at 8x on a busy machine)
+            if (upload_after_s is not None and not uploaded and now >= upload_after_s
+                    and "event=fence" in log.read_text()):
                 team = load_team(path)
                 fence = site_fence(team.site, team.fence.margin_m, team.fence.max_vertices)
                 gcs = bw.call(lambda w: w.gcs_ports("b1"))[0]
                 rep = asyncio.run(asyncio.wait_for(fence_session("upload", team, team.boat("b1"), fence, "hold",
                                                                  f"tcp:127.0.0.1:{gcs}", 10.0), 60))
                 assert rep["differences"] == [] and "error" not in rep, rep
-                uploaded = True
-            if now > (upload_after_s or 0) + 40:
+                uploaded, upload_after_s = True, now
+            if (upload_after_s is None or uploaded) and now > (upload_after_s or 0) + 40:
                 break
             time.sleep(0.1)
         proc.send_signal(signal.SIGTERM)
