@@ -667,3 +667,68 @@ def test_decide_is_the_composition_of_its_steps(polar):
         assert (d.command.kind, d.command.vn_m_s, d.command.ve_m_s, d.command.u_m_s) == (
             want.kind, want.vn_m_s, want.ve_m_s, u)
         assert d.events == tuple(events)
+
+
+def test_step_hold_point_keeps_one_target_while_the_wanted_point_stays_in_the_band(polar):
+    """hold_point (DESIGN sec. 7, Rover restarts its approach to every new position target): a tracked
+    hold point within hold_band_m of last step's is replaced by last step's, so a creeping target is
+    sent as one position target, never further than the band from it; beyond the band, without a
+    hold last step, or for the s + u tau point (which moves with the boat), the new point."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, law_params=dict(hold_band_m=1.0, tau_s=0.5))
+    assert D.hold_point(cfg, 500.0, 1.5) == pytest.approx(500.75)       # s + u tau within the band
+    assert D.hold_point(cfg, 500.0, 5.0) is None                         # 2.5 m away: move
+    assert D.hold_point(cfg, 500.0, 0.0, 500.8, 500.3) == 500.3          # a tracked target 0.5 m on: kept
+    assert D.hold_point(cfg, 500.0, 0.0, 501.5, 500.3) == 501.5          # 1.2 m on: the new point
+    assert D.hold_point(cfg, 500.0, 1.5, None, 500.3) == pytest.approx(500.75)   # s + u tau: not kept
+    assert D.hold_point(cfg, 500.0, 5.0, None, 500.3) is None            # no hold wanted: none kept
+
+
+def test_step_a_fast_boat_is_slowed_along_s_before_it_is_given_a_position_target(polar):
+    """grid_setpoint on ArduPilot (hold_with_position): a boat faster than hold_entry_speed_m_s
+    that should hold gets a velocity along S in the direction it moves, at half the entry speed,
+    not a position target (Rover loops round toward a point behind a fast boat); slow, it holds.
+    PX4 (velocity holds) is unchanged."""
+    frame, region, _ = polar
+    cfg = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0),
+               law_params=dict(hold_entry_speed_m_s=1.5))
+    p = D.aim_point(cfg, 500.0)
+    lon, lat = (float(x) for x in frame.to_lonlat(*p))
+    t_grid = region.boundary.tangent_at(500.0)
+
+    def own(speed_m_s, sign):
+        vn, ve = frame.grid_to_true_cell(lon, lat, sign * speed_m_s * t_grid[0], sign * speed_m_s * t_grid[1])
+        return Fix(lon, lat, float(vn), float(ve), 0.0)
+
+    for sign in (1.0, -1.0):
+        kind, v, hold, u = D.grid_setpoint(cfg, p, 500.0, 0.0, hold_s_m=500.0, own=own(6.0, sign))
+        assert kind == "velocity" and hold is None
+        assert u == pytest.approx(sign * 0.75)
+        assert float(np.dot(v, t_grid)) == pytest.approx(sign * 0.75, abs=0.05)
+    kind, _, hold, _ = D.grid_setpoint(cfg, p, 500.0, 0.0, hold_s_m=500.0, own=own(1.0, 1.0))
+    assert kind == "position" and np.hypot(*(hold - D.aim_point(cfg, 500.0))) < 1e-9
+    px4 = _cfg(frame, region, margins=MarginsConfig(standoff_m=12.0), hull=HullConfig(hold_with_position=False))
+    kind, v, _, u = D.grid_setpoint(px4, p, 500.0, 0.0, hold_s_m=500.0, own=own(6.0, 1.0))
+    assert kind == "velocity" and u == 0.0
+
+
+def test_decide_holds_a_creeping_patrol_target_at_one_point(polar):
+    """decide: a patrol target that creeps by 0.2 m a step is held at the first point while it stays
+    within hold_band_m (state.hold_s_m), then at the new one; the command is the same hold
+    point, step after step, as long as it is kept."""
+    frame, region, _ = polar
+    target = {"s": 500.0}
+    law = dict(speeds_fn=lambda c, x: np.zeros(len(c)), patrol_fn=lambda n: np.full(n, target["s"]))
+    cfg = _cfg(frame, region, law=None, law_params=dict(hold_band_m=1.0))
+    cfg = dataclasses.replace(cfg, law=dataclasses.replace(cfg.law, **law))
+    p = _water_point(region, 500.0, 12.0)
+    holds, state = [], None
+    for k in range(8):
+        target["s"] = 500.0 + 0.2 * k           # the boat stays at 500: within the band until k = 5
+        d = D.decide(cfg, Inputs(now_s=k * 0.1, own=_fix(frame, p, k * 0.1)), state)
+        state = d.state
+        assert d.command.kind == "position"
+        holds.append((round(d.command.lat_deg, 9), round(d.command.lon_deg, 9), state.hold_s_m))
+    assert len({h[:2] for h in holds[:5]}) == 1 and holds[4][2] == pytest.approx(500.0)
+    # k = 5: the target is 1 m on, out of the tracking band: the s + u tau point (u = sqrt(2 a e))
+    assert holds[5][2] == pytest.approx(500.0 + 0.5 * math.sqrt(2.0)) and holds[5][:2] != holds[0][:2]

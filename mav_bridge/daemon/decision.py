@@ -47,6 +47,10 @@ It takes these steps (DESIGN sec. 2-4), each a function of its own:
    of R, the aim line ``margins.standoff_m`` into the water, turns shaped so the
    hull's turning circle stays in R). A boat that should hold still gets a position
    target at its point of S: ArduPilot turns a zero velocity into "stop and face north".
+   On ArduPilot the hold keeps one point while the wanted one stays within
+   ``law.hold_band_m`` of it, and is only sent to a boat slower than
+   ``law.hold_entry_speed_m_s``; a faster boat first brakes along S (Rover's position
+   controller keeps a turning speed toward a point behind it and loops round, sec. 7).
 7. :func:`target_events`: the answered intruder changed (assigned, lost).
 8. :func:`true_command`: the grid velocity converted to TRUE north/east (meridian
    convergence, the frame's cached transform) with its speed capped at v_r, or
@@ -75,7 +79,7 @@ __all__ = [
     "decide", "own_position", "mate_positions", "rank_boats", "rank_events", "fresh_tracks", "PlacedTrack",
     "most_threatening", "capped_events", "MAX_ANSWERED_TRACKS",
     "intercept_speed", "Answer", "patrol_speed", "seen_track", "blind_posture", "blind_speed", "track_target",
-    "grid_setpoint", "target_events",
+    "hold_point", "grid_setpoint", "brake_speed", "target_events",
     "true_command", "track_fresh_s",
     # the law as callables
     "law_functions", "LawFunctions",
@@ -115,13 +119,15 @@ def decide(cfg: DecisionConfig, inputs: Inputs, prev: DecisionState | None = Non
             posture, (u, hold_s) = "blind", blind_speed(cfg, c, rank, blind, inputs.now_s)
         else:
             posture, (u, hold_s) = "patrol", patrol_speed(cfg, c, rank)
+    hold_s = hold_point(cfg, s_m, u, hold_s, prev.hold_s_m)
     kind, v, hold_xy, u = grid_setpoint(cfg, p, s_m, u, hold_s, inputs.own)
     events += target_events(prev.target_mmsi, target, lost_text=lost_text)
     cmd = replace(true_command(cfg, p, kind, v, hold_xy), posture=posture, s_m=s_m, u_m_s=u, rank=rank + 1,
                   n_boats=len(order), neighbours=_neighbours(order, rank), target_mmsi=target,
                   margin_m=margin_m, worst_s_m=worst_s)
     state = DecisionState(own_fresh=True, posture=posture, target_mmsi=target, ranked=order, rank=rank + 1,
-                          plan=plan, left_out=left_out, last_seen=last_seen, blind=blind)
+                          plan=plan, left_out=left_out, last_seen=last_seen, blind=blind,
+                          hold_s_m=hold_s if kind == "position" else None)
     return Decision(cmd, state, tuple(events))
 
 
@@ -481,32 +487,75 @@ def track_target(cfg: DecisionConfig, s_m: float, target_s_m: float, feedforward
 
 # -- 6. the setpoint in the grid -------------------------------------------------------------
 
+def hold_point(cfg: DecisionConfig, s_m: float, u_m_s: float, hold_s_m=None, prev_hold_s_m=None):
+    """Step 6: the arc length to hold at, or None to move.
+
+    The hold point target tracking gave (``hold_s_m``, a target within ``law.hold_band_m`` of
+    the boat): while the boat held at ``prev_hold_s_m`` last step and that point is within
+    ``law.hold_band_m`` of the target, it keeps that point, so the autopilot is sent one
+    position target and not a new one every period (ArduPilot Rover restarts its approach to
+    every new position target and circles a creeping one, DESIGN sec. 7). The held point is
+    then within the band of the target, as the hold itself is. Without a hold point from
+    tracking (the paper law's speeds): F(s + u tau) when that point is within
+    ``law.hold_band_m`` of s (that point moves with the boat: no hysteresis).
+    """
+    if hold_s_m is not None:
+        if prev_hold_s_m is not None and abs(hold_s_m - prev_hold_s_m) < cfg.law.hold_band_m:
+            return float(prev_hold_s_m)
+        return hold_s_m
+    goal = float(np.clip(s_m + u_m_s * cfg.law.tau_s, 0.0, cfg.region.boundary.length_m))
+    return goal if abs(goal - s_m) < cfg.law.hold_band_m else None
+
+
 def grid_setpoint(cfg: DecisionConfig, p, s_m: float, u_m_s: float, hold_s_m=None, own: Fix | None = None):
     """Step 6: the command in the local grid for along-track speed ``u_m_s`` at ``s_m``.
 
-    A hold (position target at the aim point of ``hold_s_m``) or a velocity
-    (:func:`~mav_bridge.daemon.setpoint.make_setpoint`). Without a hold point from
-    target tracking (the paper law's speeds), hold at F(s + u tau) when that point
-    is within ``law.hold_band_m`` of s. A velocity is shaped for the turn
-    (:func:`~mav_bridge.daemon.setpoint.shape_turn`) with the own fix's heading and speed.
+    A hold (position target at the aim point of ``hold_s_m``, or of :func:`hold_point`'s
+    point when none is given) or a velocity (:func:`~mav_bridge.daemon.setpoint.make_setpoint`).
+    A velocity is shaped for the turn (:func:`~mav_bridge.daemon.setpoint.shape_turn`) with
+    the own fix's heading and speed.
+
+    A position target goes only to a boat slower than ``law.hold_entry_speed_m_s`` (when the
+    autopilot holds with one, ``hull.hold_with_position``): Rover's position controller
+    keeps at least a turning speed toward a target it has not reached, so a fast boat given a
+    point behind it loops round on a circle of radius v / omega, which near S reaches the
+    land (measured on the SITL, DESIGN sec. 7). A faster boat is told to slow down along S
+    in the direction it is moving (:func:`brake_speed`) and holds once it is slow.
 
     Returns
     -------
     (kind, v_grid (2,), hold_xy (2,) or None, u_m_s)
     """
-    L = cfg.region.boundary.length_m
-    if hold_s_m is None:
-        goal = float(np.clip(s_m + u_m_s * cfg.law.tau_s, 0.0, L))
-        if abs(goal - s_m) < cfg.law.hold_band_m:
-            hold_s_m = goal
+    hold_s_m = hold_point(cfg, s_m, u_m_s, hold_s_m)
     if hold_s_m is not None:
         kind, v, hold_xy, _ = make_setpoint(cfg, p, s_m, 0.0, hold_s_m=hold_s_m, force_hold=True)
         u = 0.0
     else:
         kind, v, hold_xy, u = make_setpoint(cfg, p, s_m, u_m_s)
+    if kind == "position" and own is not None and cfg.hull.hold_with_position:
+        u_b = brake_speed(cfg, p, s_m, own)
+        if u_b is not None:
+            kind, v, hold_xy, u = make_setpoint(cfg, p, s_m, u_b)
     if kind == "velocity" and own is not None:
         v = shape_turn(cfg, p, s_m, v, own_heading_grid(cfg, own), math.hypot(own.vn_m_s, own.ve_m_s))
     return kind, v, hold_xy, u
+
+
+def brake_speed(cfg: DecisionConfig, p, s_m: float, own: Fix):
+    """Step 6: the along-track speed that slows a boat too fast to be given a position target, or None.
+
+    None when the own speed is at most ``law.hold_entry_speed_m_s``. Otherwise half that
+    speed, along S in the direction the boat moves along it (forward when it moves across
+    S): the autopilot brakes at its own limit without turning, and the cross-track term of
+    :func:`~mav_bridge.daemon.setpoint.make_setpoint` keeps it on the aim line.
+    """
+    speed = math.hypot(own.vn_m_s, own.ve_m_s)
+    if not speed > cfg.law.hold_entry_speed_m_s:
+        return None
+    e, n = cfg.frame.true_to_grid_cell(own.lon_deg, own.lat_deg, own.vn_m_s, own.ve_m_s)
+    along = float(np.dot(cfg.region.boundary.tangent_at(float(np.clip(s_m, 0.0, cfg.region.boundary.length_m))),
+                         (e, n)))
+    return math.copysign(0.5 * cfg.law.hold_entry_speed_m_s, along if along != 0.0 else 1.0)
 
 
 # -- 7. events on the answered intruder -------------------------------------------------------

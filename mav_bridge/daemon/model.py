@@ -76,6 +76,9 @@ class LawConfig:
     hold_band_m: float = 1.0
     #: a final command slower than this (m/s) becomes a hold
     hold_speed_m_s: float = 0.05
+    #: a boat faster than this (m/s) is not sent a position target but slowed along S first
+    #: (ArduPilot: Rover's position controller loops round toward a point behind a fast boat)
+    hold_entry_speed_m_s: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -250,6 +253,7 @@ class DecisionState:
     #: the blind posture since a track was lost (BlindState), None otherwise
     blind: Any = field(default=None, compare=False)
     left_out: tuple = ()                # MMSIs of fresh tracks beyond the answered cap (decision.most_threatening)
+    hold_s_m: float | None = None       # the arc length held at last step (decision.hold_point's hysteresis)
 
 
 @dataclass(frozen=True)
