@@ -180,8 +180,13 @@ def boat_homes(team_cfg, mock) -> list[tuple[float, float, float]]:
 
 def autopilot_params(team_cfg) -> dict[str, float]:
     """The parameters the tools set on every autopilot of a SITL run: the team file's
-    ``[autopilot_params]`` (``TeamConfig.autopilot_params`` when the loader has it) and the calm sea."""
-    table = dict(getattr(team_cfg, "autopilot_params", None) or {})
+    ``[autopilot_params]`` (``TeamConfig.autopilot_params`` when the loader has it) and the calm sea,
+    less the fence's (FENCE_*): those go with the fence, from ``usv-intercept fence upload``, and an
+    enabled fence without its polygon would stop the SITL arming."""
+    from mav_bridge.fence import FENCE_PARAM_PREFIX
+
+    table = {k: v for k, v in dict(getattr(team_cfg, "autopilot_params", None) or {}).items()
+             if not k.startswith(FENCE_PARAM_PREFIX["ardupilot"])}
     return {**table, **CALM_SEA}
 
 

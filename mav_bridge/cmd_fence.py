@@ -102,7 +102,7 @@ async def fence_session(action: str, team, boat, fence, fence_action: str, conn:
                     "error": f"no HEARTBEAT from system {boat.sysid} on {conn} within {timeout_s:g} s",
                     "no_link": True}
         report = await fence_exchange(client, action, fence, fence_action, boat.flavour, frame=team.site.frame,
-                                      autopilot_type=hb.autopilot)
+                                      autopilot_type=hb.autopilot, params_table=team.autopilot_params)
         return {**head, **report}
     except OSError as exc:
         return {**head, "action": action, "flavour": boat.flavour, "fence": fence.summary(), "differences": [],

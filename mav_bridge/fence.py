@@ -28,7 +28,7 @@ from shapely.geometry import Polygon
 from .config import Site
 
 __all__ = ["FencePolygon", "FenceItem", "Fence", "site_fence", "compare_items", "FenceGeometryError",
-           "fence_parameters", "fence_exchange", "CMD_INCLUSION", "CMD_EXCLUSION", "MAV_FRAME_GLOBAL",
+           "fence_parameters", "fence_param_problems", "FENCE_PARAM_PREFIX", "fence_exchange", "CMD_INCLUSION", "CMD_EXCLUSION", "MAV_FRAME_GLOBAL",
            "AVOID_MARGIN_M"]
 
 #: MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION
@@ -231,23 +231,71 @@ _PX4_ACTION = {"report": 1, "hold": 2, "rtl": 3}
 _FENCE_TYPE_POLYGON = 4
 
 
-def fence_parameters(flavour: str, action: str) -> list[tuple[str, float, bool]]:
-    """(name, value, int32) of the fence parameters to set, in the order to set them."""
+#: the fence parameters' names by flavour: a team file's ``[autopilot_params]`` entries with this prefix
+#: belong to the fence commands (``fence upload`` sets them with the fence; the SITL backend does not)
+FENCE_PARAM_PREFIX = {"ardupilot": "FENCE_", "px4": "GF_"}
+#: PX4 geofence parameters PX4 declares INT32 (the rest, GF_MAX_HOR_DIST ..., are FLOAT)
+_PX4_INT32_FENCE = frozenset({"GF_ACTION", "GF_SOURCE", "GF_PREDICT", "GF_COUNT"})
+
+
+def fence_parameters(flavour: str, action: str, table=None) -> list[tuple[str, float, bool]]:
+    """(name, value, int32) of the fence parameters to set, in the order to set them.
+
+    The ones the fence needs (ArduPilot: FENCE_TYPE with the polygon bit, FENCE_ACTION for
+    ``action``, FENCE_ENABLE 1; PX4: GF_ACTION), then every other entry of ``table`` (the team
+    file's ``[autopilot_params]``) with the flavour's fence prefix (:data:`FENCE_PARAM_PREFIX`),
+    in the table's order: one table holds every parameter the tools set. A table entry for a
+    needed parameter replaces its value; the team loader has checked that it agrees with
+    ``[fence]`` (``mav_bridge.config.team.check_fence_params``).
+
+    >>> fence_parameters("ardupilot", "hold", {"FENCE_MARGIN": 3.0, "WP_SPEED": 8.0, "FENCE_TYPE": 6.0})
+    [('FENCE_TYPE', 6.0, False), ('FENCE_ACTION', 2, False), ('FENCE_ENABLE', 1, False), ('FENCE_MARGIN', 3.0, False)]
+    """
     if flavour == "px4":
-        return [("GF_ACTION", _PX4_ACTION[action], True)]
-    return [("FENCE_TYPE", _FENCE_TYPE_POLYGON, False), ("FENCE_ACTION", _ARDUPILOT_ACTION[action], False),
-            ("FENCE_ENABLE", 1, False)]
+        need = [("GF_ACTION", _PX4_ACTION[action], True)]
+    else:
+        need = [("FENCE_TYPE", _FENCE_TYPE_POLYGON, False), ("FENCE_ACTION", _ARDUPILOT_ACTION[action], False),
+                ("FENCE_ENABLE", 1, False)]
+    table = dict(table or {})
+    prefix = FENCE_PARAM_PREFIX.get(flavour, "FENCE_")
+    out = [(name, table.get(name, value), int32) for name, value, int32 in need]
+    names = {name for name, _, _ in need}
+    out += [(name, float(value), flavour == "px4" and name in _PX4_INT32_FENCE)
+            for name, value in table.items() if name.startswith(prefix) and name not in names]
+    return out
+
+
+def fence_param_problems(flavour: str, action: str, table) -> list[str]:
+    """Why ``[autopilot_params]`` ``table`` contradicts a ``[fence]`` with ``action`` on a ``flavour``
+    autopilot ([] when it does not): FENCE_ACTION / GF_ACTION for another action, FENCE_ENABLE
+    not 1, FENCE_TYPE without the polygon bit (4).
+
+    >>> fence_param_problems("ardupilot", "hold", {"FENCE_ACTION": 1.0, "FENCE_TYPE": 2.0})
+    ['FENCE_ACTION = 1 is not [fence] action "hold" (2 on ardupilot)', 'FENCE_TYPE = 2 has no polygon bit (4)']
+    """
+    table = dict(table or {})
+    out = []
+    name, codes = ("GF_ACTION", _PX4_ACTION) if flavour == "px4" else ("FENCE_ACTION", _ARDUPILOT_ACTION)
+    if name in table and table[name] != codes[action]:
+        out.append(f'{name} = {table[name]:g} is not [fence] action "{action}" ({codes[action]} on {flavour})')
+    if flavour != "px4":
+        if "FENCE_ENABLE" in table and table["FENCE_ENABLE"] != 1:
+            out.append(f"FENCE_ENABLE = {table['FENCE_ENABLE']:g}: the fence commands enable the fence (1)")
+        if "FENCE_TYPE" in table and not int(table["FENCE_TYPE"]) & _FENCE_TYPE_POLYGON:
+            out.append(f"FENCE_TYPE = {table['FENCE_TYPE']:g} has no polygon bit ({_FENCE_TYPE_POLYGON})")
+    return out
 
 
 async def fence_exchange(client, action: str, fence: Fence, fence_action: str, flavour: str, *, frame=None,
-                         autopilot_type: int | None = None) -> dict:
+                         autopilot_type: int | None = None, params_table=None) -> dict:
     """Upload (``action`` "upload") or only read back (any other action) the fence and its
     parameters over a :class:`mav_bridge.mission.MissionClient`, and compare them with ``fence``.
 
     The report: ``differences`` lists what does not match (empty: the autopilot holds this fence
     and these parameters), ``error`` which transfer failed, ``autopilot_items`` and ``parameters``
     what the autopilot holds. ``frame`` (the site's ``LocalFrame``) lets a difference say how many
-    metres a vertex moved. The fence commands and the daemon (at start, on its own link) use it.
+    metres a vertex moved; ``params_table`` is the team file's ``[autopilot_params]``
+    (:func:`fence_parameters`). The fence commands and the daemon (at start, on its own link) use it.
     """
     from pymavlink.dialects.v20 import common as mavlink2
 
@@ -259,7 +307,7 @@ async def fence_exchange(client, action: str, fence: Fence, fence_action: str, f
         report.update(error=f"the autopilot is {ap}, the team file says flavour {flavour!r}")
         return report
     want = fence.items()
-    params = fence_parameters(flavour, fence_action)
+    params = fence_parameters(flavour, fence_action, params_table)
     bytewise = flavour == "px4"
     try:
         if action == "upload":

@@ -97,3 +97,39 @@ def test_check_exits_1_naming_the_difference_and_3_without_an_autopilot(tmp_path
     gone = subprocess.run(cmd + ["check", str(path), "--boat", "b1", "--timeout", "1"], capture_output=True,
                           text=True, timeout=60)
     assert gone.returncode == 3 and "no HEARTBEAT" in gone.stderr and len(gone.stderr.strip().splitlines()) == 1
+
+
+def test_fence_parameters_come_from_the_team_files_one_table(tmp_path):
+    """Issue 18: the parameters the tools set come from one table. `fence upload` sets the FENCE_*
+    entries of [autopilot_params] with the fence (here FENCE_RADIUS, which [fence] has no key for),
+    `fence check` then reads them back as part of the fence; a FENCE_ACTION that contradicts
+    [fence] action is refused by the loader naming the key, exit 2; the SITL backend leaves
+    FENCE_* to the fence command (an enabled fence without its polygon stops a SITL arming)."""
+    from lab.sitl import autopilot_params
+
+    lon, lat = _start_lonlat()
+    bw = _world("ardupilot", lon, lat)
+    try:
+        port = bw.call(lambda w: w.autopilot_port("b1"))
+        table = "[autopilot_params]\nWP_SPEED = 8.0\nFENCE_RADIUS = 750.0\n\n"
+        path = _team_file(tmp_path, port, "ardupilot", fence=table + "[fence]\nmargin_m = 0.5\n")
+        team = load_team(path)
+        assert ("FENCE_RADIUS", 750.0, False) in fence_parameters("ardupilot", "hold", team.autopilot_params)
+        assert all(not n.startswith("FENCE_") for n in autopilot_params(team)) and "WP_SPEED" in autopilot_params(team)
+        cmd = [sys.executable, "-m", "mav_bridge", "fence"]
+        up = subprocess.run(cmd + ["upload", str(path), "--boat", "b1"], capture_output=True, text=True, timeout=90)
+        assert up.returncode == 0, up.stdout + up.stderr
+        params = bw.call(lambda w: dict(w.autopilots["b1"].params))
+        assert params["FENCE_RADIUS"] == pytest.approx(750.0) and params["FENCE_ENABLE"] == 1
+        # the autopilot's radius changed behind our back: the check names it
+        bw.call(lambda w: w.autopilots["b1"].params.__setitem__("FENCE_RADIUS", 300.0))
+        bad = subprocess.run(cmd + ["check", str(path), "--boat", "b1"], capture_output=True, text=True, timeout=90)
+        assert bad.returncode == 1 and "FENCE_RADIUS is 300, want 750" in bad.stdout, bad.stdout + bad.stderr
+    finally:
+        bw.stop()
+    clash = _team_file(tmp_path, 7, "ardupilot", fence="[autopilot_params]\nFENCE_ACTION = 1\n\n[fence]\naction = \"hold\"\n")
+    run = subprocess.run([sys.executable, "-m", "mav_bridge", "fence", "check", str(clash), "--boat", "b1"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert "autopilot_params.FENCE_ACTION" in run.stderr and "[fence] action" in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1

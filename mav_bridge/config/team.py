@@ -208,8 +208,25 @@ def load_team(path, *, crs: str | None = None) -> TeamConfig:
     if "fence" in doc:
         fence = FenceConfig(**read_table(doc["fence"], TABLES["fence"], file=path, where="fence"))
         _check_fence(fence, team, site, path)
+    check_fence_params(autopilot_params, fence, boats, path)
     return TeamConfig(path=path.resolve(), site=site, threat=threat, team=team, boats=tuple(boats), fence=fence,
                       autopilot_params=autopilot_params)
+
+
+def check_fence_params(table: dict, fence: FenceConfig | None, boats, path: Path) -> None:
+    """``[autopilot_params]`` and ``[fence]`` say the same: the fence parameters in the table
+    (FENCE_* on ArduPilot, GF_* on PX4, set by the fence commands with the fence) do not
+    contradict ``[fence] action`` (default "hold") or switch the polygon fence off, for every
+    flavour in the team. ``ConfigError`` naming the parameter otherwise."""
+    from ..fence import FENCE_PARAM_PREFIX, fence_param_problems
+
+    action = fence.action if fence is not None else FenceConfig().action
+    for flavour in sorted({str(b.flavour) for b in boats}):
+        for problem in fence_param_problems(flavour, action, table):
+            name = problem.split(" ", 1)[0]
+            raise ConfigError(f"{problem}; the fence commands set {FENCE_PARAM_PREFIX[flavour]}* from this table "
+                              f"together with [fence]: change one of them", file=path, key=f"autopilot_params.{name}",
+                              value=table.get(name))
 
 
 def resolve_site(site: str | Path) -> Path:

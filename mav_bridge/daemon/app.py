@@ -417,7 +417,8 @@ class Daemon:
             try:
                 report = await fence_exchange(self._mission, "check", self.s.fence, self.s.fence_action,
                                               self.s.flavour, frame=self.dcfg.frame,
-                                              autopilot_type=self._autopilot_type)
+                                              autopilot_type=self._autopilot_type,
+                                              params_table=dict(self.s.fence_params))
             finally:
                 self._mission = None
             self.fence_report = report

@@ -44,6 +44,8 @@ class DaemonSettings:
     #: team file's [fence] table, or its defaults; None when the defaults do not fit the site
     fence: object = None
     fence_action: str = "hold"
+    #: the team file's ``[autopilot_params]``: its FENCE_* / GF_* entries are part of the fence checked
+    fence_params: tuple = ()
     #: do not engage unless the autopilot's fence matches ``fence`` ([fence] require)
     fence_require: bool = False
     #: the team file has a [fence] table (a mismatch is then a warning, not a notice)
@@ -99,4 +101,5 @@ def settings_from_team(team, boat) -> DaemonSettings:
         setpoint_rate_hz=float(t.setpoint_rate_hz), publish_rate_hz=float(t.publish_rate_hz),
         setpoint_gap_tolerance_s=float(t.setpoint_gap_tolerance_s), signing_key=key, fence=fence,
         fence_action=fcfg.action if fcfg else "hold", fence_require=bool(fcfg.require) if fcfg else False,
-        fence_configured=team.fence is not None, fence_note=note)
+        fence_configured=team.fence is not None, fence_note=note,
+        fence_params=tuple((team.autopilot_params or {}).items()))
