@@ -394,8 +394,8 @@ def reading(team_cfg, rows, *, notes=()) -> list[str]:
         if not several:
             out += [rule + " No certified run finished.", ""]
     elif not outside:
-        out += [rule + f" {'Every one' if len(certified) > 1 else 'The'} certified run "
-                f"({', '.join(r['attack'] for r in certified)}) is within it.", ""]
+        out += [rule + (f" Every certified run ({', '.join(r['attack'] for r in certified)}) is within it."
+                        if len(certified) > 1 else f" The certified run ({certified[0]['attack']}) is within it."), ""]
     else:
         out += [rule + f" **Not within the certificate** ({len(outside)} of {len(certified)}):", ""]
         out += [f"- {_why_outside(r, tol_m, hull_accel_m_s2(team_cfg), v_r)}" for r in outside]
