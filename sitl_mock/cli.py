@@ -300,8 +300,8 @@ def build_world_config(team, args, faults: dict, mock=None):
         hosts |= {host if kind == "udpout" else "127.0.0.1", thost if tkind == "udpout" else "127.0.0.1"}
         over = {**hull, **per_boat.get(b.id, {})}
         boat_kw = {k: over.pop(k) for k in list(over) if k in BoatParams.__dataclass_fields__}
-        try:        # the team file's hull; the faults file's hull keys over it are a fault (hull_fault)
-            params, hull_fault = boat_params(team, b.id, boat_kw)
+        try:        # the team file's hull ([mock.hull] over it); a worse one than the team file's is a hull_fault
+            params, hull_fault = boat_params(team, b.id, boat_kw, mock.hull)
         except ValueError as exc:
             raise ConfigError(str(exc), file=args.faults, key=f"boats.{b.id}") from None
         udpout = None

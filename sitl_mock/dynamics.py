@@ -8,13 +8,24 @@ latitude/longitude through it; velocities are true north/east in m/s.
 Model (per step of length ``dt_s``):
 
 - the heading turns toward the commanded heading by at most
-  ``max_turn_rate_deg_s * dt_s`` (shortest way round); a boat may turn at
-  any speed, including zero (a simplification: the ArduPilot boat does turn
-  on the spot to face north when told to stop, DESIGN sec. 7);
-- the signed speed along the heading moves toward the commanded speed by at
-  most ``max_accel_m_s2 * dt_s`` while its magnitude grows and at most
-  ``max_brake_m_s2 * dt_s`` while it shrinks (through zero: braking to zero,
-  then accelerating), and stays in ``[-max_reverse_speed_m_s, max_speed_m_s]``;
+  ``omega * dt_s`` (shortest way round), where ``omega`` is
+  ``max_turn_rate_deg_s``, or with a lateral-acceleration limit
+  ``min(max_turn_rate_deg_s, lat_accel_max_m_s2 / |v|)`` at the speed ``v``
+  the step starts from (the turn a hull with a g limit makes: ArduPilot
+  Rover's ATC_TURN_MAX_G, ``AR_AttitudeControl::get_turn_rate_from_lat_accel``);
+  a boat may turn at any speed, including zero (a simplification: the
+  ArduPilot boat does turn on the spot to face north when told to stop,
+  DESIGN sec. 7);
+- the signed speed along the heading moves toward the commanded speed at
+  most at the acceleration ``a(|v|)`` while its magnitude grows and at most
+  at the braking ``b(|v|)`` while it shrinks (through zero: braking to zero,
+  then accelerating), and stays in ``[-max_reverse_speed_m_s, max_speed_m_s]``.
+  ``a`` is ``max_accel_m_s2`` at rest and falls (or rises) linearly to
+  ``accel_at_top_speed_m_s2`` at ``max_speed_m_s`` (constant when that is
+  None); ``b`` likewise from ``max_brake_m_s2`` to ``brake_at_top_speed_m_s2``.
+  With a profile the ramp is integrated exactly within the step
+  (``dm/dt = r0 + c m``: exponential), so the result does not depend on
+  how a time span is cut into steps;
 - the position moves with the mean of the old and new water velocity plus
   the water current ``(current_north_m_s, current_east_m_s)``.
 
@@ -129,6 +140,12 @@ class BoatParams:
     arrive_radius_m: float = 1.0          # a position target closer than this is reached
     current_north_m_s: float = 0.0        # water current, true north
     current_east_m_s: float = 0.0         # water current, true east
+    #: turn limit from a lateral acceleration, m/s^2: |turn rate| <= lat_accel_max_m_s2 / |v| (None: no limit)
+    lat_accel_max_m_s2: float | None = None
+    #: acceleration at max_speed_m_s, m/s^2 (linear in |v| from max_accel_m_s2 at rest; None: constant)
+    accel_at_top_speed_m_s2: float | None = None
+    #: braking at max_speed_m_s, m/s^2 (linear in |v| from max_brake_m_s2 at rest; None: constant)
+    brake_at_top_speed_m_s2: float | None = None
 
     def __post_init__(self):
         for name in ("max_speed_m_s", "max_accel_m_s2", "max_turn_rate_deg_s", "arrive_radius_m"):
@@ -141,6 +158,39 @@ class BoatParams:
             raise ValueError(f"BoatParams.max_brake_m_s2 must be a finite number > 0 (got {self.max_brake_m_s2!r})")
         if not (math.isfinite(self.max_reverse_speed_m_s) and self.max_reverse_speed_m_s >= 0):
             raise ValueError(f"BoatParams.max_reverse_speed_m_s must be >= 0 (got {self.max_reverse_speed_m_s!r})")
+        for name in ("lat_accel_max_m_s2", "accel_at_top_speed_m_s2", "brake_at_top_speed_m_s2"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"BoatParams.{name} must be None or a finite number > 0 (got {v!r})")
+
+    def accel_at(self, speed_m_s: float) -> float:
+        """The acceleration limit a(|v|), m/s^2, at the speed ``speed_m_s`` (either sign)."""
+        return _profile(self.max_accel_m_s2, self.accel_at_top_speed_m_s2, self.max_speed_m_s, speed_m_s)
+
+    def brake_at(self, speed_m_s: float) -> float:
+        """The braking limit b(|v|), m/s^2, at the speed ``speed_m_s`` (either sign)."""
+        return _profile(self.max_brake_m_s2, self.brake_at_top_speed_m_s2, self.max_speed_m_s, speed_m_s)
+
+    def turn_rate_limit_deg_s(self, speed_m_s: float) -> float:
+        """The turn-rate limit at the speed ``speed_m_s``, deg/s: ``max_turn_rate_deg_s``, or with a
+        lateral-acceleration limit ``min(max_turn_rate_deg_s, degrees(lat_accel_max_m_s2 / |v|))``.
+
+        >>> p = BoatParams(max_speed_m_s=10.0, max_accel_m_s2=1.0, max_turn_rate_deg_s=53.0,
+        ...                lat_accel_max_m_s2=5.1)
+        >>> round(p.turn_rate_limit_deg_s(2.0), 1), round(p.turn_rate_limit_deg_s(10.0), 1)
+        (53.0, 29.2)
+        """
+        v = abs(speed_m_s)
+        if self.lat_accel_max_m_s2 is None or v * math.radians(self.max_turn_rate_deg_s) <= self.lat_accel_max_m_s2:
+            return self.max_turn_rate_deg_s
+        return math.degrees(self.lat_accel_max_m_s2 / v)
+
+
+def _profile(at_rest: float, at_top: float | None, top_speed_m_s: float, speed_m_s: float) -> float:
+    """A limit linear in |v| from ``at_rest`` (v = 0) to ``at_top`` (|v| >= ``top_speed_m_s``)."""
+    if at_top is None:
+        return at_rest
+    return at_rest + (at_top - at_rest) * min(abs(speed_m_s) / top_speed_m_s, 1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,6 +279,67 @@ def _speed_toward(speed: float, goal: float, accel_m_s2: float, brake_m_s2: floa
     return _toward(speed, goal, accel_m_s2 * dt_s)
 
 
+def _ramp(m0: float, goal: float, at_rest: float, at_top: float, top_speed_m_s: float,
+          dt_s: float) -> tuple[float, float]:
+    """Move the speed magnitude ``m0`` toward ``goal`` for at most ``dt_s`` at the rate
+    ``r(m) = at_rest + c * min(m, top)`` (``c = (at_top - at_rest) / top``), integrated exactly:
+    below the top speed ``dr/dt = +-c r``, so ``r`` (and ``m``) move exponentially; above it the rate
+    is constant. Returns (new magnitude, seconds used; less than ``dt_s`` when ``goal`` was reached).
+    """
+    c = (at_top - at_rest) / top_speed_m_s
+    m, left = m0, dt_s
+
+    def rate(x):
+        return at_rest + c * min(x, top_speed_m_s)
+
+    if goal > m:                                    # speeding up
+        if m < top_speed_m_s:
+            x = min(goal, top_speed_m_s)
+            t = (x - m) / at_rest if c == 0.0 else math.log1p(c * (x - m) / rate(m)) / c
+            if t >= left:
+                m += rate(m) * (left * (1.0 if c == 0.0 else math.expm1(c * left) / (c * left)))
+                return min(m, x), dt_s
+            m, left = x, left - t
+        if m < goal:                                # above the profile's top speed: constant rate
+            t = (goal - m) / at_top
+            if t >= left:
+                return m + at_top * left, dt_s
+            m, left = goal, left - t
+        return m, dt_s - left
+    if m > top_speed_m_s:                           # slowing down, above the top speed first
+        x = max(goal, top_speed_m_s)
+        t = (m - x) / at_top
+        if t >= left:
+            return m - at_top * left, dt_s
+        m, left = x, left - t
+    if m > goal:
+        t = (m - goal) / at_rest if c == 0.0 else -math.log1p(-c * (m - goal) / rate(m)) / c
+        if t >= left:
+            m -= rate(m) * (left * (1.0 if c == 0.0 else -math.expm1(-c * left) / (c * left)))
+            return max(m, goal), dt_s
+        m, left = goal, left - t
+    return m, dt_s - left
+
+
+def _speed_toward_profile(speed: float, goal: float, params: BoatParams, dt_s: float) -> float:
+    """``_speed_toward`` with the speed-dependent limits of ``params`` (``accel_at`` / ``brake_at``)."""
+    if goal == speed:
+        return goal
+    top = params.max_speed_m_s
+    a0, a1 = params.max_accel_m_s2, params.accel_at_top_speed_m_s2 or params.max_accel_m_s2
+    b0, b1 = params.max_brake_m_s2, params.brake_at_top_speed_m_s2 or params.max_brake_m_s2
+    left = dt_s
+    if speed != 0.0 and (goal * speed <= 0.0 or abs(goal) < abs(speed)):      # shedding speed
+        keep = 0.0 if goal * speed <= 0.0 else abs(goal)
+        m, used = _ramp(abs(speed), keep, b0, b1, top, left)
+        if m > keep or keep > 0.0 or goal == 0.0:
+            return math.copysign(m, speed)
+        left -= used                                # reached zero within the step: gather way the rest
+        speed = 0.0
+    m, _ = _ramp(abs(speed), abs(goal), a0, a1, top, left)
+    return math.copysign(m, goal)
+
+
 def step(state: BoatState, command: Command, dt_s: float, params: BoatParams) -> BoatState:
     """Advance the boat by ``dt_s`` seconds under ``command``; pure.
 
@@ -276,14 +387,17 @@ def step(state: BoatState, command: Command, dt_s: float, params: BoatParams) ->
             err = abs(wrap_pi(want_heading - state.heading_rad))
             want_speed *= max(0.0, math.cos(err))
     want_speed = min(max(want_speed, -params.max_reverse_speed_m_s), params.max_speed_m_s)
-    max_turn = math.radians(params.max_turn_rate_deg_s) * dt_s
+    max_turn = math.radians(params.turn_rate_limit_deg_s(state.speed_m_s)) * dt_s
     if command.turn_rate_rad_s is not None and command.heading_rad is None and not command.has_target:
         err = command.turn_rate_rad_s * dt_s
     else:
         err = wrap_pi(want_heading - state.heading_rad)
     turn = min(max(err, -max_turn), max_turn)
     heading = wrap_pi(state.heading_rad + turn)
-    speed = _speed_toward(state.speed_m_s, want_speed, params.max_accel_m_s2, params.max_brake_m_s2, dt_s)
+    if params.accel_at_top_speed_m_s2 is None and params.brake_at_top_speed_m_s2 is None:
+        speed = _speed_toward(state.speed_m_s, want_speed, params.max_accel_m_s2, params.max_brake_m_s2, dt_s)
+    else:
+        speed = _speed_toward_profile(state.speed_m_s, want_speed, params, dt_s)
     vn0, ve0 = state.speed_m_s * math.cos(state.heading_rad), state.speed_m_s * math.sin(state.heading_rad)
     vn1, ve1 = speed * math.cos(heading), speed * math.sin(heading)
     north = state.north_m + (0.5 * (vn0 + vn1) + params.current_north_m_s) * dt_s

@@ -1,7 +1,23 @@
 """The team file's ``[mock]`` table: how the simulated world starts (speed-up, attacker, where the
-intruders and the boats start, a faults file), and each mock boat's hull from the team file
-(:func:`boat_params`). The world reads it through ``mav_bridge``'s configuration (the same schema
-reader and errors); a boat never does."""
+intruders and the boats start, a faults file), and each mock boat's hull (:func:`boat_params`). The
+world reads it through ``mav_bridge``'s configuration (the same schema reader and errors); a boat
+never does.
+
+``[mock.hull]`` (optional, strict) describes the SIMULATED boat, not the envelope the guidance
+assumes: the ``[team]`` / ``[[boat]]`` hull keys stay the guidance's conservative envelope, and
+``[mock.hull]`` lets the mock copy a measured hull (``configs/sydney-heads-sitl``: the ArduPilot
+Rover SITL motor boat) with the speed dependence a single number cannot hold::
+
+    [mock.hull]
+    top_speed_m_s = 10.0            # m/s (default: the team's v_r_m_s)
+    accel_m_s2 = [1.27, 0.96]       # m/s^2 at rest and at top_speed_m_s, linear in between (or one number)
+    brake_m_s2 = [1.26, 1.07]       # m/s^2, likewise
+    turn_rate_deg_s = 53.0          # deg/s, the turn-rate limit at low speed
+    lat_accel_m_s2 = 5.1            # m/s^2: above turn_rate / lat_accel the turn is lat_accel / v
+
+Every key is optional; one left out is the team file's value for that boat. Absent, the mock hull is
+the team file's hull, exactly as without the table.
+"""
 
 from __future__ import annotations
 
@@ -14,12 +30,16 @@ import shapely
 from shapely.geometry import Point
 
 from mav_bridge.config import Site, TeamConfig, boat_hull
-from mav_bridge.config.schema import Field, one_of, positive, read_table, read_toml, validate_connection, within
+from mav_bridge.config.hull import check_accel, check_turn_rate
+from mav_bridge.config.schema import (_SPEED, Field, one_of, positive, read_table, read_toml, validate_connection,
+                                      within)
 from mav_bridge.errors import ConfigError
 
-__all__ = ["Mock", "load_mock", "MOCK_TABLE", "boat_params", "HULL_FAULT_KEYS"]
+__all__ = ["Mock", "MockHull", "load_mock", "MOCK_TABLE", "MOCK_HULL_TABLE", "boat_params", "HULL_FAULT_KEYS",
+           "hull_fault_of"]
 
-#: the mock hull's limits a faults file may set; one that differs from the team file's is a hull fault
+#: the envelope limits the guidance is told about, as ``BoatParams`` names them; a mock hull worse than
+#: the team file's in one of them, at some speed in [0, v_r], is a hull fault (:func:`hull_fault_of`)
 HULL_FAULT_KEYS = ("max_speed_m_s", "max_accel_m_s2", "max_brake_m_s2", "max_turn_rate_deg_s")
 
 
@@ -42,6 +62,54 @@ MOCK_TABLE: dict[str, Field] = {
 }
 
 
+def _rate_pair(check):
+    """A limit given as one number or as [at_rest, at_top_speed] (numbers), each passing ``check``."""
+    def is_num(v):
+        return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+    def checked(v):
+        vals = v if isinstance(v, list) else [v]
+        if not (1 <= len(vals) <= 2) or not all(is_num(x) for x in vals):
+            return "must be a number or [at_rest, at_top_speed] (two numbers)"
+        for x in vals:
+            problem = check(x)
+            if problem:
+                return problem
+        return None
+    return checked
+
+
+#: ``[mock.hull]``: the simulated boat (module docstring); None: the team file's value
+MOCK_HULL_TABLE: dict[str, Field] = {
+    "top_speed_m_s": Field("float", None, _SPEED),
+    "accel_m_s2": Field("any", None, _rate_pair(check_accel)),
+    "brake_m_s2": Field("any", None, _rate_pair(check_accel)),
+    "turn_rate_deg_s": Field("float", None, check_turn_rate),
+    "lat_accel_m_s2": Field("float", None, check_accel),
+}
+
+
+@dataclass(frozen=True)
+class MockHull:
+    """``[mock.hull]``, checked; a None field is the team file's value for each boat."""
+
+    top_speed_m_s: float | None = None              #: m/s
+    accel_m_s2: tuple[float, float] | None = None   #: m/s^2 (at rest, at top_speed_m_s)
+    brake_m_s2: tuple[float, float] | None = None   #: m/s^2 (at rest, at top_speed_m_s)
+    turn_rate_deg_s: float | None = None            #: deg/s
+    lat_accel_m_s2: float | None = None             #: m/s^2 (None: no lateral-acceleration limit)
+
+
+def _load_mock_hull(raw, *, file: Path) -> MockHull:
+    t = read_table(raw, MOCK_HULL_TABLE, file=file, where="mock.hull")
+    for key in ("accel_m_s2", "brake_m_s2"):
+        v = t[key]
+        if v is not None:
+            vals = [float(x) for x in (v if isinstance(v, list) else [v])]
+            t[key] = (vals[0], vals[-1])
+    return MockHull(**t)
+
+
 @dataclass(frozen=True)
 class Mock:
     """``[mock]``: read by the world (``usv-intercept mock``) and the lab, never by a boat.
@@ -57,6 +125,7 @@ class Mock:
     ground_station: str = ""            #: optional connection string for a GCS on the radio
     boat_start: tuple[tuple[float, float], ...] = ()       #: default: the law's patrol posture on S
     faults: Path | None = None          #: the mock's faults file (absolute; given relative to the team file)
+    hull: MockHull | None = None        #: ``[mock.hull]``: the simulated boat (None: the team file's hull)
 
 
 def load_mock(team: TeamConfig) -> Mock:
@@ -64,7 +133,13 @@ def load_mock(team: TeamConfig) -> Mock:
     the ground-station connection string, start points (default: intruder far from S, boats at the
     static barrier) in the water and one per boat. ``ConfigError`` naming the key otherwise."""
     path = Path(team.path)
-    raw = read_table(read_toml(path).get("mock", {}), MOCK_TABLE, file=path, where="mock")
+    table = read_toml(path).get("mock", {})
+    hull_raw = None
+    if isinstance(table, dict) and "hull" in table:
+        table = dict(table)
+        hull_raw = table.pop("hull")
+    raw = read_table(table, MOCK_TABLE, file=path, where="mock")
+    hull = None if hull_raw is None else _load_mock_hull(hull_raw, file=path)
     if raw["faults"]:
         fp = Path(raw["faults"]).expanduser()
         fp = (fp if fp.is_absolute() else path.parent / fp).resolve()
@@ -100,7 +175,7 @@ def load_mock(team: TeamConfig) -> Mock:
                                   "excluded)", file=path, key=key, value=[lon, lat])
     raw["intruder_start"] = intr
     raw["boat_start"] = bstart
-    return Mock(**raw)
+    return Mock(**raw, hull=hull)
 
 
 def _patrol_lonlat(team) -> tuple[tuple[float, float], ...]:
@@ -167,26 +242,79 @@ def _default_intruder_start(site: Site) -> tuple[float, float]:
     return (float(lon), float(lat))
 
 
-def boat_params(team: TeamConfig, boat_id: str, overrides: dict | None = None):
+def boat_params(team: TeamConfig, boat_id: str, overrides: dict | None = None, mock_hull: MockHull | None = None):
     """The mock hull of one boat: ``(BoatParams, hull_fault)``.
 
-    The limits are the team file's (``mav_bridge.config.boat_hull``: acceleration, brake, turn rate;
-    top speed ``team.v_r_m_s``). ``overrides`` are the faults file's ``[boat]`` / ``[boats.<id>]`` keys
-    that ``BoatParams`` takes (``max_accel_m_s2``, ``max_turn_rate_deg_s``, currents, ...): a hull limit
-    (:data:`HULL_FAULT_KEYS`) that differs from the team file's is a fault, a hull other than the one the
-    guidance was told about, and ``hull_fault`` says which: ``{key: {"team_file": v, "mock": v}}``
-    (empty: the mock's hull is the team file's). ``ValueError`` for a value ``BoatParams`` refuses.
+    The base is the team file's hull (``mav_bridge.config.boat_hull``: acceleration, brake, turn rate;
+    top speed ``team.v_r_m_s``), with ``[mock.hull]`` (``mock_hull``) over it where given: the boat the
+    mock simulates. ``overrides`` are the faults file's ``[boat]`` / ``[boats.<id>]`` keys that
+    ``BoatParams`` takes (``max_accel_m_s2``, ``lat_accel_max_m_s2``, currents, ...) over that; a
+    faults-file ``max_accel_m_s2`` (``max_brake_m_s2``) without its ``accel_at_top_speed_m_s2``
+    (``brake_at_top_speed_m_s2``) is the same at every speed.
+
+    ``hull_fault`` (:func:`hull_fault_of`) compares the result with the envelope the guidance was told
+    about (the team file's hull keys and v_r): it names each limit in which the mock's boat is WORSE at
+    some speed in [0, v_r] (``{key: {"team_file": v, "mock": worst}}``), and is empty when the mock's
+    boat meets the envelope at every speed, as a measured ``[mock.hull]`` better than the team file's
+    conservative keys does. ``ValueError`` for a value ``BoatParams`` refuses.
     """
     from .dynamics import BoatParams
 
     hull = boat_hull(team, boat_id)
-    claimed = {"max_speed_m_s": float(team.team.v_r_m_s), "max_accel_m_s2": float(hull.accel_m_s2),
+    v_r = float(team.team.v_r_m_s)
+    claimed = {"max_speed_m_s": v_r, "max_accel_m_s2": float(hull.accel_m_s2),
                "max_brake_m_s2": float(hull.brake_m_s2), "max_turn_rate_deg_s": float(hull.turn_rate_deg_s)}
-    kw = {**claimed, **(overrides or {})}
-    if "max_accel_m_s2" in (overrides or {}) and "max_brake_m_s2" not in (overrides or {}) \
-            and hull.brake_m_s2 == hull.accel_m_s2:
+    base = dict(claimed)
+    if mock_hull is not None:
+        mh = mock_hull
+        if mh.top_speed_m_s is not None:
+            base["max_speed_m_s"] = float(mh.top_speed_m_s)
+        if mh.accel_m_s2 is not None:
+            base["max_accel_m_s2"], base["accel_at_top_speed_m_s2"] = mh.accel_m_s2
+        if mh.brake_m_s2 is not None:
+            base["max_brake_m_s2"], base["brake_at_top_speed_m_s2"] = mh.brake_m_s2
+        if mh.turn_rate_deg_s is not None:
+            base["max_turn_rate_deg_s"] = float(mh.turn_rate_deg_s)
+        if mh.lat_accel_m_s2 is not None:
+            base["lat_accel_max_m_s2"] = float(mh.lat_accel_m_s2)
+    over = dict(overrides or {})
+    kw = {**base, **over}
+    for rest, top in (("max_accel_m_s2", "accel_at_top_speed_m_s2"), ("max_brake_m_s2", "brake_at_top_speed_m_s2")):
+        if rest in over and top not in over:
+            kw.pop(top, None)                       # a faults-file limit without a profile: the same at every speed
+    brake_follows = (base["max_brake_m_s2"] == base["max_accel_m_s2"]
+                     and base.get("brake_at_top_speed_m_s2") == base.get("accel_at_top_speed_m_s2"))
+    if "max_accel_m_s2" in over and "max_brake_m_s2" not in over and brake_follows:
         kw["max_brake_m_s2"] = kw["max_accel_m_s2"]      # the hull brakes as it accelerates: so does the fault
+        kw.pop("brake_at_top_speed_m_s2", None)
+        if "accel_at_top_speed_m_s2" in kw:
+            kw["brake_at_top_speed_m_s2"] = kw["accel_at_top_speed_m_s2"]
     params = BoatParams(**kw)
-    fault = {k: {"team_file": claimed[k], "mock": float(getattr(params, k))}
-             for k in HULL_FAULT_KEYS if float(getattr(params, k)) != claimed[k]}
-    return params, fault
+    return params, hull_fault_of(params, claimed)
+
+
+def hull_fault_of(params, claimed: dict) -> dict:
+    """The limits in which the mock hull ``params`` (``BoatParams``) is worse than the envelope the
+    guidance was told about, ``claimed`` (:data:`HULL_FAULT_KEYS` -> value; ``max_speed_m_s`` is v_r).
+
+    Each limit is taken at its worst over the speeds the guidance uses, [0, v_r]: the top speed itself;
+    the least acceleration and braking (their profiles are linear in |v|, so the worst is at 0 or v_r);
+    the least turn rate, ``min(max_turn_rate, lat_accel / v_r)``. A limit at least as good as claimed
+    at every speed is no fault. Returns ``{key: {"team_file": claimed, "mock": worst}}``.
+
+    >>> from sitl_mock.dynamics import BoatParams
+    >>> env = {"max_speed_m_s": 8.0, "max_accel_m_s2": 0.95, "max_brake_m_s2": 1.05, "max_turn_rate_deg_s": 35.0}
+    >>> hull_fault_of(BoatParams(10.0, 1.27, 53.0, 1.26, accel_at_top_speed_m_s2=0.96, brake_at_top_speed_m_s2=1.07,
+    ...                          lat_accel_max_m_s2=5.1), env)
+    {}
+    >>> f = hull_fault_of(BoatParams(10.0, 1.27, 53.0, 1.26, lat_accel_max_m_s2=4.0), env)
+    >>> list(f), round(f["max_turn_rate_deg_s"]["mock"], 1)          # 4.0 / 8 rad/s
+    (['max_turn_rate_deg_s'], 28.6)
+    """
+    v_r = float(claimed["max_speed_m_s"])
+    worst = {"max_speed_m_s": float(params.max_speed_m_s),
+             "max_accel_m_s2": min(params.accel_at(0.0), params.accel_at(v_r)),
+             "max_brake_m_s2": min(params.brake_at(0.0), params.brake_at(v_r)),
+             "max_turn_rate_deg_s": float(params.turn_rate_limit_deg_s(v_r))}
+    return {k: {"team_file": float(claimed[k]), "mock": float(worst[k])}
+            for k in HULL_FAULT_KEYS if worst[k] < float(claimed[k])}

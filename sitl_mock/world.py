@@ -156,8 +156,11 @@ class WorldConfig:
 def _hull_record(spec: BoatSpec) -> dict:
     """A boat's hull in results.json: its limits, and whether they are a fault (unlike the team file's)."""
     b = spec.boat
-    return {"hull": {"max_speed_m_s": b.max_speed_m_s, "max_accel_m_s2": b.max_accel_m_s2,
-                     "max_brake_m_s2": b.max_brake_m_s2, "max_turn_rate_deg_s": b.max_turn_rate_deg_s},
+    hull = {"max_speed_m_s": b.max_speed_m_s, "max_accel_m_s2": b.max_accel_m_s2,
+            "max_brake_m_s2": b.max_brake_m_s2, "max_turn_rate_deg_s": b.max_turn_rate_deg_s}
+    hull.update({k: getattr(b, k) for k in ("lat_accel_max_m_s2", "accel_at_top_speed_m_s2", "brake_at_top_speed_m_s2")
+                 if getattr(b, k) is not None})      # [mock.hull]'s speed dependence, when it has one
+    return {"hull": hull,
             "hull_fault": bool(spec.hull_fault), "hull_fault_keys": {k: dict(v) for k, v in spec.hull_fault.items()}}
 
 
