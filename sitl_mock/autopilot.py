@@ -24,9 +24,19 @@ ArduPilot flavour
     Velocity only: heading atan2(vy, vx), speed |v| capped by WP_SPEED; a
     zero velocity therefore means "stop and turn to face north". A used yaw
     replaces that heading and a negative vx then means reverse. A position
-    target is driven to and held (no timeout). A velocity target not renewed
-    for GUID_TIMEOUT (3 s) -> STATUSTEXT "target not received last 3secs,
-    stopping" and the boat stops while the heartbeat still says GUIDED.
+    target (no timeout) is approached as Rover's GUIDED does with
+    GUID_OPTIONS 0 and, once within WP_RADIUS, the boat loiters
+    (``sitl_mock.rover_nav``: the approach keeps a forward turn speed while
+    the target is behind, so a fast boat loops round; the loiter keeps within
+    LOIT_RADIUS of its stopping point). A velocity target not renewed for
+    GUID_TIMEOUT (3 s) -> STATUSTEXT "target not received last 3secs,
+    stopping" and the boat loiters at its stopping point while the heartbeat
+    still says GUIDED (``ModeGuided::update``: a boat ``start_loiter``s rather
+    than ``stop_vehicle``); entering GUIDED or LOITER loiters likewise.
+    Before the position is valid GLOBAL_POSITION_INT is sent with lat = lon =
+    0, altitudes 0, velocity 0 and the true heading (GCS_Common
+    ``send_global_position_int`` sends the AHRS location whatever its state;
+    the compass gives the heading).
     SET_POSITION_TARGET_LOCAL_NED is dropped silently while the EKF origin is
     not set. The mock sets the origin by itself at GPS lock (as ArduPilot's
     EKF does once it uses the GPS) unless ``ekf_origin_auto=False``; then only
@@ -43,8 +53,8 @@ PX4 flavour
     The yaw of a setpoint is ignored (a boat goes where its velocity
     points; zero velocity = stop, heading kept).
 Both
-    Cold start: no position (GPS_RAW_INT fix 1, no GLOBAL_POSITION_INT, no
-    HOME_POSITION) for ``gps_lock_s``; arming and the position-needing modes
+    Cold start: no position (GPS_RAW_INT fix 1, no HOME_POSITION; PX4: no
+    GLOBAL_POSITION_INT, ArduPilot: one at lat = lon = 0) for ``gps_lock_s``; arming and the position-needing modes
     are refused with a reason (COMMAND_ACK FAILED for ArduPilot,
     TEMPORARILY_REJECTED for PX4, plus STATUSTEXT). Messages addressed to
     another system id are ignored. Every COMMAND_LONG/COMMAND_INT gets a
@@ -60,7 +70,7 @@ import math
 import struct
 from dataclasses import dataclass, field
 
-from . import dynamics
+from . import dynamics, rover_nav
 from .dynamics import BoatParams, BoatState, Command, GpsNoise, wrap_pi
 from .fence import EMPTY as _NO_FENCE, Fence, moves_out, violation_m
 from .mav import Codec, mavlink2 as ml
@@ -178,6 +188,9 @@ class AutopilotConfig:
     gps_noise_m: float = 0.0                  # GPS error sigma per axis (seeded Gauss-Markov)
     seed: int = 0
     mission_max_items: dict | None = None     # mission_type -> items per store (default mission.DEFAULT_MAX_ITEMS)
+    #: initial parameter values (ArduPilot names, e.g. the team file's [autopilot_params]); the ArduPilot
+    #: flavour takes those it has, the others are ignored
+    params: dict | None = None
 
     def __post_init__(self):
         if self.flavour not in FLAVOURS:
@@ -262,6 +275,17 @@ class Autopilot:
         self._dest: object = ALL_LINKS                   # where _send goes (the requester during handle)
         self._link: object = None                        # the link the message being handled came on
         self.params = self._default_params()
+        if self.flavour == "ardupilot":
+            for name, value in (config.params or {}).items():
+                if name in self.params and isinstance(value, (int, float)) and math.isfinite(value):
+                    self.params[name] = float(value)
+        #: ArduPilot GUIDED / LOITER navigation (sitl_mock.rover_nav): None, "wp" (approaching a position
+        #: target) or "loiter"; while set, the hull command is recomputed at every substep
+        self._nav: str | None = None
+        self._wp_dest: tuple[float, float] | None = None
+        self._carrot: rover_nav.Carrot | None = None
+        self._wp_last_s = -math.inf                      # the approach last ran (its carrot is kept 0.1 s)
+        self._loiter: rover_nav.Loiter | None = None
         self.mission = MissionServer(self.flavour, send=lambda link, msg: self._out.append((link, msg)),
                                      text=self._link_text, home_item=self._home_item,
                                      on_stored=self._on_mission_stored, max_items=config.mission_max_items,
@@ -309,7 +333,10 @@ class Autopilot:
                     "ACRO_TURN_RATE": b.max_turn_rate_deg_s, "GUID_TIMEOUT": self.config.guided_timeout_s,
                     "FRAME_CLASS": 2.0, "FENCE_ENABLE": 0.0, "FENCE_TYPE": 6.0, "FENCE_ACTION": 1.0,
                     "FENCE_MARGIN": 2.0, "FENCE_RADIUS": 300.0, "FENCE_TOTAL": 0.0, "AVOID_ENABLE": 3.0,
-                    "AVOID_MARGIN": 2.0}
+                    "AVOID_MARGIN": 2.0,
+                    # GUIDED's position target and the boat loiter (sitl_mock.rover_nav), Rover's defaults
+                    "WP_RADIUS": 2.0, "LOIT_RADIUS": 2.0, "LOIT_SPEED_GAIN": 0.5, "LOIT_TYPE": 0.0,
+                    "ATC_TURN_MAX_G": 0.6, "ATC_DECEL_MAX": 0.0, "TURN_RADIUS": 0.9}
         # geofence: GF_ACTION 2 = Hold (0 none, 1 warning, 3 Return); GF_MAX_HOR_DIST 0 = no limit from home
         return {"MAV_SYS_ID": float(self.config.sysid), "RO_SPEED_LIM": cruise,
                 "RO_ACCEL_LIM": b.max_accel_m_s2, "RO_YAW_RATE_LIM": b.max_turn_rate_deg_s,
@@ -399,7 +426,10 @@ class Autopilot:
         self._event(f"mode {old} -> {mode}")
         self._target_kind = None
         self._stream_prev_t_s = None              # a new session: its first setpoint is no gap
-        if mode in ("GUIDED", "LOITER") or (self.flavour == "px4" and mode in ("HOLD", "POSCTL", "OFFBOARD")):
+        self._nav = None
+        if self.flavour == "ardupilot" and mode in ("GUIDED", "LOITER"):
+            self._start_loiter()                  # Rover: a boat enters GUIDED / LOITER loitering at its stopping point
+        elif mode in ("GUIDED", "LOITER") or (self.flavour == "px4" and mode in ("HOLD", "POSCTL", "OFFBOARD")):
             # hold where we are until a target arrives (Rover GUIDED enters at its stopping point)
             self._cmd = Command(target_north_m=self.state.north_m, target_east_m=self.state.east_m)
         elif mode == "RTL" and self.home is not None:
@@ -407,6 +437,65 @@ class Autopilot:
             self._cmd = Command(speed_m_s=self.cruise_speed_m_s, target_north_m=hn, target_east_m=he)
         else:
             self._cmd = dynamics.STOP
+
+    # ------------------------------------------------------------------ Rover navigation
+    def _nav_params(self) -> rover_nav.NavParams:
+        p = self.params
+        accel = p["ATC_ACCEL_MAX"] if p["ATC_ACCEL_MAX"] > 0 else self.config.boat.max_accel_m_s2
+        decel = p["ATC_DECEL_MAX"] if p["ATC_DECEL_MAX"] > 0 else accel
+        return rover_nav.NavParams(
+            wp_speed_m_s=max(self.cruise_speed_m_s, 0.05), accel_m_s2=min(accel, decel),
+            turn_max_g=p["ATC_TURN_MAX_G"], turn_radius_m=max(p["TURN_RADIUS"], 0.0),
+            wp_radius_m=max(p["WP_RADIUS"], 0.0), loit_radius_m=max(p["LOIT_RADIUS"], 0.0),
+            loit_speed_gain=max(p["LOIT_SPEED_GAIN"], 0.0), loit_type=int(p["LOIT_TYPE"]), decel_m_s2=decel)
+
+    def _start_loiter(self) -> None:
+        """Rover's boat loiter (``ModeLoiter::_enter``): at the stopping point, heading kept."""
+        s = self.state
+        vn, ve = s.velocity_ne(self.config.boat)
+        self._loiter = rover_nav.start_loiter(s.north_m, s.east_m, s.heading_rad, vn, ve, self._nav_params())
+        self._nav = "loiter"
+        self._cmd = dynamics.STOP
+
+    def _start_approach(self, target: tuple[float, float], now: float) -> None:
+        """A position target (``set_desired_location_expect_fast_update``): the carrot carries on while
+        the approach is running (it ran within the last 0.1 s), else starts at the boat."""
+        if self._nav != "wp" or now - self._wp_last_s >= 0.1 or self._carrot is None:
+            self._carrot = self._fresh_carrot()
+        self._wp_dest = target
+        self._nav = "wp"
+        self._cmd = dynamics.STOP
+
+    def _fresh_carrot(self) -> rover_nav.Carrot:
+        s = self.state
+        vn, ve = s.velocity_ne(self.config.boat)
+        return rover_nav.start_carrot(s.north_m, s.east_m, vn, ve)
+
+    def _nav_command(self, t_s: float, dt_s: float) -> Command:
+        """The hull command of the running navigation for the next ``dt_s`` (and the switch from the
+        approach to the loiter once the target is reached)."""
+        p = self._nav_params()
+        s = self.state
+        if self._nav == "wp":
+            if t_s - self._wp_last_s >= 0.1 + 1e-9:
+                self._carrot = self._fresh_carrot()        # the approach had stopped (disarmed): start afresh
+            self._wp_last_s = t_s
+            vn, ve = s.velocity_ne(self.config.boat)
+            self._carrot, cmd, reached = rover_nav.approach(self._carrot, self._wp_dest, s.north_m, s.east_m,
+                                                            s.heading_rad, s.speed_m_s, vn, ve, p, dt_s)
+            if not reached:
+                return cmd
+            self._event("position target reached: loitering")
+            self._start_loiter()
+        self._loiter, cmd = rover_nav.loiter_command(self._loiter, s.north_m, s.east_m, s.heading_rad, p)
+        return cmd
+
+    def _nav_target(self) -> tuple[float, float] | None:
+        if self._nav == "wp":
+            return self._wp_dest
+        if self._nav == "loiter" and self._loiter is not None:
+            return (self._loiter.north_m, self._loiter.east_m)
+        return None
 
     def _gain_position(self) -> None:
         self.position_valid = True
@@ -444,10 +533,14 @@ class Autopilot:
             self._check_fence()
         cmd = self._cmd if self.armed else dynamics.STOP
         remaining = dt_s
+        t = now - dt_s
         while remaining > 1e-12:
             h = min(_SUBSTEP_S, remaining)
+            if self._nav is not None and self.armed:
+                cmd = self._nav_command(t, h)
             self.state = dynamics.step(self.state, cmd, h, self.config.boat)
             remaining -= h
+            t += h
         self._gps_err = self._gps.sample(dt_s)
         self._emit_streams(now)
         stash, self._stash = self._stash, []
@@ -458,7 +551,7 @@ class Autopilot:
             if (self.mode == "GUIDED" and self._target_kind == "velocity"
                     and now - self._target_t_s > self.guided_timeout_s):
                 self._target_kind = None
-                self._cmd = dynamics.STOP
+                self._start_loiter()         # Rover's ModeGuided::update: a boat loiters (start_loiter)
                 secs = int(round(self.guided_timeout_s))
                 self.statustext(f"target not received last {secs}secs, stopping", ml.MAV_SEVERITY_WARNING)
         else:
@@ -536,6 +629,7 @@ class Autopilot:
             self.counters["setpoints_refused_fence"] += 1
             self._cmd = Command(target_north_m=self.state.north_m, target_east_m=self.state.east_m)
             self._target_kind = None
+            self._nav = None
 
     def _on_breach(self) -> None:
         if self.flavour == "ardupilot":
@@ -570,6 +664,9 @@ class Autopilot:
         c = self._cmd
         f = self._enforced_fence()
         p = (self.state.north_m, self.state.east_m)
+        nav = self._nav_target()
+        if nav is not None:
+            return violation_m(f, nav) > violation_m(f, p) + 1e-6
         if c.target_north_m is not None:
             return violation_m(f, (c.target_north_m, c.target_east_m)) > violation_m(f, p) + 1e-6
         if c.speed_m_s and c.heading_rad is not None:
@@ -660,6 +757,11 @@ class Autopilot:
 
     def _send_global_position(self):
         if not self.position_valid:
+            if self.flavour == "px4":
+                return
+            # ArduPilot sends the AHRS location whatever its state: zeros before the fix, compass heading
+            hdg = int(round(math.degrees(self.state.heading_rad) * 100)) % 36000
+            self._send(ml.MAVLink_global_position_int_message(self._boot_ms(), 0, 0, 0, 0, 0, 0, 0, hdg))
             return
         lat, lon = self.reported_latlon()
         vn, ve = self.state.velocity_ne(self.config.boat)
@@ -1198,10 +1300,11 @@ class Autopilot:
         self._note_stream(now)
         self._last_setpoint_t_s = now
         if pos_used:
-            self._cmd = Command(speed_m_s=self.cruise_speed_m_s, target_north_m=target[0], target_east_m=target[1])
+            self._start_approach(target, now)
             self._target_kind = "position"
             self._target_t_s = now
             return
+        self._nav = None
         cap = self.cruise_speed_m_s
         speed = min(math.hypot(vx, vy), cap) if vel_used else 0.0
         heading = math.atan2(vy, vx) if vel_used else self.state.heading_rad

@@ -254,6 +254,14 @@ def _udp(text: str, *, file, key: str) -> tuple[str, str, int]:
 
 
 # ---------------------------------------------------------------------------- building the world
+def _startup_params(team) -> dict:
+    """The team file's ``[autopilot_params]`` a mock autopilot starts with: what the SITL backend sets
+    on a SITL (``lab.sitl.autopilot_params``), less the fence's FENCE_* (those go with the fence upload,
+    ``mav_bridge.fence.FENCE_PARAM_PREFIX``, which the world may not import)."""
+    table = dict(getattr(team, "autopilot_params", None) or {})
+    return {k: v for k, v in table.items() if not k.startswith("FENCE_")}
+
+
 def build_world_config(team, args, faults: dict, mock=None):
     """Plain ``WorldConfig`` from a loaded team file, the parsed arguments and the faults dict.
 
@@ -331,6 +339,7 @@ def build_world_config(team, args, faults: dict, mock=None):
             guided_timeout_s=over.pop("guided_timeout_s", 3.0),
             offboard_loss_timeout_s=over.pop("offboard_loss_timeout_s", 1.0),
             ekf_origin_auto=over.pop("ekf_origin_auto", True), link_cuts=cuts,
+            autopilot_params=_startup_params(team),
             team_peer=None if tkind == "udpout" else (thost, tport)))
     if len(hosts) > 1:
         raise ConfigError(f"the mock world runs on one host; the team file names {sorted(hosts)}", file=path,

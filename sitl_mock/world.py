@@ -85,6 +85,8 @@ class BoatSpec:
     ekf_origin_auto: bool = True
     link_cuts: tuple[tuple, ...] = ()       # autopilot link down in [t0, t1) simulated s (a bound: float or AfterGo)
     team_peer: tuple[str, int] | None = None  # the daemon listens (udpin): the hub sends to it from team_port
+    #: the team file's [autopilot_params] (NAME -> value): the ArduPilot flavour starts with those it has
+    autopilot_params: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -197,7 +199,7 @@ class World:
                 sysid=b.sysid, flavour=b.flavour, boat=b.boat, cruise_speed_m_s=b.cruise_speed_m_s,
                 guided_timeout_s=b.guided_timeout_s, offboard_loss_timeout_s=b.offboard_loss_timeout_s,
                 gps_lock_s=b.gps_lock_s, ekf_origin_auto=b.ekf_origin_auto, signing_key=b.signing_key,
-                gps_noise_m=b.gps_noise_m, seed=config.seed * 1000 + i)
+                gps_noise_m=b.gps_noise_m, seed=config.seed * 1000 + i, params=dict(b.autopilot_params))
             start = BoatState.at(b.lat_deg, b.lon_deg, b.heading_deg, frame=self.frame)
             self.autopilots[b.id] = Autopilot(cfg, start, self.clock, on_event=self._event_fn(b.id),
                                               default_link=False)

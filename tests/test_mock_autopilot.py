@@ -65,13 +65,16 @@ def test_cold_start_refuses_arming_with_a_reason_until_position_valid():
     out = r.run(1.0)
     gps = [m for m in out if m.get_type() == "GPS_RAW_INT"]
     assert gps and all(m.fix_type == ml.GPS_FIX_TYPE_NO_FIX for m in gps)
-    assert not [m for m in out if m.get_type() in ("GLOBAL_POSITION_INT", "HOME_POSITION")]
+    assert not [m for m in out if m.get_type() == "HOME_POSITION"]
+    # ArduPilot sends GLOBAL_POSITION_INT before the fix, at lat = lon = 0 (measured on SITL)
+    gpi = [m for m in out if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert gpi and all((m.lat, m.lon, m.vx, m.vy) == (0, 0, 0, 0) for m in gpi)
     assert r.cmd(400, 1) == ml.MAV_RESULT_FAILED
     assert "PreArm: Need Position Estimate" in r.texts()
     assert r.cmd(176, 1, 15) == ml.MAV_RESULT_FAILED            # GUIDED needs a position
     assert not r.ap.armed
     out = r.run(4.5)
-    assert [m for m in out if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert [m for m in out if m.get_type() == "GLOBAL_POSITION_INT" and m.lat == round(LAT0 * 1e7)]
     assert r.cmd(400, 1) == ml.MAV_RESULT_ACCEPTED and r.ap.armed
 
 

@@ -41,6 +41,8 @@ CLIENT = textwrap.dedent("""
         positions = tel.subscribe_position()
         try:
             pos = await positions.__anext__()
+            while pos.latitude_deg == 0.0 and pos.longitude_deg == 0.0:     # ArduPilot before its fix
+                pos = await positions.__anext__()
         finally:
             await positions.aclose()
         say(step="position", lat=pos.latitude_deg, lon=pos.longitude_deg)
