@@ -557,3 +557,25 @@ def test_decide_uses_the_reported_heading(site):
 
 
 TURN_FLOOR = 0.5
+
+
+def test_own_position_at_zero_zero_is_no_fix_yet_not_a_rejected_input(caplog):
+    """ArduPilot sends GLOBAL_POSITION_INT at lat = lon = 0 until its GPS fix (measured on SITL; the mock
+    copies it): the daemon takes no position from it, counts it as no_fix_reports, logs one INFO line
+    (no WARNING, not inputs_rejected); an out-of-range report is still rejected, and a real one is used."""
+    d, team = _daemon()
+    caplog.set_level(logging.INFO, logger="mav_bridge.daemon")
+    zero = mavlink2.MAVLink_global_position_int_message(1000, 0, 0, 0, 0, 0, 0, 0, 65535)
+    zero._header = mavlink2.MAVLink_header(zero.id, srcSystem=team.boats[0].sysid, srcComponent=1)
+    for _ in range(30):
+        d._on_autopilot(zero, None)
+    assert d.own is None and d.stats.no_fix_reports == 30 and d.stats.inputs_rejected == 0
+    assert [r.levelname for r in caplog.records if r.fields.get("event") in ("position", "rejected")] == ["INFO"]
+    bad = mavlink2.MAVLink_global_position_int_message(1000, 950_000_000, 10, 0, 0, 0, 0, 0, 65535)
+    bad._header = zero._header
+    d._on_autopilot(bad, None)
+    assert d.own is None and d.stats.inputs_rejected == 1
+    good = _gpi(d, team, team.boats[0].sysid, 1000)
+    good._header = mavlink2.MAVLink_header(good.id, srcSystem=team.boats[0].sysid, srcComponent=1)
+    d._on_autopilot(good, None)
+    assert d.own is not None and d.stats.no_fix_reports == 30

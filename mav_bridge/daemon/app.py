@@ -191,6 +191,13 @@ class Daemon:
             self._mission.handle(msg)
         now = self.clock.now()
         if t == "GLOBAL_POSITION_INT":
+            if msg.lat == 0 and msg.lon == 0:
+                # no position yet: ArduPilot reports (0, 0) until its GPS fix (measured on SITL)
+                self.stats.no_fix_reports += 1
+                if self.stats.no_fix_reports == 1:
+                    self.event("position", "the autopilot has no position yet (GLOBAL_POSITION_INT at 0, 0): "
+                               "waiting for its fix", logging.INFO)
+                return
             if not _valid_latlon_e7(msg.lat, msg.lon):
                 self._reject("position", f"own GLOBAL_POSITION_INT lat {msg.lat} lon {msg.lon} (degE7)")
                 return

@@ -27,6 +27,9 @@ class Stats:
     suppressed_stale: int = 0
     proof_of_life_sent: int = 0          # PX4, not engaged: zero-velocity setpoints
     inputs_rejected: int = 0             # position / AIS reports out of range (ignored)
+    #: own GLOBAL_POSITION_INT at exactly (0, 0): the autopilot has no position yet (ArduPilot sends
+    #: these before its GPS fix, DESIGN sec. 7); ignored without a warning
+    no_fix_reports: int = 0
     fixes_in: int = 0
     #: the largest extra delay of the autopilot's stamped fixes (s; stamps.BacklogMeter)
     own_fix_delay_max_s: float = 0.0
@@ -47,7 +50,7 @@ class Stats:
                                              "proof_of_life_sent", "suppressed_stale", "fixes_in",
                                              "own_fix_delay_max_s", "mates_in",
                                              "tracks_in", "tracks_rejected", "tracks_confirmed",
-                                             "inputs_rejected")}
+                                             "inputs_rejected", "no_fix_reports")}
         if self.latency_s:
             lat = sorted(self.latency_s)
             out["latency_median_ms"] = 1e3 * statistics.median(lat)
