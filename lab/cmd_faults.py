@@ -212,6 +212,36 @@ def _speed(rec, bid) -> float | None:
     return math.hypot(b[2], b[3])
 
 
+#: after its daemon dies an ArduPilot boat loiters at its stopping point (ModeGuided: start_loiter once
+#: the 3 s guided timeout fires): it brakes, overshoots that point and comes back. Measured in the
+#: killed-daemon cell at 2x: from 8 m/s the SITL boat was at rest for good about 18.8 s after the
+#: kill (a return leg at up to 3.3 m/s; 46.9 m run on), the mock's, which copies the loiter, 19.2 s
+#: (return at its 1 m/s reverse; 43.7 m). A fixed instant (stop_s) falls on the return leg
+LOITER_SETTLE_S = 15.0
+#: "at rest": slower than this (m/s)
+REST_SPEED_M_S = 0.5
+
+
+def killed_boat_rest(trace: list[dict], bid: str, t_kill_s: float, site) -> dict:
+    """How the boat of a killed daemon came to rest, from TRUE positions: ``killed_boat_at_rest_after_s``,
+    simulated seconds from the kill to the last sample faster than ``REST_SPEED_M_S`` (None: still
+    moving at the end of the trace, or no sample after the kill); ``killed_boat_run_on_m``, the
+    farthest it got from where it was 3 s after the kill (the autopilot's guided timeout): its
+    braking distance plus the loiter's overshoot."""
+    rows = [(rec["t_s"], s, rec["boats"][bid]) for rec in trace
+            if rec["t_s"] >= t_kill_s and (s := _speed(rec, bid)) is not None]
+    if not rows:
+        return {"killed_boat_at_rest_after_s": None, "killed_boat_run_on_m": None}
+    moving = [t for t, s, _ in rows if s >= REST_SPEED_M_S]
+    at_rest = None if moving and moving[-1] == rows[-1][0] else round((moving[-1] if moving else t_kill_s) - t_kill_s, 2)
+    later = [b for t, _, b in rows if t >= t_kill_s + 3.0]
+    run_on = None
+    if later:
+        xy = np.column_stack(site.to_local(np.array([b[0] for b in later]), np.array([b[1] for b in later])))
+        run_on = round(float(np.hypot(*(xy - xy[0]).T).max()), 1)
+    return {"killed_boat_at_rest_after_s": at_rest, "killed_boat_run_on_m": run_on}
+
+
 def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: float) -> dict:
     """Safety checks and measurements of one finished cell (see the module docstring)."""
     from . import report
@@ -260,7 +290,10 @@ def evaluate_cell(cell: Cell, raw: dict, team_cfg, trace: list[dict], speedup: f
             after = [(rec["t_s"], s) for rec in trace if rec["t_s"] >= t_kill_sim + stop_s
                      and (s := _speed(rec, cell.kill_boat)) is not None]
             detail["killed_boat_speed_after_timeout_m_s"] = round(after[0][1], 2) if after else None
-            checks["killed_boat_stopped"] = bool(after) and after[0][1] < 0.5
+            rest = killed_boat_rest(trace, cell.kill_boat, t_kill_sim, site)
+            detail.update(rest)
+            checks["killed_boat_stopped"] = (rest["killed_boat_at_rest_after_s"] is not None
+                                             and rest["killed_boat_at_rest_after_s"] <= stop_s + LOITER_SETTLE_S)
             killed_sysid = next(b.sysid for b in team_cfg.boats if b.id == cell.kill_boat)
             events = _daemon_events(raw["folder"], [b for b in boat_ids if b != cell.kill_boat])
             rerank = []

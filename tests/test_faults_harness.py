@@ -72,3 +72,31 @@ def test_a_cell_still_overloaded_at_1x_is_reported_not_valid(tmp_path, monkeypat
     cmd_faults.write_report(Path(tmp_path), summary)
     md = (tmp_path / "faults.md").read_text()
     assert "HOST TOO SLOW: not valid" in md and "NOT VALID, the host was too slow even at 1x" in md
+
+
+def test_killed_boat_rest_allows_the_loiter_return_and_catches_a_boat_that_keeps_going():
+    """killed_boat_rest (the killed-daemon check): ArduPilot loiters at its stopping point after the
+    guided timeout, so a boat brakes, overshoots and comes back (SITL and the mock both do). It is at
+    rest from its last sample faster than 0.5 m/s; one that is still moving at the end is not; the
+    run-on is the farthest from where it was at the timeout (3 s after the kill)."""
+    from mav_bridge.config import load_team
+
+    site = load_team(Path(__file__).resolve().parent.parent / "configs" / "sydney-heads").site
+    lon0, lat0 = (float(v) for v in site.lonlat_at(900.0))
+    east_deg = 1.0 / 92_500.0            # about 1 m of longitude at -33.8 deg
+
+    def trace(speeds):
+        x, out = 0.0, []
+        for i, v in enumerate(speeds):
+            x += v * 1.0
+            out.append({"t_s": 100.0 + i, "boats": {"b3": [lon0 + x * east_deg, lat0, 0.0, v, "GUIDED", True]}})
+        return out
+
+    # 8 m/s for the 3 s timeout, braking at 1 m/s^2, 2 s at rest, a 5 s return at -1 m/s, then at rest
+    speeds = [8.0] * 4 + [8.0 - k for k in range(1, 9)] + [0.0] * 2 + [-1.0] * 5 + [0.0] * 10
+    rest = cmd_faults.killed_boat_rest(trace(speeds), "b3", 100.0, site)
+    assert rest["killed_boat_at_rest_after_s"] == pytest.approx(18.0)
+    assert rest["killed_boat_run_on_m"] == pytest.approx(7.0 + 6 + 5 + 4 + 3 + 2 + 1, abs=0.5)   # braking, before the return
+    moving = cmd_faults.killed_boat_rest(trace([8.0] * 30), "b3", 100.0, site)
+    assert moving["killed_boat_at_rest_after_s"] is None
+    assert cmd_faults.killed_boat_rest([], "b3", 100.0, site)["killed_boat_at_rest_after_s"] is None
