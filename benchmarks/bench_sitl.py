@@ -12,6 +12,19 @@ and 90 % of v; the top speed is the mean of the last 2 s. Then a 90 degree turn 
 right): the turn rate is the largest heading rate (SIM_STATE yaw, differenced) and the mean rate over the
 middle 80 % of the turn. Then braking to 0.2 m/s along the same heading: the slope between 90 % and 10 %.
 Prints one line per speed and a JSON summary.
+
+    python benchmarks/bench_sitl.py loop --speedup 4 --out loop.json     # the SITL boat
+    python benchmarks/bench_sitl.py loop --mock                          # the mock, in-process
+
+The loop round a position target behind a fast boat (the fault campaign's stale-track cell): with
+configs/sydney-heads-sitl's [autopilot_params] (SITL: PARAM_SET; the mock: its [mock.hull] and params)
+and the calm sea, the boat is driven straight at v (velocity setpoints, GUIDED, 10 Hz) until steady,
+then given a position target d m behind it ("behind"), or d m behind and 10 m to starboard ("abeam"),
+streamed at 10 Hz of simulated time, fixed or jittered by up to +-0.3 m each message ("jitter", seeded).
+From the truth (SIM_STATE; the mock's state) it reports: the run-on (how far past the point where the
+target was given, along the track), the largest lateral excursion from the track line (either side),
+the tactical diameter (the lateral offset where the heading has turned 180 deg), the time to come
+within WP_RADIUS of the target, and the peak and least speed from the target to then.
 """
 
 from __future__ import annotations
@@ -227,6 +240,268 @@ def hull(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- the loop
+LOOP_PARAMS = {"WP_SPEED": 8.0, "ATC_ACCEL_MAX": 1.0, "ATC_DECEL_MAX": 1.0, "ATC_TURN_MAX_G": 0.6,
+               "ATC_STR_RAT_MAX": 120.0}     # configs/sydney-heads-sitl [autopilot_params]
+LOOP_CASES = [(g, v, d, j) for j in (False, True) for g in ("behind", "abeam") for v in (4.0, 8.0)
+              for d in (5.0, 20.0)]
+LOOP_ABEAM_M = 10.0
+LOOP_JITTER_M = 0.3
+LOOP_SIM_S = 60.0                            # at most this long after the target
+WP_RADIUS_M = 2.0
+
+
+def loop_target(n0: float, e0: float, hdg: float, geometry: str, d: float) -> tuple[float, float]:
+    """The target d m behind the boat at (n0, e0) heading ``hdg`` (and LOOP_ABEAM_M to starboard)."""
+    side = LOOP_ABEAM_M if geometry == "abeam" else 0.0
+    return (n0 - d * math.cos(hdg) - side * math.sin(hdg), e0 - d * math.sin(hdg) + side * math.cos(hdg))
+
+
+def loop_metrics(track, n0: float, e0: float, hdg: float, target, radius_m: float = WP_RADIUS_M) -> dict:
+    """``track``: (t_s, north_m, east_m, speed_m_s, heading_rad) from the moment the target was given.
+
+    >>> tr = [(0.0, 0, 0, 8, 0.0), (1.0, 8, 3, 6, 1.6), (2.0, 6, 10, 5, 3.2), (3.0, 0, 4, 4, 4.0)]
+    >>> m = loop_metrics(tr, 0, 0, 0.0, (0, 4), 2.0)
+    >>> m["run_on_m"], m["excursion_m"], m["diameter_m"], m["arrive_s"], m["peak_speed_m_s"]
+    (8.0, 10.0, 10.0, 3.0, 8.0)
+    """
+    ch, sh = math.cos(hdg), math.sin(hdg)
+    t0 = track[0][0]
+    along = [(x[1] - n0) * ch + (x[2] - e0) * sh for x in track]
+    lateral = [-(x[1] - n0) * sh + (x[2] - e0) * ch for x in track]    # + starboard
+    arrive = next((i for i, x in enumerate(track) if math.hypot(x[1] - target[0], x[2] - target[1]) < radius_m),
+                  None)
+    upto = arrive + 1 if arrive is not None else len(track)
+    swept, prev, turned = 0.0, track[0][4], None
+    for i, x in enumerate(track):
+        swept += wrap(x[4] - prev)
+        prev = x[4]
+        if turned is None and abs(swept) >= math.pi:
+            turned = i
+    exc = max(range(upto), key=lambda i: abs(lateral[i]))
+    return {"run_on_m": round(max(along[:upto]), 2),
+            "excursion_m": round(abs(lateral[exc]), 2), "excursion_side": "stbd" if lateral[exc] > 0 else "port",
+            "diameter_m": round(abs(lateral[turned]), 2) if turned is not None else None,
+            "arrive_s": round(track[arrive][0] - t0, 2) if arrive is not None else None,
+            "peak_speed_m_s": round(float(max(abs(x[3]) for x in track[:upto])), 2),
+            "min_speed_m_s": round(min(x[3] for x in track[:upto]), 2)}
+
+
+def _jitter(rng, on: bool) -> tuple[float, float]:
+    if not on:
+        return 0.0, 0.0
+    return rng.uniform(-LOOP_JITTER_M, LOOP_JITTER_M), rng.uniform(-LOOP_JITTER_M, LOOP_JITTER_M)
+
+
+def loop_case_sitl(boat: Boat, speedup: float, geometry: str, v: float, d: float, jitter: bool, seed: int,
+                   radius: float = WP_RADIUS_M) -> dict:
+    import random
+
+    rng = random.Random(seed)
+    lat0, lon0 = boat.samples[-1][1], boat.samples[-1][2]
+    k_n = 6371008.8 * math.pi / 180.0
+    k_e = k_n * math.cos(math.radians(lat0))
+
+    def ne(s):
+        return ((s[1] - lat0) * k_n, (s[2] - lon0) * k_e)
+
+    hdg = boat.samples[-1][5]
+    vn, ve = v * math.cos(hdg), v * math.sin(hdg)
+    # straight at v: up to speed, then 8 s steady (the track's heading is the one at the target)
+    boat.stream(vn, ve, v / 1.0 + 10.0)
+    s = boat.samples[-1]
+    n0, e0 = ne(s)
+    hdg = math.atan2(s[4], s[3])                 # the track: the course over ground
+    target = loop_target(n0, e0, hdg, geometry, d)
+    k = len(boat.samples)
+    t0 = boat.t_s
+    arrived_t = None
+    while boat.t_s - t0 < LOOP_SIM_S:
+        jn, je = _jitter(rng, jitter)
+        lat = lat0 + (target[0] + jn) / k_n
+        lon = lon0 + (target[1] + je) / k_e
+        boat.hold(lat, lon)
+        boat.pump(0.1 / speedup)
+        x = boat.samples[-1]
+        pn, pe = ne(x)
+        if arrived_t is None and math.hypot(pn - target[0], pe - target[1]) < radius:
+            arrived_t = boat.t_s
+        if arrived_t is not None and boat.t_s - arrived_t > 5.0:
+            break
+    track = []
+    for x in boat.samples[k - 1:]:
+        pn, pe = ne(x)
+        track.append((x[0], pn, pe, x[3] * math.cos(x[5]) + x[4] * math.sin(x[5]), x[5]))   # forward speed
+    return {**loop_metrics(track, n0, e0, hdg, target, radius), "track": _decimate(track, n0, e0, hdg)}
+
+
+def loop_case_mock(geometry: str, v: float, d: float, jitter: bool, seed: int, nav=None,
+                   params: dict | None = None) -> dict:
+    """The same case on the mock's ArduPilot boat (sydney-heads-sitl's [mock.hull], [autopilot_params]),
+    in-process on its own clock; ``nav`` replaces sitl_mock.rover_nav (to measure another version)."""
+    import random
+
+    from mav_bridge.config import load_team
+    from sitl_mock import autopilot as ap_mod
+    from sitl_mock.autopilot import Autopilot, AutopilotConfig
+    from sitl_mock.clock import ManualClock
+    from sitl_mock.dynamics import BoatState
+    from sitl_mock.mav import Codec, mavlink2 as ml
+    from sitl_mock.teamfile import boat_params, load_mock
+
+    rng = random.Random(seed)
+    team = load_team(ROOT / "configs" / "sydney-heads-sitl" / "team.toml")
+    hull, _ = boat_params(team, team.boats[0].id, None, load_mock(team).hull)
+    params = {**{k: v_ for k, v_ in team.autopilot_params.items() if not k.startswith("FENCE_")},
+              **(params or {})}
+    radius = params.get("WP_RADIUS", WP_RADIUS_M)
+    clock = ManualClock()
+    saved = ap_mod.rover_nav
+    if nav is not None:
+        ap_mod.rover_nav = nav
+    try:
+        ap = Autopilot(AutopilotConfig(sysid=1, gps_lock_s=0.0, boat=hull, params=params),
+                       BoatState.at(-33.8273, 151.2875, 222.0), clock)
+        gcs = Codec(255, 190)
+
+        def send(msg):
+            ap.receive(gcs.encode(msg))
+
+        def step(dt=0.05):
+            clock.advance(dt)
+            ap.update(dt)
+
+        step()
+        send(ml.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        send(ml.MAVLink_command_long_message(1, 1, 176, 0, 1, 15, 0, 0, 0, 0, 0))
+        hdg = ap.state.heading_rad
+        for i in range(int(round((v / 1.0 + 10.0) / 0.05))):
+            if i % 2 == 0:
+                send(ml.MAVLink_set_position_target_global_int_message(
+                    0, 1, 1, 6, MASK_VELOCITY, 0, 0, 0, v * math.cos(hdg), v * math.sin(hdg), 0, 0, 0, 0, 0, 0))
+            step()
+        s = ap.state
+        n0, e0 = s.north_m, s.east_m
+        vn, ve = s.velocity_ne(hull)
+        hdg = math.atan2(ve, vn)
+        target = loop_target(n0, e0, hdg, geometry, d)
+        track = [(clock.now_s(), n0, e0, s.speed_m_s, s.heading_rad)]
+        arrived_t = None
+        for i in range(int(round(LOOP_SIM_S / 0.05))):
+            if i % 2 == 0:
+                jn, je = _jitter(rng, jitter)
+                lat, lon = s.frame.to_latlon(target[0] + jn, target[1] + je)
+                send(ml.MAVLink_set_position_target_global_int_message(
+                    0, 1, 1, 6, MASK_POSITION, int(round(lat * 1e7)), int(round(lon * 1e7)), 0,
+                    0, 0, 0, 0, 0, 0, 0, 0))
+            step()
+            s = ap.state
+            track.append((clock.now_s(), s.north_m, s.east_m, s.speed_m_s, s.heading_rad))
+            if arrived_t is None and math.hypot(s.north_m - target[0], s.east_m - target[1]) < radius:
+                arrived_t = clock.now_s()
+            if arrived_t is not None and clock.now_s() - arrived_t > 5.0:
+                break
+    finally:
+        ap_mod.rover_nav = saved
+    return {**loop_metrics(track, n0, e0, hdg, target, radius), "track": _decimate(track, n0, e0, hdg)}
+
+
+def _decimate(track, n0, e0, hdg, every_s=0.5) -> list:
+    """(t from the target, along, lateral, forward speed, heading change deg) every ``every_s``."""
+    ch, sh = math.cos(hdg), math.sin(hdg)
+    out, t_next = [], -1.0
+    for x in track:
+        if x[0] >= t_next:
+            t_next = x[0] + every_s - 1e-6
+            dn, de = x[1] - n0, x[2] - e0
+            out.append([round(x[0] - track[0][0], 2), round(dn * ch + de * sh, 2), round(-dn * sh + de * ch, 2),
+                        round(x[3], 2), round(math.degrees(wrap(x[4] - hdg)), 1)])
+    return out
+
+
+LOOP_KEYS = ("run_on_m", "excursion_m", "excursion_side", "diameter_m", "arrive_s", "peak_speed_m_s",
+             "min_speed_m_s")
+
+
+def _loop_row(case, m) -> str:
+    g, v, d, j = case
+    cells = [f"{g:6s}", f"{v:4.0f}", f"{d:4.0f}", "jitter" if j else "fixed "]
+    cells += [f"{m[k]!s:>7}" for k in LOOP_KEYS]
+    return " ".join(cells)
+
+
+def loop(args) -> int:
+    header = "geom      v    d target  " + " ".join(f"{k[:7]:>7}" for k in LOOP_KEYS)
+    out = {"cases": [], "params": {}, "backend": "mock" if args.mock else "sitl"}
+    cases = LOOP_CASES if not args.quick else LOOP_CASES[:4]
+    if args.mock:
+        print(header, flush=True)
+        for i, c in enumerate(cases):
+            m = loop_case_mock(*c, seed=i, params=dict(args.param))
+            out["cases"].append({"case": list(c), **m})
+            print(_loop_row(c, m), flush=True)
+    else:
+        import shutil
+
+        build = sitl.find_build()
+        inst = sitl.pick_instances(1, first=args.instance)[0]
+        ports = sitl.sitl_ports(inst)
+        params = {**sitl.CALM_SEA, **LOOP_PARAMS}
+        folder = Path(tempfile.mkdtemp(prefix="bench-sitl-loop-"))
+        out.update(instance=inst, speedup=args.speedup)
+        try:
+            with sitl.SitlFleet() as fleet:
+                fleet.start("loop", inst, sitl.sitl_argv(build, instance=inst, sysid=1, lat_deg=-33.8273,
+                                                         lon_deg=151.2875, heading_deg=222.0,
+                                                         speedup=args.speedup), folder)
+                time.sleep(1.0)
+                boat = Boat(ports[0], 1)
+                boat.m.wait_heartbeat(timeout=60)
+                for mid, hz in ((2, 20), (108, 20)):
+                    boat.interval(mid, hz)
+                out["params"] = {k: boat.param(k, v) for k, v in params.items()}
+                for k in ("WP_RADIUS", "TURN_RADIUS", "GUID_OPTIONS", "PSC_POS_P", "PSC_VEL_P", "PSC_VEL_I",
+                          "PSC_VEL_D", "ATC_STR_ACC_MAX"):
+                    out["params"].setdefault(k, boat.param(k))
+                print("params:", out["params"], flush=True)
+                _arm_guided(boat)
+                print(header, flush=True)
+                for i, c in enumerate(cases):
+                    m = loop_case_sitl(boat, args.speedup, *c, seed=i, radius=out["params"]["WP_RADIUS"])
+                    out["cases"].append({"case": list(c), **m})
+                    print(_loop_row(c, m), flush=True)
+                    fleet.check()
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+    out["loadavg"] = Path("/proc/loadavg").read_text().split()[:3]
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+def _arm_guided(boat: Boat) -> None:
+    t_arm = time.monotonic()
+    while not (boat.heartbeat and boat.heartbeat.base_mode & 128):
+        boat.command(400, 1)
+        boat.pump(1.0)
+        if time.monotonic() - t_arm > 180:
+            raise RuntimeError("not armable in 180 s: " + "; ".join(boat.texts[-5:]))
+    while boat.heartbeat.custom_mode != 15:
+        boat.command(176, 1, 15)
+        boat.pump(1.0)
+        if time.monotonic() - t_arm > 180:
+            raise RuntimeError("no GUIDED in 180 s: " + "; ".join(boat.texts[-5:]))
+    while not boat.samples or boat.t_s is None:
+        for mid, hz in ((2, 20), (108, 20)):
+            boat.interval(mid, hz)
+        boat.pump(1.0)
+
+
+def _name_value(text: str) -> tuple[str, float]:
+    k, _, v = text.partition("=")
+    return k, float(v)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -236,12 +511,20 @@ def main(argv=None) -> int:
     h.add_argument("--speedup", type=float, default=1.0)
     h.add_argument("--instance", type=int, default=20, help="first SITL instance number to try")
     h.add_argument("--out", default=None)
+    lp = sub.add_parser("loop", help="measure the loop round a position target behind a fast boat")
+    lp.add_argument("--mock", action="store_true", help="the mock's ArduPilot boat, in-process")
+    lp.add_argument("--quick", action="store_true", help="the first four cases only")
+    lp.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", type=_name_value,
+                    help="the mock: a parameter over the team file's (e.g. WP_RADIUS=3, SITL's rover.parm)")
+    lp.add_argument("--speedup", type=float, default=4.0)
+    lp.add_argument("--instance", type=int, default=30, help="first SITL instance number to try")
+    lp.add_argument("--out", default=None)
     args = p.parse_args(argv)
     from lab.procs import sigterm_as_interrupt
 
     with sigterm_as_interrupt():          # SIGTERM stops the SITL as Ctrl-C does (SitlFleet's exit)
         try:
-            return hull(args)
+            return loop(args) if args.cmd == "loop" else hull(args)
         except KeyboardInterrupt:
             print("interrupted; the SITL is stopped", file=sys.stderr)
             return 130

@@ -10,8 +10,14 @@ Position target (``Rover/mode_guided.cpp`` ``set_desired_location`` with GUID_OP
     ``AR_PosControl::init``), else it carries on. Each step it is moved toward the destination by
     a square-root controller on its distance (gain ``0.5 * jerk / accel``, limit ``0.5 * accel``,
     speed at most WP_SPEED, ``shape_pos_vel_accel_xy``) whose velocity it follows with an acceleration
-    of at most ``min(ATC_ACCEL_MAX, ATC_DECEL_MAX or ATC_ACCEL_MAX, ATC_TURN_MAX_G g)``
-    (``shape_vel_accel_xy``; its jerk limit is left out). The boat follows the carrot: velocity target
+    of at most ``a = min(ATC_ACCEL_MAX, ATC_DECEL_MAX or ATC_ACCEL_MAX, ATC_TURN_MAX_G g)``
+    (``shape_vel_accel_xy``: square-root controller on the velocity error, gain ``jerk / a``; when the
+    part along the wanted velocity dominates, the part across it is held to ``a / sqrt 2`` and the along
+    part to what is left of ``a``). That acceleration is itself *jerk-limited* (``shape_accel_xy``): it
+    moves toward the wanted one at most ``jerk`` per second, jerk = WP_JERK or, 0 as here,
+    ``min(ATC_ACCEL_MAX, ATC_DECEL_MAX)``. So a fast boat given a point behind starts braking only
+    gradually (a second to reach 1 m/s^2) and runs on as far as SITL's: 40-42 m from 8 m/s where the
+    mock without the jerk limit ran 33-37 m (``bench_sitl.py loop``). The boat follows the carrot: velocity target
     = square-root controller on the carrot's offset (PSC_POS_P 0.2) + the carrot's velocity, at most
     WP_SPEED; the acceleration target = PSC_VEL_P (1.0) x velocity error + the carrot's acceleration.
     Its forward part gives the speed and its lateral part the turn rate (lateral accel / speed, the
@@ -50,6 +56,7 @@ POS_P = 0.2                 # PSC_POS_P
 VEL_P = 1.0                 # PSC_VEL_P
 STEER_SPEED_MIN_M_S = 1.0   # get_turn_rate_from_lat_accel: speeds below this count as this
 REACHED_CARROT_M = 0.01     # update_psc_input_shaping: the carrot is at the destination
+CORNER_ACCEL_RATIO = 1.0 / math.sqrt(2.0)   # shape_vel_accel_xy: the share of accel_max kept across the velocity
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,13 +169,28 @@ def _shape_carrot(c: Carrot, dest: tuple[float, float], p: NavParams, dt_s: floa
     e = c.east_m + c.ve_m_s * dt_s + 0.5 * c.ae_m_s2 * dt_s * dt_s
     vn, ve = c.vn_m_s + c.an_m_s2 * dt_s, c.ve_m_s + c.ae_m_s2 * dt_s
     a = p.carrot_accel_m_s2
-    jerk = a                                        # WP_JERK 0: the jerk limit is the acceleration's
+    jerk = max(p.accel_m_s2, 1e-3)                  # WP_JERK 0: the jerk limit is min(ATC_ACCEL_MAX, ATC_DECEL_MAX)
     kpv, kpa = 0.5 * jerk / a, jerk / a
     wn, we = _sqrt2(dest[0] - n, dest[1] - e, kpv, 0.5 * a, dt_s)
     wn, we = _limit(wn, we, p.wp_speed_m_s)
     an, ae = _sqrt2(wn - vn, we - ve, kpa, jerk, dt_s)
-    an, ae = _limit(an, ae, a)
-    return Carrot(n, e, vn, ve, an, ae)
+    w = math.hypot(wn, we)
+    if w <= 0.0:
+        an, ae = _limit(an, ae, a)
+    else:
+        un, ue = wn / w, we / w                     # along the wanted velocity, and across it
+        along = an * un + ae * ue
+        cn, ce = an - along * un, ae - along * ue
+        if along * along <= cn * cn + ce * ce:
+            an, ae = _limit(an, ae, a)
+        else:
+            cn, ce = _limit(cn, ce, CORNER_ACCEL_RATIO * a)
+            along_max = math.sqrt(max(a * a - cn * cn - ce * ce, 0.0))
+            along = min(max(along, -along_max), along_max)
+            an, ae = cn + along * un, ce + along * ue
+    # the acceleration itself moves toward that at most ``jerk`` per second (``shape_accel_xy``)
+    dn, de = _limit(an - c.an_m_s2, ae - c.ae_m_s2, jerk * dt_s)
+    return Carrot(n, e, vn, ve, c.an_m_s2 + dn, c.ae_m_s2 + de)
 
 
 def approach(carrot: Carrot, dest: tuple[float, float], north_m: float, east_m: float, heading_rad: float,

@@ -276,3 +276,115 @@ def test_the_mock_starts_with_the_team_file_s_params_less_the_fence_s():
     team = SimpleNamespace(autopilot_params={"WP_SPEED": 5.0, "FENCE_ENABLE": 1.0, "FENCE_ACTION": 2.0})
     assert _startup_params(team) == {"WP_SPEED": 5.0}
     assert _startup_params(SimpleNamespace()) == {}
+
+
+# ---------------------------------------------------------------------------- the loop behind a fast boat
+#: Measured on the real SITL motor boat (Rover 4.7-dev build at /root/ardupilot, sydney-heads-sitl's
+#: [autopilot_params], calm sea, WP_RADIUS 3 from rover.parm) on 2026-12-18 with
+#:     python benchmarks/bench_sitl.py loop --speedup 4 --out loop-sitl.json
+#: (a second run gave every number within 1-3 %). Straight at v (velocity setpoints), then a position
+#: target d m behind ("behind") or d m behind and 10 m to starboard ("abeam"), streamed at 10 Hz, fixed or
+#: jittered +-0.3 m per message. (geometry, v, d, jitter): (run-on past the point of the target, largest
+#: lateral excursion from the track, lateral offset at 180 deg of heading change (None: the heading never
+#: turned 180 deg before arriving), s to within WP_RADIUS, peak speed), metres, seconds, m/s.
+SITL_LOOP = {
+    ("behind", 4, 5, False): (12.03, 2.63, 2.62, 12.86, 4.03),
+    ("behind", 4, 20, False): (12.25, 2.51, 2.51, 16.1, 5.23),
+    ("behind", 8, 5, False): (40.87, 2.52, 2.52, 22.6, 8.03),
+    ("behind", 8, 20, False): (40.67, 2.4, 2.4, 24.5, 8.03),
+    ("abeam", 4, 5, False): (10.96, 9.23, None, 11.7, 4.03),
+    ("abeam", 4, 20, False): (11.24, 9.24, None, 15.1, 5.01),
+    ("abeam", 8, 5, False): (40.13, 8.86, None, 22.34, 8.03),
+    ("abeam", 8, 20, False): (41.33, 9.16, 1.8, 25.5, 7.99),
+    ("behind", 4, 5, True): (12.6, 2.45, 2.45, 14.2, 4.0),
+    ("behind", 4, 20, True): (12.56, 2.39, 2.39, 16.7, 5.29),
+    ("behind", 8, 5, True): (40.39, 2.42, 2.42, 22.5, 7.99),
+    ("behind", 8, 20, True): (41.03, 2.39, 2.39, 24.9, 7.99),
+    ("abeam", 4, 5, True): (11.14, 9.11, None, 11.84, 3.99),
+    ("abeam", 4, 20, True): (11.28, 9.16, None, 15.24, 5.01),
+    ("abeam", 8, 5, True): (39.81, 9.08, None, 22.06, 8.01),
+    ("abeam", 8, 20, True): (40.43, 9.22, None, 24.3, 8.02),
+}
+RUN_ON_TOL = 0.08          # of SITL's run-on
+EXCURSION_TOL = 0.10       # of SITL's excursion, abeam
+
+
+def _bench_sitl():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_sitl.py"
+    spec = importlib.util.spec_from_file_location("bench_sitl_for_tests", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def mock_loop():
+    """The same 16 cases on the mock (bench_sitl.loop_case_mock: sydney-heads-sitl's [mock.hull] and
+    [autopilot_params], WP_RADIUS 3 as SITL's rover.parm, the same jitter seeds), on its own clock."""
+    b = _bench_sitl()
+    out = {}
+    for i, case in enumerate(b.LOOP_CASES):
+        g, v, d, j = case
+        out[(g, int(v), int(d), j)] = b.loop_case_mock(*case, seed=i, params={"WP_RADIUS": 3.0})
+    for k, m in out.items():
+        s = SITL_LOOP[k]
+        print(f"{k}: run-on {m['run_on_m']:6.2f} (SITL {s[0]:6.2f})  excursion {m['excursion_m']:5.2f} "
+              f"(SITL {s[1]:5.2f})  arrive {m['arrive_s']} s (SITL {s[3]})  peak {m['peak_speed_m_s']} ({s[4]})")
+    return out
+
+
+def test_the_run_on_past_a_target_behind_is_sitl_s(mock_loop):
+    """The carrot's deceleration is jerk-limited (WP_JERK 0: jerk = min(ATC_ACCEL_MAX, ATC_DECEL_MAX)), so a
+    boat given a target behind runs on as far as SITL's before it turns: within 8 % wherever the turn
+    starts by itself (abeam; behind at 8 m/s). Without the jerk limit the mock ran 18-22 % short abeam."""
+    for k, m in mock_loop.items():
+        g, v, _, _ = k
+        if g == "abeam" or v == 8:
+            assert m["run_on_m"] == pytest.approx(SITL_LOOP[k][0], rel=RUN_ON_TOL), k
+        else:
+            # dead astern at 4 m/s the boat stops on the track line, a balance it leaves only as fast as
+            # the asymmetry grows: SITL's own (its heading drifts 2-5 deg in the stop) tips it at once;
+            # the mock's (centimetres of lat/lon rounding, the jitter) some seconds later: it runs on further
+            assert SITL_LOOP[k][0] <= m["run_on_m"] <= 1.5 * SITL_LOOP[k][0], k
+        assert m["peak_speed_m_s"] <= SITL_LOOP[k][4] + 1.0, k
+
+
+def test_the_loop_s_lateral_excursion(mock_loop):
+    """Abeam (a target 10 m to starboard behind) the loop's width is SITL's within 10 %. Dead astern the
+    mock turns round wider than SITL (4.1 against 2.4-2.6 m): its [mock.hull] caps the turn at 53 deg/s at
+    low speed (a velocity-mode mean) where SITL's boat turns at about 100 deg/s at 1.7-2 m/s in this
+    loop; with a 90 deg/s hull the same approach gives SITL's excursion (next test). The mock errs wide,
+    i.e. toward the hazard."""
+    for k, m in mock_loop.items():
+        if k[0] == "abeam":
+            assert m["excursion_m"] == pytest.approx(SITL_LOOP[k][1], rel=EXCURSION_TOL), k
+        else:
+            assert SITL_LOOP[k][1] <= m["excursion_m"] <= 2.0 * SITL_LOOP[k][1], k
+
+
+def test_dead_astern_the_loop_is_sitl_s_with_a_hull_that_turns_as_sitl_s(monkeypatch):
+    """The remaining difference dead astern is the hull's turn rate, not the navigation: the mock with its
+    low-speed turn cap at 90 deg/s (what SITL's boat turns at in the loop) loops within 15 % of SITL."""
+    import dataclasses
+
+    from sitl_mock import teamfile
+
+    orig = teamfile.boat_params
+
+    def faster(*a, **kw):
+        hull, fault = orig(*a, **kw)
+        return dataclasses.replace(hull, max_turn_rate_deg_s=90.0), fault
+
+    monkeypatch.setattr(teamfile, "boat_params", faster)
+    b = _bench_sitl()
+    for i, case in enumerate(b.LOOP_CASES):
+        g, v, d, j = case
+        if g != "behind":
+            continue
+        m = b.loop_case_mock(*case, seed=i, params={"WP_RADIUS": 3.0})
+        k = (g, int(v), int(d), j)
+        print(k, m["excursion_m"], SITL_LOOP[k][1])
+        assert m["excursion_m"] == pytest.approx(SITL_LOOP[k][1], rel=0.15), k
