@@ -33,6 +33,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -187,45 +188,35 @@ def measure(boat: Boat, v: float) -> dict:
             "brake_from_m_s": round(v0, 2), "brake_m_s2": round(decel, 3) if decel else None}
 
 
-def hull(args) -> int:
+def _start_boat(fleet, name: str, args, folder: Path, params: dict, report: tuple) -> tuple["Boat", dict]:
+    """One SITL motor boat in ``fleet`` at the middle of sydney-heads' S, heading along it (instance from
+    ``args.instance``, ``args.speedup``): connected on its first port, streams asked, ``params`` set
+    (echo awaited) and ``report`` read back; armed in GUIDED. Returns the boat and the parameters."""
     build = sitl.find_build()
     inst = sitl.pick_instances(1, first=args.instance)[0]
-    ports = sitl.sitl_ports(inst)
-    params = dict(sitl.CALM_SEA)
-    for text in args.param:
-        k, _, v = text.partition("=")
-        params[k] = float(v)
-    lat, lon, hdg = -33.8273, 151.2875, 222.0        # the middle of sydney-heads' S, heading along it
-    folder = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
-    out = {"speeds": [], "params": {}, "instance": inst, "speedup": args.speedup}
+    fleet.start(name, inst, sitl.sitl_argv(build, instance=inst, sysid=1, lat_deg=-33.8273, lon_deg=151.2875,
+                                           heading_deg=222.0, speedup=args.speedup), folder)
+    time.sleep(1.0)
+    boat = Boat(sitl.sitl_ports(inst)[0], 1)
+    boat.m.wait_heartbeat(timeout=60)
+    for mid, hz in ((2, 20), (108, 20)):
+        boat.interval(mid, hz)
+    got = {k: boat.param(k, v) for k, v in params.items()}
+    for k in report:
+        got.setdefault(k, boat.param(k))
+    print("params:", got, flush=True)
+    _arm_guided(boat)
+    return boat, got
+
+
+def hull(args) -> int:
+    folder = Path(tempfile.mkdtemp(prefix="bench-sitl-"))       # kept: the SITL's log stays readable
+    out = {"speeds": [], "params": {}, "speedup": args.speedup}
     with sitl.SitlFleet() as fleet:
-        fleet.start("hull", inst, sitl.sitl_argv(build, instance=inst, sysid=1, lat_deg=lat, lon_deg=lon,
-                                                 heading_deg=hdg, speedup=args.speedup), folder)
-        time.sleep(1.0)
-        boat = Boat(ports[0], 1)
-        boat.m.wait_heartbeat(timeout=60)
-        for mid, hz in ((2, 20), (108, 20)):
-            boat.interval(mid, hz)
-        out["params"] = {k: boat.param(k, v) for k, v in params.items()}
-        for k in ("ATC_ACCEL_MAX", "ATC_DECEL_MAX", "ATC_STR_RAT_MAX", "ATC_TURN_MAX_G", "CRUISE_SPEED",
-                  "CRUISE_THROTTLE", "WP_SPEED"):
-            out["params"].setdefault(k, boat.param(k))
-        print("params:", out["params"], flush=True)
-        t_arm = time.monotonic()
-        while not (boat.heartbeat and boat.heartbeat.base_mode & 128):
-            boat.command(400, 1)
-            boat.pump(1.0)
-            if time.monotonic() - t_arm > 180:
-                raise RuntimeError("not armable in 180 s: " + "; ".join(boat.texts[-5:]))
-        while boat.heartbeat.custom_mode != 15:       # GUIDED is refused until the EKF has a position
-            boat.command(176, 1, 15)
-            boat.pump(1.0)
-            if time.monotonic() - t_arm > 180:
-                raise RuntimeError("no GUIDED in 180 s: " + "; ".join(boat.texts[-5:]))
-        while not boat.samples:                      # a request sent while SITL boots can be lost
-            for mid, hz in ((2, 20), (108, 20)):
-                boat.interval(mid, hz)
-            boat.pump(1.0)
+        boat, out["params"] = _start_boat(fleet, "hull", args, folder, {**sitl.CALM_SEA, **dict(args.param)},
+                                          ("ATC_ACCEL_MAX", "ATC_DECEL_MAX", "ATC_STR_RAT_MAX", "ATC_TURN_MAX_G",
+                                           "CRUISE_SPEED", "CRUISE_THROTTLE", "WP_SPEED"))
+        out["instance"] = fleet.sitls[0].instance
         print(f"armed GUIDED at sim {boat.t_s:.1f} s", flush=True)
         for v in args.speeds:
             row = measure(boat, v)
@@ -441,30 +432,14 @@ def loop(args) -> int:
             out["cases"].append({"case": list(c), **m})
             print(_loop_row(c, m), flush=True)
     else:
-        import shutil
-
-        build = sitl.find_build()
-        inst = sitl.pick_instances(1, first=args.instance)[0]
-        ports = sitl.sitl_ports(inst)
-        params = {**sitl.CALM_SEA, **LOOP_PARAMS}
         folder = Path(tempfile.mkdtemp(prefix="bench-sitl-loop-"))
-        out.update(instance=inst, speedup=args.speedup)
+        out["speedup"] = args.speedup
         try:
             with sitl.SitlFleet() as fleet:
-                fleet.start("loop", inst, sitl.sitl_argv(build, instance=inst, sysid=1, lat_deg=-33.8273,
-                                                         lon_deg=151.2875, heading_deg=222.0,
-                                                         speedup=args.speedup), folder)
-                time.sleep(1.0)
-                boat = Boat(ports[0], 1)
-                boat.m.wait_heartbeat(timeout=60)
-                for mid, hz in ((2, 20), (108, 20)):
-                    boat.interval(mid, hz)
-                out["params"] = {k: boat.param(k, v) for k, v in params.items()}
-                for k in ("WP_RADIUS", "TURN_RADIUS", "GUID_OPTIONS", "PSC_POS_P", "PSC_VEL_P", "PSC_VEL_I",
-                          "PSC_VEL_D", "ATC_STR_ACC_MAX"):
-                    out["params"].setdefault(k, boat.param(k))
-                print("params:", out["params"], flush=True)
-                _arm_guided(boat)
+                boat, out["params"] = _start_boat(fleet, "loop", args, folder, {**sitl.CALM_SEA, **LOOP_PARAMS},
+                                                  ("WP_RADIUS", "TURN_RADIUS", "GUID_OPTIONS", "PSC_POS_P",
+                                                   "PSC_VEL_P", "PSC_VEL_I", "PSC_VEL_D", "ATC_STR_ACC_MAX"))
+                out["instance"] = fleet.sitls[0].instance
                 print(header, flush=True)
                 for i, c in enumerate(cases):
                     m = loop_case_sitl(boat, args.speedup, *c, seed=i, radius=out["params"]["WP_RADIUS"])
@@ -507,7 +482,7 @@ def main(argv=None) -> int:
     sub = p.add_subparsers(dest="cmd", required=True)
     h = sub.add_parser("hull", help="measure the SITL motor boat's envelope")
     h.add_argument("--speeds", type=lambda t: [float(x) for x in t.split(",")], default=[2.0, 4.0, 6.0, 8.0, 10.0])
-    h.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    h.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", type=_name_value)
     h.add_argument("--speedup", type=float, default=1.0)
     h.add_argument("--instance", type=int, default=20, help="first SITL instance number to try")
     h.add_argument("--out", default=None)
